@@ -1,0 +1,4 @@
+//! `tpcn-tools`: the std side of tpcn: dataset format, importers, synthetic scenes, converter, evaluation.
+#![forbid(unsafe_code)]
+
+pub mod dataset;

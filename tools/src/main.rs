@@ -1,0 +1,46 @@
+use clap::{Parser, Subcommand};
+
+/// tpcn-tools: data import, synthetic scenes, model conversion, evaluation and benchmarks for tpcn.
+#[derive(Parser)]
+#[command(name = "tpcn-tools", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print a summary of a dataset file (scenes, instances, points by kind).
+    Info {
+        /// Dataset file (.tpcnd).
+        file: std::path::PathBuf,
+    },
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info { file } => info(&file),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn info(file: &std::path::Path) -> anyhow::Result<()> {
+    let ds = tpcn_tools::dataset::read(file)?;
+    let mut kinds = [0usize; 3];
+    let mut points = [0usize; 3];
+    for scene in &ds.scenes {
+        for inst in &scene.instances {
+            kinds[inst.kind as usize] += 1;
+            points[inst.kind as usize] += inst.points.len();
+        }
+    }
+    println!("{}: {} scenes", file.display(), ds.scenes.len());
+    for (k, name) in ["target", "agent", "lane"].iter().enumerate() {
+        println!("  {name:<6} instances {:>8}  points {:>10}", kinds[k], points[k]);
+    }
+    Ok(())
+}
