@@ -2,3 +2,5 @@
 #![forbid(unsafe_code)]
 
 pub mod dataset;
+pub mod import;
+pub mod synth;

@@ -10,6 +10,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Generate synthetic traffic scenes with road maps.
+    Synth(tpcn_tools::synth::Args),
+    /// Import real data (Argoverse 1 CSV, Argoverse 2 scenarios) into the dataset format.
+    Import(tpcn_tools::import::Args),
     /// Print a summary of a dataset file (scenes, instances, points by kind).
     Info {
         /// Dataset file (.tpcnd).
@@ -20,6 +24,8 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Synth(a) => tpcn_tools::synth::run(a),
+        Command::Import(a) => tpcn_tools::import::run(a),
         Command::Info { file } => info(&file),
     };
     if let Err(e) = result {
