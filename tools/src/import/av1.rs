@@ -362,23 +362,31 @@ fn clip(s: &str) -> String {
     }
 }
 
-/// The `*.csv` files of a directory with a numeric name, sorted by that number, and the others (not numeric).
-pub fn list_dir(dir: &Path) -> Result<(Vec<(i64, PathBuf)>, Vec<PathBuf>), ImportError> {
+/// The `*.csv` files of a directory.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct DirListing {
+    /// Files named `<n>.csv`, sorted by `n`.
+    pub numbered: Vec<(i64, PathBuf)>,
+    /// Other `*.csv` files, sorted by name.
+    pub other: Vec<PathBuf>,
+}
+
+/// List the `*.csv` files of a directory.
+pub fn list_dir(dir: &Path) -> Result<DirListing, ImportError> {
     let io = |source| ImportError::Io { path: dir.display().to_string(), source };
-    let mut numbered = Vec::new();
-    let mut other = Vec::new();
+    let mut l = DirListing::default();
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let p = entry.map_err(io)?.path();
         if p.extension().is_some_and(|e| e == "csv") && p.is_file() {
             match file_number(&p) {
-                Some(n) => numbered.push((n, p)),
-                None => other.push(p),
+                Some(n) => l.numbered.push((n, p)),
+                None => l.other.push(p),
             }
         }
     }
-    numbered.sort();
-    other.sort();
-    Ok((numbered, other))
+    l.numbered.sort();
+    l.other.sort();
+    Ok(l)
 }
 
 /// Import the files of `split` from a directory of `<n>.csv` files.
@@ -389,7 +397,7 @@ pub fn list_dir(dir: &Path) -> Result<(Vec<(i64, PathBuf)>, Vec<PathBuf>), Impor
 /// Files that fail are skipped and listed in the report with their error. Reads files in parallel; the scenes are
 /// in numeric order. Shows a progress bar when stderr is a terminal.
 pub fn read_dir(dir: &Path, split: Split) -> Result<(Vec<Scene>, Report), ImportError> {
-    let (numbered, other) = list_dir(dir)?;
+    let DirListing { numbered, other } = list_dir(dir)?;
     let mut report = Report { files_in_dir: numbered.len(), ..Report::default() };
     if numbered.len() != FULL_SET_FILES && split != Split::All {
         report.warnings.push(format!(
