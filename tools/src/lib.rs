@@ -3,4 +3,5 @@
 
 pub mod dataset;
 pub mod import;
+pub mod metrics;
 pub mod synth;
