@@ -157,7 +157,7 @@ pub fn read_file(path: &Path) -> Result<Scene, ImportError> {
 /// Read one Argoverse 1 CSV file into a scene, with what the import counted.
 pub fn read_file_stats(path: &Path) -> Result<(Scene, FileStats), ImportError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| ImportError::Io { path: shown.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|error| ImportError::Io { path: shown.clone(), error })?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let id = file_number(path).ok_or_else(|| ImportError::File {
         path: shown.clone(),
@@ -373,7 +373,7 @@ pub struct DirListing {
 
 /// List the `*.csv` files of a directory.
 pub fn list_dir(dir: &Path) -> Result<DirListing, ImportError> {
-    let io = |source| ImportError::Io { path: dir.display().to_string(), source };
+    let io = |error| ImportError::Io { path: dir.display().to_string(), error };
     let mut l = DirListing::default();
     for entry in std::fs::read_dir(dir).map_err(io)? {
         let p = entry.map_err(io)?.path();

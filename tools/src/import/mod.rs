@@ -3,6 +3,7 @@
 //! The mappings are documented in docs/DATA.md, "Importers", and in [`av1`] and [`av2`].
 
 pub mod av1;
+pub mod av2;
 
 use std::path::{Path, PathBuf};
 
@@ -83,12 +84,12 @@ impl ErrorKind {
 #[derive(Debug, thiserror::Error)]
 pub enum ImportError {
     /// I/O failure.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// File or directory.
         path: String,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (not chained as `source`: the message already shows it).
+        error: std::io::Error,
     },
     /// A fault at one line of a text file.
     #[error("{path}:{line}: {msg}")]
@@ -158,9 +159,24 @@ pub fn import_av1(inputs: &[PathBuf], split: Option<av1::Split>) -> anyhow::Resu
     Ok((Dataset { scenes, source }, None))
 }
 
-/// Import Argoverse 2 input (not implemented yet).
+/// Import Argoverse 2 input as [`run`] does: scenario folders, or one directory of scenario folders.
 pub fn import_av2(inputs: &[PathBuf]) -> anyhow::Result<Dataset> {
-    anyhow::bail!("import av2: not implemented yet ({} inputs)", inputs.len())
+    let source = source_text("av2", inputs, None);
+    let mut folders = Vec::new();
+    for p in inputs {
+        if av2::is_scenario_dir(p) {
+            folders.push(p.clone());
+        } else if p.is_dir() && inputs.len() == 1 {
+            folders = av2::list_scenarios(p)?;
+            if folders.is_empty() {
+                anyhow::bail!("{}: no scenario folder (with scenario_<id>.parquet) inside", p.display());
+            }
+        } else {
+            anyhow::bail!("{}: not a scenario folder (scenario_<id>.parquet + log_map_archive_<id>.json)", p.display());
+        }
+    }
+    let scenes = av2::read_scenarios(&folders)?;
+    Ok(Dataset { scenes, source })
 }
 
 /// Run the subcommand.
