@@ -1,0 +1,138 @@
+"""A checkpoint (``.pt``) or exported model (``.safetensors``) on a dataset -> the six Argoverse metrics + CV.
+
+Target agent only, world frame, scenes whose target has all 30 future frames (others are counted as skipped).
+Metric definitions and the CV baseline: metrics.py.
+
+    python tools/reference/evaluate.py models/av1-agents.safetensors /work/data/av1_val.tpcnd --out av1.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import data as D  # noqa: E402
+import metrics  # noqa: E402
+import model as M  # noqa: E402
+
+
+@torch.no_grad()
+def predict(model, ds, indices, batch=16, device="cpu"):
+    """Yield (scene index, Sample, disp_sorted [A,K], traj_local [A,K,T,2], traj_world [A,K,T,2]) per scene."""
+    crop = model.cfg["crop"]
+    for a in range(0, len(indices), batch):
+        idx = [int(i) for i in indices[a : a + batch]]
+        samples = [D.make_sample(ds.scene(i), crop) for i in idx]
+        x = M.collate([s.inp for s in samples], device)
+        traj, disp = model(x)
+        traj, disp = traj.cpu().numpy(), disp.cpu().numpy()
+        off = 0
+        for i, s in zip(idx, samples):
+            n = len(s.inp.agent_instance)
+            d, loc, world, _ = M.postprocess(traj[off : off + n], disp[off : off + n], s.inp)
+            off += n
+            yield i, s, d, loc, world
+
+
+def run(weights, dataset, batch=16, device="cpu", limit=0, plot_dir=None, plot_n=0):
+    model = M.load_weights(weights, device)
+    ds = D.Dataset(dataset)
+    n = min(len(ds), limit) if limit else len(ds)
+    preds, cvs, gts, skipped = [], [], [], 0
+    plots = []
+    t0 = time.time()
+    for i, s, d, loc, world in predict(model, ds, np.arange(n), batch, device):
+        if not s.mask[0]:
+            skipped += 1
+            continue
+        sc = ds.scene(i)
+        txy, tfr = sc.observed_of(sc.target())
+        preds.append(world[0])
+        cvs.append(metrics.constant_velocity(txy, tfr, model.cfg["horizon"]))
+        gts.append(s.gt_world[0])
+        if plot_dir and len(plots) < plot_n:
+            plots.append((i, sc, world[0], s.gt_world[0], d[0]))
+    wall = time.time() - t0
+    res = {
+        "weights": str(weights),
+        "dataset": str(dataset),
+        "config": model.cfg,
+        "scenes": len(preds),
+        "skipped_no_full_future": skipped,
+        "model": metrics.evaluate(preds, gts),
+        "cv": metrics.evaluate(cvs, gts),
+        "wall_s": round(wall, 2),
+    }
+    if plot_dir:
+        os.makedirs(plot_dir, exist_ok=True)
+        stem = os.path.splitext(os.path.basename(str(weights)))[0]
+        for i, sc, w, g, d in plots:
+            plot_scene(sc, w, g, d, os.path.join(plot_dir, f"{stem}_scene{i}.png"))
+    return res
+
+
+def plot_scene(sc, world, gt, disp, path):
+    """History of every agent, lanes, the 6 ranked predictions of the target and its ground truth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ti = sc.target()
+    txy, _ = sc.observed_of(ti)
+    fig, ax = plt.subplots(figsize=(4.2, 4.2), dpi=80)
+    for i in range(len(sc.kind)):
+        xy, _ = sc.observed_of(i)
+        if sc.kind[i] == M.KIND_LANE:
+            ax.plot(xy[:, 0], xy[:, 1], color="0.8", lw=0.8, zorder=1)
+        elif i != ti:
+            ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1.0, alpha=0.6, zorder=2)
+    ax.plot(txy[:, 0], txy[:, 1], color="k", lw=2, zorder=3, label="target history")
+    ax.plot(gt[:, 0], gt[:, 1], color="tab:green", lw=2, zorder=4, label="ground truth")
+    for k in range(len(world)):
+        ax.plot(world[k, :, 0], world[k, :, 1], color="tab:red", lw=2.0 if k == 0 else 1.0,
+                alpha=1.0 if k == 0 else 0.6, zorder=5, label="predictions (by disp)" if k == 0 else None)
+    pts = np.concatenate([txy, gt, world.reshape(-1, 2)])
+    c = (pts.max(0) + pts.min(0)) / 2
+    half = max(15.0, float((pts.max(0) - pts.min(0)).max()) / 2 + 5)
+    ax.set_xlim(c[0] - half, c[0] + half)
+    ax.set_ylim(c[1] - half, c[1] + half)
+    ax.set_aspect("equal")
+    ax.set_title(f"scene id {sc.id}, best disp {disp[0]:.2f} m", fontsize=8)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("weights", help="train.py checkpoint (.pt) or exported .safetensors")
+    p.add_argument("dataset", help=".tpcnd file")
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--limit", type=int, default=0, help="first N scenes only")
+    p.add_argument("--out", help="write the JSON here too")
+    p.add_argument("--plot-dir", help="write PNG plots of the first --plot-n scenes here")
+    p.add_argument("--plot-n", type=int, default=4)
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    res = run(a.weights, a.dataset, a.batch, a.device, a.limit, a.plot_dir, a.plot_n)
+    txt = json.dumps(res, indent=1)
+    print(txt)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(txt + "\n")
+
+
+if __name__ == "__main__":
+    main()

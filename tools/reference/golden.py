@@ -1,0 +1,182 @@
+"""Golden files for the Rust parity tests: ``tests/golden/<model>.safetensors`` from the committed weights.
+
+For every model ``models/<model>.safetensors`` and every fixture scene (``tests/fixtures/synth_small.tpcnd``,
+``tests/fixtures/av1_val.tpcnd``, ``tests/fixtures/av2_*.tpcnd``; at most ``--per-fixture`` scenes each) it stores
+the preprocessed input, the output of every block and the ranked predictions. The layout is documented in
+``tests/golden/README.md`` (written by this script). Deterministic: one CPU thread, f32, no randomness; running it
+twice gives identical bytes.
+
+    /work/venv/bin/python tools/reference/golden.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+from safetensors.numpy import save_file
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import data as D  # noqa: E402
+import model as M  # noqa: E402
+
+ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
+MODELS = ["synthetic", "av1-agents"]
+MAX_FULL_ROWS = 512  # scenes with more points store block outputs for a subset of rows
+SUBSET_ROWS = 256
+
+
+def fixture_paths() -> list[str]:
+    fx = ["tests/fixtures/synth_small.tpcnd", "tests/fixtures/av1_val.tpcnd"]
+    fx += sorted(os.path.relpath(p, ROOT) for p in glob.glob(os.path.join(ROOT, "tests/fixtures/av2_*.tpcnd")))
+    return fx
+
+
+def rows_for(n: int) -> np.ndarray:
+    """All rows for ``n <= 512``, else ``floor(m * n / 256)`` for m = 0..255 (strictly increasing since n > 256)."""
+    if n <= MAX_FULL_ROWS:
+        return np.arange(n, dtype=np.int32)
+    return (np.arange(SUBSET_ROWS, dtype=np.int64) * n // SUBSET_ROWS).astype(np.int32)
+
+
+@torch.no_grad()
+def scene_tensors(model: M.TPCN, scene: D.Scene, n: int) -> dict:
+    inp = M.preprocess(scene, model.cfg["crop"])
+    x = M.collate([inp])
+    traj, disp, blocks = model(x, return_blocks=True)
+    d, loc, world, _ = M.postprocess(traj.numpy(), disp.numpy(), inp)
+    rows = rows_for(len(inp.positions))
+    p = f"s{n}."
+    t = {
+        p + "positions": inp.positions.astype(np.float32),
+        p + "features": inp.features.astype(np.float32),
+        p + "instance": inp.instance.astype(np.int32),
+        p + "key_frame": inp.key_frame.astype(np.int32),
+        p + "rows": rows,
+        p + "origin": inp.origin.astype(np.float64),
+        p + "rotation": inp.rotation.astype(np.float64),
+        p + "n_cropped": np.array([inp.n_cropped], dtype=np.int64),
+        p + "agent_instance": inp.agent_instance.astype(np.int32),
+        p + "anchor": inp.anchor.astype(np.float32),
+        p + "disp": d.astype(np.float32),
+        p + "traj_local": loc.astype(np.float32),
+        p + "traj_world": world.astype(np.float64),
+    }
+    for b, (s, f) in enumerate(blocks):
+        t[p + f"block{b}.spatial"] = np.ascontiguousarray(s.numpy()[rows]).astype(np.float32)
+        t[p + f"block{b}.temporal"] = np.ascontiguousarray(f.numpy()[rows]).astype(np.float32)
+    return t
+
+
+def write_golden(name: str, fixtures: list[str], per_fixture: int, out_dir: str) -> str:
+    weights = f"models/{name}.safetensors"
+    model = M.load_weights(os.path.join(ROOT, weights))
+    tensors, scenes = {}, []
+    for fx in fixtures:
+        path = os.path.join(ROOT, fx)
+        if not os.path.exists(path):
+            print(f"  {fx}: missing, skipped")
+            continue
+        ds = D.Dataset(path)
+        for i in range(min(per_fixture, len(ds))):
+            n = len(scenes)
+            tensors.update(scene_tensors(model, ds.scene(i), n))
+            scenes.append({"fixture": fx, "index": i})
+            print(f"  s{n}: {fx} scene {i}: {len(tensors[f's{n}.positions'])} points, "
+                  f"{len(tensors[f's{n}.agent_instance'])} agents, {len(tensors[f's{n}.rows'])} rows")
+    meta = {
+        "format": "tpcn-golden",
+        "version": "1",
+        "weights": weights,
+        "scenes": json.dumps(scenes),
+        "config": json.dumps({k: model.cfg[k] for k in M.CONFIG_KEYS}, separators=(",", ":")),
+    }
+    out = os.path.join(out_dir, f"{name}.safetensors")
+    save_file(tensors, out, metadata=meta)
+    return out
+
+
+README = """# Golden files for the Rust parity tests
+
+Written by `tools/reference/golden.py` from the committed weights `models/<model>.safetensors` and the committed
+fixtures; the PyTorch reference (`tools/reference/model.py`) computes every value. Regenerate everything (both
+files, deterministic, identical bytes on a rerun; needs the reference venv, see `tools/reference/requirements.txt`):
+
+```sh
+python tools/reference/golden.py
+```
+
+## Files
+
+| file | weights | |
+|---|---|---|
+| `synthetic.safetensors` | `models/synthetic.safetensors` | trained on synthetic scenes (agents + map) |
+| `av1-agents.safetensors` | `models/av1-agents.safetensors` | trained on 2,500 AV1 sequences (agents only) |
+
+Both files hold the same scenes: the first {per_fixture} scenes (fewer if the file has fewer) of each of
+{fixtures}, in this order, numbered n = 0, 1, ... (missing fixture files are skipped; the metadata lists what is
+there).
+
+## Layout (safetensors)
+
+Metadata:
+
+- `format` = `tpcn-golden`, `version` = `1`
+- `weights`: repo path of the weights the values come from (`models/<model>.safetensors`)
+- `scenes`: JSON list, entry n = `{{"fixture": <repo path of a .tpcnd>, "index": <scene index in it>}}`
+- `config`: the weights' `tpcn.config` (copy, for convenience)
+
+Tensors of scene n (all little-endian, shapes as stated; `N` points after the crop, `A` forecast agents,
+`K` modes, `T` = 30, `C` block width, `M` stored rows):
+
+| name | dtype | shape | meaning (docs/MODEL.md section) |
+|---|---|---|---|
+| `s{{n}}.positions` | F32 | [N, 2] | local positions P after the crop, canonical order (2.3, 2.5) |
+| `s{{n}}.features` | F32 | [N, 8] | input features F_0 (2.7) |
+| `s{{n}}.instance` | I32 | [N] | instance index `ins` (2.6) |
+| `s{{n}}.key_frame` | I32 | [N] | key frame `kt` (2.6) |
+| `s{{n}}.rows` | I32 | [M] | point indices whose block outputs are stored: all points (`0..N`) when N <= {full}, else the {sub} rows `floor(m * N / {sub})`, m = 0..{sub_1} |
+| `s{{n}}.block{{b}}.spatial` | F32 | [M, C] | S_b, the fusion output of block b (3.2), rows `s{{n}}.rows`, b = 0..3 |
+| `s{{n}}.block{{b}}.temporal` | F32 | [M, C] | F_(b+1), the temporal module output of block b (3.3), rows `s{{n}}.rows` |
+| `s{{n}}.origin` | F64 | [2] | origin o (2.1) |
+| `s{{n}}.rotation` | F64 | [2] | (c, s) (2.3) |
+| `s{{n}}.n_cropped` | I64 | [1] | observed points removed by the crop (2.5) |
+| `s{{n}}.agent_instance` | I32 | [A] | instance index of each forecast agent, target first, then canonical order (3.4) |
+| `s{{n}}.anchor` | F32 | [A, 2] | each agent's anchor (its last surviving point), local (3.4) |
+| `s{{n}}.disp` | F32 | [A, K] | disp sorted ascending (stable) (3.4) |
+| `s{{n}}.traj_local` | F32 | [A, K, T, 2] | anchor + traj, modes in the order of `disp`, local frame |
+| `s{{n}}.traj_world` | F64 | [A, K, T, 2] | the same in world coordinates, f64 (3.4 "Back to world") |
+
+Tolerances (MODEL.md): f32 values within 1e-4 relative or 1e-3 m; integer tensors and the sorted mode order exactly
+(where two `disp` values are closer than the tolerance the order may legitimately differ).
+"""
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--models", default=",".join(MODELS), help="comma list of model names under models/")
+    p.add_argument("--per-fixture", type=int, default=2)
+    p.add_argument("--out-dir", default=os.path.join(ROOT, "tests", "golden"))
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    os.makedirs(a.out_dir, exist_ok=True)
+    fixtures = fixture_paths()
+    for name in [m for m in a.models.split(",") if m]:
+        print(f"{name}:")
+        out = write_golden(name, fixtures, a.per_fixture, a.out_dir)
+        print(f"  wrote {os.path.relpath(out, ROOT)} ({os.path.getsize(out)} bytes)")
+    fx_list = ", ".join(f"`{f}`" for f in fixtures[:2]) + " and every `tests/fixtures/av2_*.tpcnd` (sorted by name)"
+    with open(os.path.join(a.out_dir, "README.md"), "w") as f:
+        f.write(README.format(per_fixture=a.per_fixture, fixtures=fx_list, full=MAX_FULL_ROWS, sub=SUBSET_ROWS,
+                              sub_1=SUBSET_ROWS - 1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,572 @@
+"""TPCN reference model, exactly as docs/MODEL.md specifies it.
+
+Two parts:
+
+* :func:`preprocess` (numpy): one scene in world coordinates -> the network input of MODEL.md section 2
+  (origin, heading rule, f64 rotation then f32, raw features on the uncropped instances, crop, instance indices,
+  key frames, the 8 input features, anchors of the forecast agents).
+* :class:`TPCN` (torch): the network of MODEL.md section 3 on a *batch* of preprocessed scenes whose points are
+  concatenated (:func:`collate`). Every key that groups points (ball-query cells, voxels, instance-time keys,
+  instances) carries the scene index, so scenes never mix. Plain PyTorch ops only; runs on CPU and CUDA.
+
+:func:`postprocess` ranks modes by ``disp`` (stable), adds the anchors and goes back to world coordinates in f64.
+
+Parameter names (``state_dict()`` keys) are exactly the tensor names of MODEL.md section 6.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+KIND_TARGET = 0
+KIND_AGENT = 1
+KIND_LANE = 2
+NOW = 19  # the "now" frame
+
+DEFAULT_CONFIG = {
+    "version": 1,
+    "in_features": 8,
+    "width": 64,
+    "bottleneck": 32,
+    "temporal": 32,
+    "head": 128,
+    "radii": [0.2, 0.4, 0.8, 1.6],
+    "voxel_sizes": [0.2, 0.2, 0.2, 0.2],
+    "nsample": 16,
+    "intervals": [2, 4, 6, 8, 16],
+    "modes": 6,
+    "horizon": 30,
+    "history": 20,
+    "crop": 48.0,
+}
+CONFIG_KEYS = list(DEFAULT_CONFIG)
+
+
+def make_config(**overrides) -> dict:
+    """A full MODEL.md section 5 config: the defaults with ``overrides`` applied (unknown keys are an error)."""
+    cfg = json.loads(json.dumps(DEFAULT_CONFIG))
+    for k, v in overrides.items():
+        if k not in cfg:
+            raise KeyError(f"unknown config key {k!r}")
+        cfg[k] = v
+    check_config(cfg)
+    return cfg
+
+
+def check_config(cfg: dict) -> None:
+    """Raise ValueError naming the key if ``cfg`` is not a usable MODEL.md config."""
+    missing = [k for k in CONFIG_KEYS if k not in cfg]
+    if missing:
+        raise ValueError(f"config lacks keys {missing}")
+    extra = [k for k in cfg if k not in CONFIG_KEYS]
+    if extra:
+        raise ValueError(f"config has unknown keys {extra}")
+    if cfg["version"] != 1:
+        raise ValueError(f"config version {cfg['version']} is not 1")
+    if cfg["in_features"] != 8:
+        raise ValueError("config in_features must be 8")
+    if len(cfg["radii"]) != 4 or len(cfg["voxel_sizes"]) != 4:
+        raise ValueError("config radii and voxel_sizes need 4 entries each")
+    for k in ("width", "bottleneck", "temporal", "head", "nsample", "modes", "horizon"):
+        if not isinstance(cfg[k], int) or cfg[k] <= 0:
+            raise ValueError(f"config {k} must be a positive integer")
+    if not cfg["intervals"] or any((not isinstance(t, int)) or t <= 0 for t in cfg["intervals"]):
+        raise ValueError("config intervals must be positive integers")
+    if any(r <= 0 for r in cfg["radii"]) or any(s <= 0 for s in cfg["voxel_sizes"]) or cfg["crop"] <= 0:
+        raise ValueError("config radii, voxel_sizes and crop must be positive")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Preprocessing (MODEL.md section 2), numpy, one scene
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class SceneInput:
+    """One preprocessed scene (MODEL.md section 2); point arrays are in canonical order after cropping."""
+
+    origin: np.ndarray  # [2] f64, world position of the target at t = 19
+    rotation: np.ndarray  # [2] f64, (c, s)
+    positions: np.ndarray  # [N, 2] f32, local
+    features: np.ndarray  # [N, 8] f32
+    instance: np.ndarray  # [N] i32, instance index among the surviving instances
+    key_frame: np.ndarray  # [N] i32
+    instance_kind: np.ndarray  # [I] u8, kind of each surviving instance
+    instance_source: np.ndarray  # [I] i64, index of each surviving instance in the scene's instance list
+    n_cropped: int  # number of observed points removed by the crop
+    agent_instance: np.ndarray  # [A] i32, surviving instance index of each forecast agent (target first)
+    anchor: np.ndarray  # [A, 2] f32, local position of each forecast agent's last surviving point
+    extra: dict = field(default_factory=dict)
+
+
+def rotation_of(target_xy: np.ndarray, target_frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Origin and (c, s) of MODEL.md section 2 steps 1-3 from the target's observed points (f64)."""
+    now = np.nonzero(target_frames == NOW)[0]
+    if len(now) != 1:
+        raise ValueError("the target is not observed exactly once at t = 19")
+    k_now = int(now[0])
+    o = target_xy[k_now].astype(np.float64)
+    h = None
+    # earlier points, from t = 18 backwards (frames strictly increase within an instance)
+    earlier = [k for k in range(len(target_frames)) if target_frames[k] < NOW]
+    earlier.sort(key=lambda k: -int(target_frames[k]))
+    for k in earlier:
+        d = o - target_xy[k]
+        if math.sqrt(d[0] * d[0] + d[1] * d[1]) >= 0.5:
+            h = d
+            break
+    if h is None:
+        c, s = 1.0, 0.0
+    else:
+        n = math.sqrt(h[0] * h[0] + h[1] * h[1])
+        c, s = float(h[0]) / n, float(h[1]) / n
+    return o, np.array([c, s], dtype=np.float64)
+
+
+def to_local(xy: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """World [n, 2] f64 -> local [n, 2] f32: ``d = p - o; lx = c*dx + s*dy; ly = -s*dx + c*dy`` in f64."""
+    c, s = float(rot[0]), float(rot[1])
+    d = np.asarray(xy, dtype=np.float64) - origin[None, :]
+    lx = c * d[:, 0] + s * d[:, 1]
+    ly = -s * d[:, 0] + c * d[:, 1]
+    return np.stack([lx, ly], axis=1).astype(np.float32)
+
+
+def to_world(local: np.ndarray, origin: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Local f32 [..., 2] -> world f64: ``w = o + (c*lx - s*ly, s*lx + c*ly)``."""
+    c, s = float(rot[0]), float(rot[1])
+    lx = np.asarray(local[..., 0], dtype=np.float64)
+    ly = np.asarray(local[..., 1], dtype=np.float64)
+    wx = origin[0] + (c * lx - s * ly)
+    wy = origin[1] + (s * lx + c * ly)
+    return np.stack([wx, wy], axis=-1)
+
+
+def raw_features(kind: int, loc: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Per-point (dx, dy) of MODEL.md 2.4 for one uncropped instance, f32 from the local f32 coordinates."""
+    n = len(loc)
+    out = np.zeros((n, 2), dtype=np.float32)
+    if n < 2:
+        return out
+    if kind != KIND_LANE:
+        dp = loc[1:] - loc[:-1]
+        dt = (frames[1:] - frames[:-1]).astype(np.float32)
+        out[1:] = dp / dt[:, None]
+    else:
+        seg = loc[1:] - loc[:-1]  # seg[k] = p_{k+1} - p_k
+        seg = np.concatenate([seg, seg[-1:]], axis=0)  # last point: segment from the previous point
+        norm = np.sqrt(seg[:, 0] * seg[:, 0] + seg[:, 1] * seg[:, 1]).astype(np.float32)
+        ok = norm > 0
+        out[ok] = seg[ok] / norm[ok, None]
+    return out
+
+
+def preprocess(scene, crop: float = 48.0) -> SceneInput:
+    """MODEL.md section 2 for one scene.
+
+    ``scene`` has ``kind`` [I] (0/1/2), ``point_offsets`` [I+1] (local to the scene), ``xy`` [P, 2] f64 world and
+    ``frame`` [P] i32 (see data.Scene).
+    """
+    kinds = np.asarray(scene.kind).astype(np.int64)
+    po = np.asarray(scene.point_offsets).astype(np.int64)
+    xy = np.asarray(scene.xy, dtype=np.float64)
+    fr = np.asarray(scene.frame).astype(np.int32)
+    targets = np.nonzero(kinds == KIND_TARGET)[0]
+    if len(targets) != 1:
+        raise ValueError(f"scene has {len(targets)} targets, expected exactly one")
+    ti = int(targets[0])
+    origin, rot = rotation_of(xy[po[ti] : po[ti + 1]], fr[po[ti] : po[ti + 1]])
+    loc = to_local(xy, origin, rot)
+    crop32 = np.float32(crop)
+    keep = (np.abs(loc[:, 0]) <= crop32) & (np.abs(loc[:, 1]) <= crop32)
+
+    pos_l, feat_l, ins_l, kt_l = [], [], [], []
+    inst_kind, inst_src = [], []
+    agents, anchors = [], []
+    target_ins = -1
+    for i in range(len(kinds)):
+        a, b = int(po[i]), int(po[i + 1])
+        if b <= a:
+            continue
+        k = int(kinds[i])
+        raw = raw_features(k, loc[a:b], fr[a:b])
+        m = keep[a:b]
+        if not m.any():
+            continue
+        ins = len(inst_kind)
+        inst_kind.append(k)
+        inst_src.append(i)
+        p = loc[a:b][m]
+        n = len(p)
+        f = np.zeros((n, 8), dtype=np.float32)
+        f[:, 0] = p[:, 0] / crop32
+        f[:, 1] = p[:, 1] / crop32
+        f[:, 2:4] = raw[m]
+        if k == KIND_LANE:
+            kt = np.zeros(n, dtype=np.int32)
+        else:
+            kt = fr[a:b][m].astype(np.int32)
+            f[:, 4] = (kt.astype(np.float32) - np.float32(NOW)) / np.float32(NOW)
+        f[:, 5 + k] = 1.0
+        pos_l.append(p)
+        feat_l.append(f)
+        ins_l.append(np.full(n, ins, dtype=np.int32))
+        kt_l.append(kt)
+        if k == KIND_TARGET:
+            target_ins = ins
+            target_anchor = p[-1]
+        elif k == KIND_AGENT:
+            agents.append(ins)
+            anchors.append(p[-1])
+    if target_ins < 0:
+        raise ValueError("the target lost every point in the crop")  # cannot happen: its t=19 point is (0, 0)
+    agent_instance = np.array([target_ins] + agents, dtype=np.int32)
+    anchor = np.array([target_anchor] + anchors, dtype=np.float32).reshape(-1, 2)
+    return SceneInput(
+        origin=origin,
+        rotation=rot,
+        positions=np.concatenate(pos_l).astype(np.float32),
+        features=np.concatenate(feat_l).astype(np.float32),
+        instance=np.concatenate(ins_l),
+        key_frame=np.concatenate(kt_l),
+        instance_kind=np.array(inst_kind, dtype=np.uint8),
+        instance_source=np.array(inst_src, dtype=np.int64),
+        n_cropped=int((~keep).sum()),
+        agent_instance=agent_instance,
+        anchor=anchor,
+    )
+
+
+def collate(inputs: list[SceneInput], device="cpu") -> dict:
+    """Concatenate scenes into one batch: instance ids are offset per scene, ``batch`` gives each point's scene."""
+    pos, feat, ins, kt, bat, ag, anc, agb = [], [], [], [], [], [], [], []
+    off = 0
+    for s, x in enumerate(inputs):
+        n = len(x.positions)
+        pos.append(x.positions)
+        feat.append(x.features)
+        ins.append(x.instance.astype(np.int64) + off)
+        kt.append(x.key_frame.astype(np.int64))
+        bat.append(np.full(n, s, dtype=np.int64))
+        ag.append(x.agent_instance.astype(np.int64) + off)
+        anc.append(x.anchor)
+        agb.append(np.full(len(x.agent_instance), s, dtype=np.int64))
+        off += len(x.instance_kind)
+
+    def t(a, dt):
+        return torch.from_numpy(np.ascontiguousarray(np.concatenate(a))).to(device=device, dtype=dt)
+
+    return {
+        "positions": t(pos, torch.float32),
+        "features": t(feat, torch.float32),
+        "instance": t(ins, torch.int64),
+        "key_frame": t(kt, torch.int64),
+        "batch": t(bat, torch.int64),
+        "n_instances": off,
+        "agent_instance": t(ag, torch.int64),
+        "agent_batch": t(agb, torch.int64),
+        "anchor": t(anc, torch.float32),
+    }
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Grouping helpers
+# ----------------------------------------------------------------------------------------------------------------
+
+# Integer keys pack (scene, cell x, cell y) as ((scene * R) + (cx + OFF)) * R + (cy + OFF); cells stay far below OFF.
+_R = 1 << 21
+_OFF = 1 << 20
+
+
+def _div(a: torch.Tensor, s: float) -> torch.Tensor:
+    """IEEE f32 division by the f32 value of ``s`` (a tensor divisor, never a reciprocal multiplication)."""
+    return a / torch.full((1,), float(np.float32(s)), dtype=a.dtype, device=a.device)
+
+
+def _cell_key(batch: torch.Tensor, cx: torch.Tensor, cy: torch.Tensor) -> torch.Tensor:
+    return (batch * _R + (cx + _OFF)) * _R + (cy + _OFF)
+
+
+def ball_query(P: torch.Tensor, batch: torch.Tensor, r: float, ns: int) -> torch.Tensor:
+    """MODEL.md 3.1 ball query: ``[N, ns]`` neighbour indices (-1 = none), nearest first.
+
+    Candidates of i: every j of the same scene with ``d2 = ex*ex + ey*ey <= r*r`` (f32). Kept: the first ``ns`` by
+    the key ``(d2, P[j].x, P[j].y, j)``. Candidate pairs come from a grid of cells slightly larger than ``r``
+    (computed in f64, so that a pair within ``r`` is never more than one cell apart); the exact f32 test decides.
+    """
+    n = P.shape[0]
+    dev = P.device
+    r32 = np.float32(r)
+    r2 = torch.tensor(np.float32(r32 * r32), dtype=torch.float32, device=dev)
+    cell = float(r32) * 1.001
+    P64 = P.double()
+    cx = torch.floor(P64[:, 0] / cell).long()
+    cy = torch.floor(P64[:, 1] / cell).long()
+    key = _cell_key(batch, cx, cy)
+    skey, order = torch.sort(key)
+    d = torch.tensor([-1, 0, 1], device=dev)
+    shifts = (d[:, None] * _R + d[None, :]).reshape(-1)  # 9 neighbouring cells
+    nk = key[:, None] + shifts[None, :]  # [n, 9]
+    lo = torch.searchsorted(skey, nk, right=False)
+    hi = torch.searchsorted(skey, nk, right=True)
+    cnt = (hi - lo).reshape(-1)
+    q = torch.repeat_interleave(torch.arange(n * 9, device=dev), cnt)
+    starts = torch.cumsum(cnt, 0) - cnt
+    pos = torch.arange(q.shape[0], device=dev) - starts[q] + lo.reshape(-1)[q]
+    j = order[pos]
+    i = q // 9
+    ex = P[j, 0] - P[i, 0]
+    ey = P[j, 1] - P[i, 1]
+    d2 = ex * ex + ey * ey
+    m = d2 <= r2
+    i, j, d2 = i[m], j[m], d2[m]
+    # lexicographic (i, d2, x_j, y_j, j) by stable sorts from the least significant key
+    perm = torch.argsort(j, stable=True)
+    for k in (P[j, 1], P[j, 0], d2, i):
+        perm = perm[torch.argsort(k[perm], stable=True)]
+    i, j = i[perm], j[perm]
+    counts = torch.bincount(i, minlength=n)
+    first = torch.cumsum(counts, 0) - counts
+    rank = torch.arange(i.shape[0], device=dev) - first[i]
+    keep = rank < ns
+    out = torch.full((n, ns), -1, dtype=torch.long, device=dev)
+    out[i[keep], rank[keep]] = j[keep]
+    return out
+
+
+def scatter_mean(x: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
+    """Mean of the rows of ``x`` per group ``index`` (0..n-1); every group must be non-empty."""
+    s = torch.zeros((n, x.shape[1]), dtype=x.dtype, device=x.device).index_add(0, index, x)
+    c = torch.bincount(index, minlength=n).to(x.dtype)
+    return s / c[:, None]
+
+
+def scatter_max(x: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
+    """Elementwise max of the rows of ``x`` per group ``index``; every group must be non-empty."""
+    out = torch.zeros((n, x.shape[1]), dtype=x.dtype, device=x.device)
+    return out.scatter_reduce(0, index[:, None].expand_as(x), x, reduce="amax", include_self=False)
+
+
+def voxelize(P: torch.Tensor, batch: torch.Tensor, s: float):
+    """MODEL.md 3.2 voxel index: ``(floor(x / s), floor(y / s))`` (f32 division) per scene.
+
+    Returns (inverse [N] voxel slot of each point, keys [V] sorted unique packed keys, offset embedding e [N, 2]).
+    """
+    q = _div(P, s)
+    fl = torch.floor(q)
+    key = _cell_key(batch, fl[:, 0].long(), fl[:, 1].long())
+    keys, inv = torch.unique(key, sorted=True, return_inverse=True)
+    e = 2.0 * (q - fl) - 1.0
+    return inv, keys, e
+
+
+def conv_neighbours(keys: torch.Tensor) -> torch.Tensor:
+    """``[V, 9]`` slot of the active voxel at ``v + o_k`` (k = (dy+1)*3 + (dx+1)), or V where it is not active."""
+    dev = keys.device
+    nv = keys.shape[0]
+    ks = []
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            ks.append(dx * _R + dy)
+    nk = keys[:, None] + torch.tensor(ks, device=dev)[None, :]
+    idx = torch.searchsorted(keys, nk).clamp(max=max(nv - 1, 0))
+    found = keys[idx] == nk
+    return torch.where(found, idx, torch.full_like(idx, nv))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Network (MODEL.md section 3)
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class SubmConv(nn.Module):
+    """Submanifold 3x3 conv: ``weight`` [9, Cb, Cb] ([k, out, in]), ``bias`` [Cb]; output ReLU(bias + sum)."""
+
+    def __init__(self, c: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(9, c, c))
+        self.bias = nn.Parameter(torch.empty(c))
+        bound = 1.0 / math.sqrt(9 * c)
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, u: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
+        nv, c = u.shape
+        upad = torch.cat([u, u.new_zeros(1, c)], 0)  # row nv = missing neighbour, contributes nothing
+        g = upad[nbr].reshape(nv, 9 * c)  # [V, k*in]
+        w = self.weight.permute(0, 2, 1).reshape(9 * c, c)  # [k*in, out]
+        return torch.relu(g @ w + self.bias)
+
+
+class VoxelBranch(nn.Module):
+    """MODEL.md 3.2: FTP mean, projection, sparse bottleneck, voxel -> point with the in-voxel offset."""
+
+    def __init__(self, cin: int, c: int, cb: int):
+        super().__init__()
+        self.proj = nn.Linear(cin, c)
+        self.down = nn.Linear(c, cb)
+        self.conv = SubmConv(cb)
+        self.up = nn.Linear(cb, c)
+        self.to_point = nn.Linear(c + 2, c)
+
+    def forward(self, f, inv, keys, e):
+        nv = keys.shape[0]
+        v0 = scatter_mean(f, inv, nv)
+        v1 = torch.relu(self.proj(v0))
+        u = torch.relu(self.down(v1))
+        w2 = self.conv(u, conv_neighbours(keys))
+        v2 = torch.relu(v1 + self.up(w2))
+        return torch.relu(self.to_point(torch.cat([v2[inv], e], 1)))
+
+
+class Temporal(nn.Module):
+    """MODEL.md 3.3: multi-interval learning, instance max pooling, output Linear(4Cm -> C)."""
+
+    def __init__(self, c: int, cm: int, intervals: list[int]):
+        super().__init__()
+        self.intervals = list(intervals)
+        self.mil = nn.ModuleList([nn.Linear(c if j == 0 else 2 * cm, cm) for j in range(len(intervals))])
+        self.out = nn.Linear(4 * cm, c)
+
+    def forward(self, s, ins, kt, n_ins):
+        o = s
+        for lin, t in zip(self.mil, self.intervals):
+            ft = torch.relu(lin(o))
+            key = ins * 4096 + torch.div(kt, t, rounding_mode="floor")
+            _, grp = torch.unique(key, return_inverse=True)
+            ng = int(grp.max()) + 1 if grp.numel() else 0
+            g = scatter_mean(ft, grp, ng)
+            o = torch.cat([g[grp], ft], 1)
+        q = scatter_max(o, ins, n_ins)
+        return torch.relu(self.out(torch.cat([q[ins], o], 1)))
+
+
+class Block(nn.Module):
+    """One TPCN block: spatial module (point + voxel branch, fusion) then temporal module."""
+
+    def __init__(self, cin: int, cfg: dict, b: int):
+        super().__init__()
+        c, cb, cm = cfg["width"], cfg["bottleneck"], cfg["temporal"]
+        self.radius = float(cfg["radii"][b])
+        self.voxel_size = float(cfg["voxel_sizes"][b])
+        self.nsample = int(cfg["nsample"])
+        self.point = nn.Linear(2 + cin, c)
+        self.voxel = VoxelBranch(cin, c, cb)
+        self.fuse = nn.Linear(2 * c, c)
+        self.temporal = Temporal(c, cm, cfg["intervals"])
+
+    def point_branch(self, f, P, nbr):
+        n, ns = nbr.shape
+        valid = nbr >= 0
+        ii = torch.arange(n, device=P.device)[:, None].expand(n, ns)[valid]
+        jj = nbr[valid]
+        off = _div(P[jj] - P[ii], self.radius)
+        w = self.point.weight
+        # Wp [off ; F_j] + bp, with the feature part computed once per point (same value, other summation order)
+        pre = f @ w[:, 2:].t()
+        h = torch.relu(off @ w[:, :2].t() + pre[jj] + self.point.bias)
+        dense = h.new_zeros(n, ns, h.shape[1])  # ReLU outputs are >= 0 and every point has itself: 0 is neutral
+        dense[valid] = h
+        return dense.max(1).values
+
+    def forward(self, f, x, geo):
+        nbr, inv, keys, e = geo
+        pt = self.point_branch(f, x["positions"], nbr)
+        vx = self.voxel(f, inv, keys, e)
+        s = torch.relu(self.fuse(torch.cat([pt, vx], 1)))
+        out = self.temporal(s, x["instance"], x["key_frame"], x["n_instances"])
+        return s, out
+
+
+class Head(nn.Module):
+    """MODEL.md 3.4: MLP on the per-instance mean, K*T*2 offsets and K displacement predictions."""
+
+    def __init__(self, cfg: dict):
+        super().__init__()
+        c, h = cfg["width"], cfg["head"]
+        self.k, self.t = cfg["modes"], cfg["horizon"]
+        self.fc1 = nn.Linear(c, h)
+        self.fc2 = nn.Linear(h, h)
+        self.traj = nn.Linear(h, self.k * self.t * 2)
+        self.disp = nn.Linear(h, self.k)
+
+    def forward(self, g):
+        h = torch.relu(self.fc2(torch.relu(self.fc1(g))))
+        return self.traj(h).reshape(-1, self.k, self.t, 2), self.disp(h)
+
+
+class TPCN(nn.Module):
+    """The network of MODEL.md section 3 on a collated batch (:func:`collate`)."""
+
+    def __init__(self, cfg: dict):
+        super().__init__()
+        check_config(cfg)
+        self.cfg = json.loads(json.dumps(cfg))
+        c = cfg["width"]
+        self.blocks = nn.ModuleList([Block(8 if b == 0 else c, cfg, b) for b in range(4)])
+        self.head = Head(cfg)
+
+    def geometry(self, x: dict):
+        """Per-block neighbour lists and voxelisations (depend on positions only)."""
+        geo = []
+        for blk in self.blocks:
+            nbr = ball_query(x["positions"], x["batch"], blk.radius, blk.nsample)
+            inv, keys, e = voxelize(x["positions"], x["batch"], blk.voxel_size)
+            geo.append((nbr, inv, keys, e))
+        return geo
+
+    def forward(self, x: dict, return_blocks: bool = False):
+        """``traj`` [A, K, T, 2] (offsets from the anchors, local frame, mode order of the head) and ``disp`` [A, K];
+        with ``return_blocks`` also the list of (S_b, F_{b+1}) per block."""
+        geo = self.geometry(x)
+        f = x["features"]
+        blocks = []
+        for blk, g in zip(self.blocks, geo):
+            s, f = blk(f, x, g)
+            if return_blocks:
+                blocks.append((s, f))
+        gm = scatter_mean(f, x["instance"], x["n_instances"])
+        traj, disp = self.head(gm[x["agent_instance"]])
+        if return_blocks:
+            return traj, disp, blocks
+        return traj, disp
+
+
+def postprocess(traj: np.ndarray, disp: np.ndarray, inp: SceneInput):
+    """One scene: modes sorted by disp (stable), anchor added (local f32) and world f64.
+
+    Returns (disp_sorted [A, K] f32, traj_local [A, K, T, 2] f32, traj_world [A, K, T, 2] f64, order [A, K])."""
+    disp = np.asarray(disp, dtype=np.float32)
+    order = np.argsort(disp, axis=1, kind="stable")
+    d = np.take_along_axis(disp, order, 1)
+    tr = np.take_along_axis(np.asarray(traj, dtype=np.float32), order[:, :, None, None], 1)
+    local = (tr + inp.anchor[:, None, None, :]).astype(np.float32)
+    world = to_world(local, inp.origin, inp.rotation)
+    return d, local, world, order
+
+
+def load_weights(path: str, device="cpu") -> TPCN:
+    """A model from a checkpoint (``.pt``, from train.py) or exported safetensors (with ``tpcn.config``)."""
+    if str(path).endswith(".safetensors"):
+        from safetensors import safe_open
+        from safetensors.torch import load_file
+
+        with safe_open(path, "pt") as f:
+            meta = f.metadata() or {}
+        if "tpcn.config" not in meta:
+            raise ValueError(f"{path}: metadata lacks tpcn.config")
+        cfg = json.loads(meta["tpcn.config"])
+        model = TPCN(cfg)
+        sd = load_file(path)
+        model.load_state_dict(sd, strict=True)
+    else:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        model = TPCN(ck["config"])
+        model.load_state_dict(ck["model"], strict=True)
+    return model.to(device).eval()

@@ -1,0 +1,501 @@
+"""Tests of model.py / data.py / export.py against hand-computed values and a second, literal implementation.
+
+Run: ``/work/venv/bin/python tools/reference/test_model.py`` (needs torch; plain asserts, pytest not required).
+The second implementation (:func:`literal_forward`) follows docs/MODEL.md point by point with Python loops,
+dictionaries and numpy f32 arithmetic; it shares no code with model.py's batched torch version.
+"""
+
+import math
+import os
+import sys
+import tempfile
+
+import numpy as np
+import torch
+from safetensors.numpy import save_file
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import data as D  # noqa: E402
+import export as E  # noqa: E402
+import model as M  # noqa: E402
+
+f32 = np.float32
+
+
+# ------------------------------------------------------------------------------------------------ scene builders
+
+
+def make_scene(instances, sid=0):
+    """instances: list of (kind, [(x, y, t), ...], [(x, y, t), ...] future)."""
+    kind, track, po, xy, fr, fo, fxy, ffr = [], [], [0], [], [], [0], [], []
+    for n, (k, pts, fut) in enumerate(instances):
+        kind.append(k)
+        track.append(n)
+        for x, y, t in pts:
+            xy.append((x, y))
+            fr.append(t)
+        for x, y, t in fut:
+            fxy.append((x, y))
+            ffr.append(t)
+        po.append(len(xy))
+        fo.append(len(fxy))
+    return D.Scene(
+        id=sid,
+        name="",
+        kind=np.array(kind, np.uint8),
+        track=np.array(track, np.int64),
+        point_offsets=np.array(po, np.int64),
+        xy=np.array(xy, np.float64).reshape(-1, 2),
+        frame=np.array(fr, np.int32),
+        future_offsets=np.array(fo, np.int64),
+        future_xy=np.array(fxy, np.float64).reshape(-1, 2),
+        future_frame=np.array(ffr, np.int32),
+    )
+
+
+def random_scene(rng, n_agents=8, n_lanes=10, spread=12.0, sid=0):
+    """A random scene near (500, -300) with a moving target, agents with gaps and lanes (some out of the crop)."""
+    base = np.array([500.0, -300.0])
+    inst = []
+    v = rng.normal(0, 0.8, 2)
+    tgt = [(*(base + v * (t - 19) + rng.normal(0, 0.05, 2)), t) for t in range(20)]
+    fut = [(*(base + v * (t - 19)), t) for t in range(20, 50)]
+    lanes = []
+    for _ in range(n_lanes):
+        st = base + rng.uniform(-spread, spread, 2)
+        d = rng.normal(0, 1, 2)
+        d /= np.linalg.norm(d)
+        m = int(rng.integers(1, 25))
+        step = rng.choice([0.15, 0.5, 1.0])
+        pts = [(*(st + d * step * k), 0) for k in range(m)]
+        lanes.append((2, pts, []))
+    agents = []
+    for a in range(n_agents):
+        p0 = base + rng.uniform(-spread, spread, 2)
+        va = rng.normal(0, 0.5, 2)
+        frames = sorted(rng.choice(20, size=int(rng.integers(1, 21)), replace=False).tolist())
+        pts = [(*(p0 + va * t), t) for t in frames]
+        futs = [(*(p0 + va * t), t) for t in range(20, 50)] if a % 3 else []
+        agents.append((1, pts, futs))
+    # one agent far outside the crop
+    agents.append((1, [(*(base + [200.0, 0.0]), 5)], []))
+    order = lanes[:3] + [(0, tgt, fut)] + agents + lanes[3:]
+    return make_scene(order, sid)
+
+
+# ------------------------------------------------------------------------------------------ literal second method
+
+
+def relu(x):
+    return np.maximum(x, f32(0))
+
+
+def lin(sd, name, x):
+    w = sd[name + ".weight"].astype(f32)
+    b = sd[name + ".bias"].astype(f32)
+    return (w @ x.astype(f32) + b).astype(f32)
+
+
+def literal_ball(P, i, r, ns):
+    r32 = f32(r)
+    r2 = f32(r32 * r32)
+    cand = []
+    for j in range(len(P)):
+        ex = f32(P[j, 0] - P[i, 0])
+        ey = f32(P[j, 1] - P[i, 1])
+        d2 = f32(f32(ex * ex) + f32(ey * ey))
+        if d2 <= r2:
+            cand.append((float(d2), float(P[j, 0]), float(P[j, 1]), j))
+    cand.sort()
+    return [c[3] for c in cand[:ns]]
+
+
+def literal_forward(sd, cfg, inp):
+    """MODEL.md section 3 for one scene, point by point. Returns (traj [A,K,T,2], disp [A,K], blocks)."""
+    P = inp.positions
+    n = len(P)
+    F = inp.features.astype(f32)
+    blocks = []
+    for b in range(4):
+        p = f"blocks.{b}."
+        r = cfg["radii"][b]
+        s = f32(cfg["voxel_sizes"][b])
+        # point branch
+        pt = []
+        for i in range(n):
+            best = None
+            for j in literal_ball(P, i, r, cfg["nsample"]):
+                off = np.array([f32(P[j, 0] - P[i, 0]) / f32(r), f32(P[j, 1] - P[i, 1]) / f32(r)], f32)
+                h = relu(lin(sd, p + "point", np.concatenate([off, F[j]])))
+                best = h if best is None else np.maximum(best, h)
+            pt.append(best)
+        pt = np.array(pt)
+        # voxel branch
+        vox = {}
+        vidx = []
+        for i in range(n):
+            v = (int(math.floor(f32(P[i, 0]) / s)), int(math.floor(f32(P[i, 1]) / s)))
+            vidx.append(v)
+            vox.setdefault(v, []).append(i)
+        V1, U = {}, {}
+        for v, members in vox.items():
+            v0 = (np.sum([F[i] for i in members], axis=0) / f32(len(members))).astype(f32)
+            V1[v] = relu(lin(sd, p + "voxel.proj", v0))
+            U[v] = relu(lin(sd, p + "voxel.down", V1[v]))
+        wc = sd[p + "voxel.conv.weight"]
+        bc = sd[p + "voxel.conv.bias"]
+        V2 = {}
+        for v in vox:
+            acc = bc.astype(np.float64).copy()
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    nb = (v[0] + dx, v[1] + dy)
+                    if nb in U:
+                        acc += wc[(dy + 1) * 3 + (dx + 1)].astype(np.float64) @ U[nb]
+            w2 = relu(acc.astype(f32))
+            V2[v] = relu(V1[v] + lin(sd, p + "voxel.up", w2))
+        vx = []
+        for i in range(n):
+            qx, qy = f32(P[i, 0]) / s, f32(P[i, 1]) / s
+            e = np.array([2 * (qx - math.floor(qx)) - 1, 2 * (qy - math.floor(qy)) - 1], f32)
+            vx.append(relu(lin(sd, p + "voxel.to_point", np.concatenate([V2[vidx[i]], e]))))
+        vx = np.array(vx)
+        S = np.array([relu(lin(sd, p + "fuse", np.concatenate([pt[i], vx[i]]))) for i in range(n)])
+        # temporal
+        O = S
+        for j, t in enumerate(cfg["intervals"]):
+            Ft = np.array([relu(lin(sd, p + f"temporal.mil.{j}", O[i])) for i in range(n)])
+            groups = {}
+            for i in range(n):
+                groups.setdefault((int(inp.instance[i]), int(inp.key_frame[i]) // t), []).append(i)
+            G = {k: np.mean([Ft[i] for i in m], axis=0) for k, m in groups.items()}
+            O = np.array(
+                [np.concatenate([G[(int(inp.instance[i]), int(inp.key_frame[i]) // t)], Ft[i]]) for i in range(n)]
+            ).astype(f32)
+        Q = {}
+        for i in range(n):
+            k = int(inp.instance[i])
+            Q[k] = O[i] if k not in Q else np.maximum(Q[k], O[i])
+        Fn = np.array([relu(lin(sd, p + "temporal.out", np.concatenate([Q[int(inp.instance[i])], O[i]]))) for i in range(n)])
+        blocks.append((S, Fn))
+        F = Fn
+    trajs, disps = [], []
+    for ins in inp.agent_instance:
+        g = np.mean([F[i] for i in range(n) if inp.instance[i] == ins], axis=0).astype(f32)
+        h = relu(lin(sd, "head.fc2", relu(lin(sd, "head.fc1", g))))
+        trajs.append(lin(sd, "head.traj", h).reshape(cfg["modes"], cfg["horizon"], 2))
+        disps.append(lin(sd, "head.disp", h))
+    return np.array(trajs), np.array(disps), blocks
+
+
+def small_cfg():
+    return M.make_config(width=16, bottleneck=8, temporal=8, head=32, nsample=5, radii=[0.6, 1.2, 2.4, 4.8],
+                         voxel_sizes=[0.5, 1.0, 1.0, 2.0], intervals=[2, 4, 16], modes=3)
+
+
+def assert_close(a, b, rel=1e-4, abs_=1e-5, what=""):
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    assert a.shape == b.shape, (what, a.shape, b.shape)
+    err = np.abs(a - b)
+    ok = err <= abs_ + rel * np.abs(b)
+    assert ok.all(), f"{what}: max err {err.max()} at {np.unravel_index(np.argmax(err), err.shape)}"
+
+
+# ---------------------------------------------------------------------------------------------------------- tests
+
+
+def test_heading_rule_and_frame():
+    # target moves along +y; the t = 18 point is only 0.3 m back (jitter), t = 17 is 0.6 m back -> heading from t=17
+    pts = [(10.0, 9.0, 16), (10.0, 9.4, 17), (10.0, 9.7, 18), (10.0, 10.0, 19)]
+    sc = make_scene([(2, [(10.0, 12.0, 0), (10.0, 14.0, 0)], []), (0, pts, [])])
+    inp = M.preprocess(sc)
+    assert np.allclose(inp.origin, [10.0, 10.0])
+    assert np.allclose(inp.rotation, [0.0, 1.0])  # h = (0, 0.6) -> c = 0, s = 1
+    # lane point (10, 12) is 2 m ahead of the target: local (2, 0)
+    assert_close(inp.positions[0], [2.0, 0.0], 0, 1e-6)
+    # the target's t=17 point is 0.6 m behind: local (-0.6, 0)
+    assert_close(inp.positions[3], [-0.6, 0.0], 0, 1e-6)
+    # stationary target: fallback h = (1, 0)
+    sc2 = make_scene([(0, [(3.0, 4.0, 18), (3.1, 4.0, 19)], [])])
+    inp2 = M.preprocess(sc2)
+    assert inp2.rotation.tolist() == [1.0, 0.0]
+    assert_close(inp2.positions, [[-0.1, 0.0], [0.0, 0.0]], 0, 1e-6)
+
+
+def test_features_crop_instances():
+    tgt = [(0.0, 0.0, 17), (1.0, 0.0, 19)]  # heading +x (|h| = 1 >= 0.5)
+    agent = [(47.0, 0.0, 3), (50.0, 0.0, 5), (49.5, 1.0, 6)]  # the last two are cropped (x > 48)
+    gone = [(100.0, 0.0, 10)]  # disappears entirely
+    lane = [(1.0, 2.0, 0), (4.0, 6.0, 0), (4.0, 6.0, 0)]  # segment 1: (3,4)/5, segment 2: zero length
+    sc = make_scene([(1, gone, []), (2, lane, []), (0, tgt, []), (1, agent, [])])
+    inp = M.preprocess(sc)
+    assert inp.n_cropped == 3
+    assert inp.instance.tolist() == [0, 0, 0, 1, 1, 2]  # lane 0, target 1, agent 2 (the far agent has no index)
+    assert inp.instance_source.tolist() == [1, 2, 3]
+    assert inp.agent_instance.tolist() == [1, 2]
+    assert inp.key_frame.tolist() == [0, 0, 0, 17, 19, 3]
+    F = inp.features
+    # lane features: unit direction to the next point; last point: zero-length segment from the previous -> (0, 0)
+    assert_close(F[0, 2:4], [0.6, 0.8], 0, 1e-7)
+    assert_close(F[1, 2:4], [0.0, 0.0], 0, 0)
+    assert_close(F[2, 2:4], [0.0, 0.0], 0, 0)
+    # target: (dx, dy) = (1 - 0) / (19 - 17) = 0.5 per frame at its second point, 0 at its first
+    assert_close(F[4, 2:4], [0.5, 0.0], 0, 1e-7)
+    assert_close(F[3, 2:4], [0.0, 0.0], 0, 0)
+    # local frame = world - (1, 0): the agent's first point is at (46, 0): x feature 46/48, time (3-19)/19
+    assert_close(F[5], [46 / 48, 0, 0, 0, (3 - 19) / 19, 0, 1, 0], 0, 1e-6)
+    assert_close(F[4], [0, 0, 0.5, 0, 0, 1, 0, 0], 0, 1e-7)
+    assert_close(F[0, [4, 5, 6, 7]], [0, 0, 0, 1], 0, 0)
+    # anchors: the target's t = 19 point (0, 0); the agent's last surviving point (46, 0)
+    assert_close(inp.anchor, [[0, 0], [46, 0]], 0, 1e-6)
+
+
+def test_raw_features_use_uncropped_neighbours():
+    # the agent's first point is cropped; its second point's displacement still uses it
+    tgt = [(0.0, 0.0, 18), (1.0, 0.0, 19)]
+    agent = [(-49.0, 0.0, 2), (-46.0, 0.0, 5)]  # local x = -50 (cropped), -47
+    inp = M.preprocess(make_scene([(0, tgt, []), (1, agent, [])]))
+    assert inp.n_cropped == 1
+    assert_close(inp.features[2, 2:4], [1.0, 0.0], 0, 1e-6)  # 3 m over 3 frames
+
+
+def test_ball_query_selection_rule():
+    P = torch.tensor(
+        [[0.0, 0.0], [0.1, 0.0], [-0.1, 0.0], [0.0, 0.1], [0.0, -0.1], [0.3, 0.0], [0.0, 0.0], [0.2, 0.2]],
+        dtype=torch.float32,
+    )
+    batch = torch.zeros(8, dtype=torch.long)
+    nb = M.ball_query(P, batch, 0.25, 4)
+    # point 0: candidates 0 and 6 (d2 = 0, x = 0, y = 0: index order), then the four at d2 = 0.01 ordered by
+    # (x, y): 2 (-0.1, 0), 4 (0, -0.1), 3 (0, 0.1), 1 (0.1, 0); 5 and 7 are out (0.09 > 0.0625, 0.08 > 0.0625)
+    assert nb[0].tolist() == [0, 6, 2, 4], nb[0].tolist()
+    nb8 = M.ball_query(P, batch, 0.25, 8)
+    assert nb8[0].tolist() == [0, 6, 2, 4, 3, 1, -1, -1]
+    # point 5 (0.3, 0): itself, then 1 (d2 0.04), then 7 (0.01 + 0.04 = 0.05); 0 and 6 at 0.09 are out
+    assert nb8[5].tolist()[:3] == [5, 1, 7] and nb8[5, 3] == -1
+    # two scenes with identical points do not see each other
+    P2 = torch.cat([P, P])
+    b2 = torch.cat([batch, batch + 1])
+    nb2 = M.ball_query(P2, b2, 0.25, 8)
+    assert nb2[8].tolist() == [8, 14, 10, 12, 11, 9, -1, -1]
+
+
+def test_ball_query_matches_brute_force():
+    rng = np.random.default_rng(3)
+    # clustered points with many exact ties (a grid) and random ones
+    grid = np.stack(np.meshgrid(np.arange(-5, 6) * 0.1, np.arange(-5, 6) * 0.1), -1).reshape(-1, 2)
+    P = np.concatenate([grid, rng.uniform(-1.5, 1.5, (300, 2)), grid[:20]]).astype(f32)
+    for r, ns in ((0.2, 16), (0.4, 7), (1.6, 16)):
+        nb = M.ball_query(torch.from_numpy(P), torch.zeros(len(P), dtype=torch.long), r, ns).numpy()
+        for i in range(0, len(P), 7):
+            want = literal_ball(P, i, r, ns)
+            got = [j for j in nb[i] if j >= 0]
+            assert got == want, (r, i, got, want)
+
+
+def test_voxel_scatter_mean_and_offsets():
+    # voxel size 0.5: (0.1, 0.1) and (0.4, 0.2) share voxel (0, 0); (-0.1, 0.3) is voxel (-1, 0); (0.6, 0) is (1, 0)
+    P = torch.tensor([[0.1, 0.1], [0.4, 0.2], [-0.1, 0.3], [0.6, 0.0]], dtype=torch.float32)
+    inv, keys, e = M.voxelize(P, torch.zeros(4, dtype=torch.long), 0.5)
+    assert len(keys) == 3
+    assert inv[0] == inv[1] and len({int(inv[0]), int(inv[2]), int(inv[3])}) == 3
+    f = torch.tensor([[1.0, 2.0], [3.0, 6.0], [5.0, 5.0], [7.0, 0.0]])
+    v0 = M.scatter_mean(f, inv, 3)
+    assert_close(v0[inv[0]], [2.0, 4.0], 0, 0)
+    assert_close(v0[inv[2]], [5.0, 5.0], 0, 0)
+    # offsets: x = 0.1 -> 2 * 0.2 - 1 = -0.6; x = -0.1 -> -0.2 - (-1) = 0.8 -> 2 * 0.8 - 1 = 0.6
+    assert_close(e[0], [-0.6, -0.6], 0, 1e-6)
+    assert_close(e[2], [0.6, 2 * 0.6 - 1], 0, 1e-6)
+    assert_close(e[3], [2 * 0.2 - 1, -1.0], 0, 1e-6)
+
+
+def test_conv_offset_order():
+    # voxels at (0,0), (1,0), (0,1), (-1,-1) (size 1); U = one-hot rows so W[k] picks identifiable values
+    P = torch.tensor([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [-0.5, -0.5]], dtype=torch.float32)
+    inv, keys, _ = M.voxelize(P, torch.zeros(4, dtype=torch.long), 1.0)
+    nbr = M.conv_neighbours(keys)
+    nv = len(keys)
+    slot = {(0, 0): int(inv[0]), (1, 0): int(inv[1]), (0, 1): int(inv[2]), (-1, -1): int(inv[3])}
+    c = M.SubmConv(4)
+    with torch.no_grad():
+        c.weight.zero_()
+        c.bias.zero_()
+        for k in range(9):
+            c.weight[k] = torch.eye(4) * (k + 1)  # W[k] = (k + 1) I
+    u = torch.zeros(nv, 4)
+    for n, v in enumerate([(0, 0), (1, 0), (0, 1), (-1, -1)]):
+        u[slot[v], n] = 1.0
+    out = c(u, nbr)
+    # at (0,0): itself k = 4 (weight 5) on channel 0; (1,0) is dx=+1,dy=0 -> k = 5 (weight 6) on channel 1;
+    # (0,1) is dx=0,dy=+1 -> k = 7 (8) on channel 2; (-1,-1) is dx=-1,dy=-1 -> k = 0 (1) on channel 3
+    assert out[slot[(0, 0)]].tolist() == [5.0, 6.0, 8.0, 1.0]
+    # at (1,0): (0,0) is dx=-1 -> k = 3 (4) on channel 0, itself channel 1 (5); (0,1) is dx=-1,dy=+1 -> k = 6 (7)
+    assert out[slot[(1, 0)]].tolist() == [4.0, 5.0, 7.0, 0.0]
+    # at (-1,-1): only (0,0) at dx=+1,dy=+1 -> k = 8 (9); itself 5
+    assert out[slot[(-1, -1)]].tolist() == [9.0, 0.0, 0.0, 5.0]
+    # batch separation: the same voxels in scene 1 are not neighbours of scene 0
+    inv2, keys2, _ = M.voxelize(torch.cat([P, P]), torch.tensor([0, 0, 0, 0, 1, 1, 1, 1]), 1.0)
+    nb2 = M.conv_neighbours(keys2)
+    assert len(keys2) == 8 and int((nb2 < 8).sum()) == int((nbr < nv).sum()) * 2
+
+
+def test_mil_instance_time_keys():
+    # one block's temporal module with identity-like weights: Cm = C = 1, intervals [2]
+    tm = M.Temporal(1, 1, [2])
+    with torch.no_grad():
+        tm.mil[0].weight.fill_(1.0)
+        tm.mil[0].bias.zero_()
+        tm.out.weight.copy_(torch.tensor([[1000.0, 100.0, 10.0, 1.0]]))  # [Q_G, Q_F, G, F]
+        tm.out.bias.zero_()
+    s = torch.tensor([[1.0], [3.0], [5.0], [8.0], [2.0], [4.0]])
+    ins = torch.tensor([0, 0, 0, 0, 1, 1])
+    kt = torch.tensor([2, 3, 4, 19, 3, 0])
+    out = tm(s, ins, kt, 2)[:, 0].tolist()
+    # keys: (0, 1) (0, 1) (0, 2) (0, 9) (1, 1) (1, 0): means G = 2, 2, 5, 8, 2, 4 (instance 1 point 0 is alone
+    # in key (1, 1) although instance 0 has the same time key). Instance max: Q_G = 8 / 4, Q_F = 8 / 4.
+    G = [2, 2, 5, 8, 2, 4]
+    F = [1, 3, 5, 8, 2, 4]
+    QG = [8, 8, 8, 8, 4, 4]
+    QF = [8, 8, 8, 8, 4, 4]
+    want = [1000 * QG[i] + 100 * QF[i] + 10 * G[i] + F[i] for i in range(6)]
+    assert out == want, (out, want)
+
+
+def test_network_matches_literal_implementation():
+    rng = np.random.default_rng(7)
+    torch.manual_seed(0)
+    cfg = small_cfg()
+    net = M.TPCN(cfg)
+    sd = {k: v.numpy() for k, v in net.state_dict().items()}
+    sc = random_scene(rng, n_agents=6, n_lanes=8, spread=5.0)
+    inp = M.preprocess(sc)
+    assert 80 < len(inp.positions) < 400, len(inp.positions)
+    with torch.no_grad():
+        traj, disp, blocks = net(M.collate([inp]), return_blocks=True)
+    lt, ld, lb = literal_forward(sd, cfg, inp)
+    for b in range(4):
+        assert_close(blocks[b][0].numpy(), lb[b][0], what=f"block {b} spatial")
+        assert_close(blocks[b][1].numpy(), lb[b][1], what=f"block {b} temporal")
+    assert_close(traj.numpy(), lt, what="traj")
+    assert_close(disp.numpy(), ld, what="disp")
+
+
+def test_batching_equals_single_scenes():
+    rng = np.random.default_rng(11)
+    torch.manual_seed(1)
+    net = M.TPCN(small_cfg())
+    inps = [M.preprocess(random_scene(rng, spread=4.0, sid=k)) for k in range(3)]
+    with torch.no_grad():
+        tb, db = net(M.collate(inps))
+        singles = [net(M.collate([x])) for x in inps]
+    ts = torch.cat([s[0] for s in singles])
+    ds_ = torch.cat([s[1] for s in singles])
+    assert_close(tb.numpy(), ts.numpy(), 1e-5, 1e-6, "batched traj")
+    assert_close(db.numpy(), ds_.numpy(), 1e-5, 1e-6, "batched disp")
+
+
+def test_postprocess_sort_and_world():
+    inp = M.preprocess(make_scene([(0, [(10.0, 0.0, 18), (10.0, 1.0, 19)], [])]))  # heading +y: c = 0, s = 1
+    traj = np.zeros((1, 3, 2, 2), f32)
+    traj[0, :, 1] = [[1, 0], [2, 0], [3, 0]]
+    disp = np.array([[0.5, -0.1, 0.5]], f32)
+    d, loc, world, order = M.postprocess(traj, disp, inp)
+    assert order[0].tolist() == [1, 0, 2]  # stable: the two 0.5 keep their order
+    assert d[0].tolist() == [np.float32(-0.1), 0.5, 0.5]
+    # local (2, 0) with c = 0, s = 1 -> world o + (0*2 - 1*0, 1*2 + 0) = (10, 3)
+    assert np.allclose(world[0, 0, 1], [10.0, 3.0])
+
+
+def test_state_dict_names_and_export_round_trip():
+    torch.manual_seed(2)
+    cfg = small_cfg()
+    net = M.TPCN(cfg)
+    want = E.expected_shapes(cfg)
+    got = {k: list(v.shape) for k, v in net.state_dict().items()}
+    assert got == want
+    assert got["blocks.0.point.weight"] == [16, 10] and got["blocks.1.voxel.conv.weight"] == [9, 8, 8]
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "m.safetensors")
+        E.export(net, path)
+        back = M.load_weights(path)
+        assert back.cfg == cfg
+        x = M.collate([M.preprocess(random_scene(np.random.default_rng(5), spread=4.0))])
+        with torch.no_grad():
+            assert torch.equal(net(x)[0], back(x)[0])
+
+
+def write_tpcnd(path, scenes):
+    so, sid, kind, track, po, xy, fr, fo, fxy, ffr = [0], [], [], [], [0], [], [], [0], [], []
+    for s in scenes:
+        sid.append(s.id)
+        for i in range(len(s.kind)):
+            kind.append(s.kind[i])
+            track.append(s.track[i])
+            a, b = s.point_offsets[i], s.point_offsets[i + 1]
+            xy.append(s.xy[a:b])
+            fr.append(s.frame[a:b])
+            po.append(po[-1] + b - a)
+            a, b = s.future_offsets[i], s.future_offsets[i + 1]
+            fxy.append(s.future_xy[a:b])
+            ffr.append(s.future_frame[a:b])
+            fo.append(fo[-1] + b - a)
+        so.append(len(kind))
+    t = {
+        "scene_offsets": np.array(so, np.int64),
+        "scene_id": np.array(sid, np.int64),
+        "instance_kind": np.array(kind, np.uint8),
+        "instance_track": np.array(track, np.int64),
+        "point_offsets": np.array(po, np.int64),
+        "point_xy": np.concatenate(xy).reshape(-1, 2).astype(np.float64),
+        "point_frame": np.concatenate(fr).astype(np.int32),
+        "future_offsets": np.array(fo, np.int64),
+        "future_xy": np.concatenate(fxy).reshape(-1, 2).astype(np.float64),
+        "future_frame": np.concatenate(ffr).astype(np.int32),
+    }
+    save_file(t, path, metadata={"format": "tpcn-dataset", "version": "1", "source": "test"})
+
+
+def test_dataset_round_trip_supervision_and_augmentation():
+    rng = np.random.default_rng(9)
+    scenes = [random_scene(rng, sid=10 + k) for k in range(3)]
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "t.tpcnd")
+        write_tpcnd(path, scenes)
+        ds = D.Dataset(path)
+        assert len(ds) == 3
+        s1 = ds.scene(1)
+        assert s1.id == 11 and np.array_equal(s1.xy, scenes[1].xy) and np.array_equal(s1.kind, scenes[1].kind)
+        smp = D.make_sample(s1)
+        # the target (a straight line) has all 30 futures; its gt relative to its anchor (origin) is v * k rotated
+        assert smp.mask[0] and smp.is_target[0] and not smp.is_target[1:].any()
+        ti = s1.target()
+        fut, _ = s1.future_of(ti)
+        want = M.to_local(fut, smp.inp.origin, smp.inp.rotation)
+        assert_close(smp.gt[0], want, 0, 1e-6)
+        assert_close(np.linalg.norm(smp.gt[0, -1]), np.linalg.norm(fut[-1] - smp.inp.origin), 1e-5, 1e-5)
+        # agents without futures are masked out
+        for k, ins in enumerate(smp.inp.agent_instance[1:], start=1):
+            src = smp.inp.instance_source[ins]
+            assert smp.mask[k] == (s1.future_offsets[src + 1] - s1.future_offsets[src] == 30)
+        # augmentation: seeded, keeps the origin, scales about it, drops about 10 % of points
+        a1 = D.augment(s1, np.random.default_rng(4))
+        a2 = D.augment(s1, np.random.default_rng(4))
+        assert np.array_equal(a1.xy, a2.xy)
+        o = smp.inp.origin
+        txy, tfr = a1.observed_of(a1.target())
+        assert np.array_equal(txy[tfr == 19][0], o)
+        ratio = (a1.future_xy - o) / (s1.future_xy - o + 1e-300)
+        good = np.abs(s1.future_xy - o) > 1e-3
+        sc_ = ratio[good]
+        assert np.allclose(sc_, sc_[0]) and 0.8 <= sc_[0] <= 1.25
+        assert len(a1.xy) < len(s1.xy)
+        assert a1.point_offsets[-1] == len(a1.xy)
+
+
+if __name__ == "__main__":
+    torch.set_num_threads(1)
+    tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]
+    for t in tests:
+        t()
+        print(f"ok  {t.__name__}", flush=True)
+    print(f"{len(tests)} tests passed")

@@ -1,0 +1,262 @@
+"""Train the TPCN reference (MODEL.md section 4 loss) on a ``.tpcnd`` dataset.
+
+Loss per supervised agent (every forecast agent with all 30 future frames, in the local frame relative to its
+anchor): ``k*`` = argmin_k of the endpoint error; ``L_reg`` = smooth-L1 (beta 1) summed over x and y, averaged over
+the T points of mode ``k*``; ``L_disp`` = mean over the K modes of smooth-L1(disp_k, detached endpoint error of mode
+k); agent loss ``L_reg + 1.0 * L_disp``. The batch loss is the weighted mean over supervised agents with weight
+``--target-weight`` (default 4) for the target and 1 for every other agent.
+
+Optimiser: Adam, lr ``--lr`` (1e-3) multiplied by ``--gamma`` (0.1) at each of the ``--milestones`` (fractions of
+the whole run, counted in steps). Augmentation (data.augment) unless ``--no-augment``.
+
+Example::
+
+    python tools/reference/train.py --data /work/data/synth_train.tpcnd --out /work/runs/synth \\
+        --epochs 4 --batch 8 --threads 1 --width 32 --bottleneck 16 --temporal 16 --head 64
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as Fn
+from tqdm import tqdm
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import data as D  # noqa: E402
+import metrics  # noqa: E402
+import model as M  # noqa: E402
+
+
+def loss_fn(traj, disp, gt, mask, is_target, target_weight: float):
+    """MODEL.md section 4 loss; returns (total, reg, disp) as weighted means over supervised agents."""
+    sel = mask
+    if int(sel.sum()) == 0:
+        z = traj.sum() * 0.0
+        return z, z.detach(), z.detach()
+    tr, dp, g = traj[sel], disp[sel], gt[sel]  # [A, K, T, 2], [A, K], [A, T, 2]
+    w = torch.where(is_target[sel], torch.full_like(dp[:, 0], target_weight), torch.ones_like(dp[:, 0]))
+    end = torch.linalg.norm(tr[:, :, -1, :] - g[:, None, -1, :], dim=-1)  # [A, K]
+    kstar = torch.argmin(end, dim=1)
+    best = tr[torch.arange(tr.shape[0], device=tr.device), kstar]  # [A, T, 2]
+    reg = Fn.smooth_l1_loss(best, g, beta=1.0, reduction="none").sum(-1).mean(-1)  # [A]
+    ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
+    wsum = w.sum()
+    reg_m = (w * reg).sum() / wsum
+    disp_m = (w * ld).sum() / wsum
+    return reg_m + 1.0 * disp_m, reg_m.detach(), disp_m.detach()
+
+
+def batch_tensors(samples: list[D.Sample], device):
+    x = M.collate([s.inp for s in samples], device)
+    gt = torch.from_numpy(np.concatenate([s.gt for s in samples])).to(device)
+    mask = torch.from_numpy(np.concatenate([s.mask for s in samples])).to(device)
+    tgt = torch.from_numpy(np.concatenate([s.is_target for s in samples])).to(device)
+    return x, gt, mask, tgt
+
+
+@torch.no_grad()
+def quick_eval(model, ds, indices, device, batch, crop):
+    """Target-only metrics (world frame) on the given scenes, no augmentation."""
+    model.eval()
+    preds, gts = [], []
+    for a in range(0, len(indices), batch):
+        samples = [D.make_sample(ds.scene(int(i)), crop) for i in indices[a : a + batch]]
+        samples = [s for s in samples if s.mask[0]]
+        if not samples:
+            continue
+        x, _, _, _ = batch_tensors(samples, device)
+        traj, disp = model(x)
+        traj, disp = traj.cpu().numpy(), disp.cpu().numpy()
+        off = 0
+        for s in samples:
+            a_n = len(s.inp.agent_instance)
+            _, _, world, _ = M.postprocess(traj[off : off + a_n], disp[off : off + a_n], s.inp)
+            preds.append(world[0])
+            gts.append(s.gt_world[0])
+            off += a_n
+    model.train()
+    return metrics.evaluate(preds, gts)
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="training dataset (.tpcnd)")
+    p.add_argument("--val", help="validation dataset (.tpcnd) for the per-epoch check")
+    p.add_argument("--val-scenes", type=int, default=200, help="scenes of --val used per epoch")
+    p.add_argument("--out", required=True, help="run directory (checkpoints, log.jsonl)")
+    p.add_argument("--resume", help="checkpoint to resume from (model, optimiser, step, RNG)")
+    p.add_argument("--epochs", type=float, default=4.0)
+    p.add_argument("--batch", type=int, default=8, help="scenes per step")
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--gamma", type=float, default=0.1)
+    p.add_argument("--milestones", default="0.7,0.9", help="fractions of the run where lr *= gamma")
+    p.add_argument("--target-weight", type=float, default=4.0)
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--max-minutes", type=float, default=0.0, help="stop (and checkpoint) after this wall time")
+    p.add_argument("--checkpoint-minutes", type=float, default=5.0)
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--limit", type=int, default=0, help="use only the first N training scenes")
+    for k, v in M.DEFAULT_CONFIG.items():
+        if k in ("version", "in_features"):
+            continue
+        flag = "--" + k.replace("_", "-")
+        if isinstance(v, list):
+            p.add_argument(flag, default=",".join(str(x) for x in v), help=f"comma list (default {v})")
+        else:
+            p.add_argument(flag, type=type(v), default=v, help=f"default {v}")
+    return p.parse_args(argv)
+
+
+def config_from_args(a) -> dict:
+    over = {}
+    for k, v in M.DEFAULT_CONFIG.items():
+        if k in ("version", "in_features"):
+            continue
+        val = getattr(a, k)
+        if isinstance(v, list):
+            conv = float if isinstance(v[0], float) else int
+            val = [conv(x) for x in str(val).split(",") if x]
+        over[k] = val
+    return M.make_config(**over)
+
+
+def save_checkpoint(path, model, opt, cfg, state, args):
+    tmp = path + ".tmp"
+    torch.save(
+        {
+            "model": model.state_dict(),
+            "optim": opt.state_dict(),
+            "config": cfg,
+            "config_json": json.dumps(cfg),
+            "state": state,
+            "args": vars(args),
+            "torch_rng": torch.get_rng_state(),
+        },
+        tmp,
+    )
+    os.replace(tmp, path)
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    torch.set_num_threads(a.threads)
+    if a.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: no CUDA device")
+    os.makedirs(a.out, exist_ok=True)
+    ds = D.Dataset(a.data)
+    val = D.Dataset(a.val) if a.val else None
+    n_scenes = min(len(ds), a.limit) if a.limit else len(ds)
+
+    if a.resume:
+        ck = torch.load(a.resume, map_location="cpu", weights_only=False)
+        cfg = ck["config"]
+        state = ck["state"]
+        torch.set_rng_state(ck["torch_rng"])
+    else:
+        cfg = config_from_args(a)
+        state = {"step": 0, "epoch": 0, "order": None, "pos": 0, "wall_s": 0.0, "history": []}
+        torch.manual_seed(a.seed)
+    model = M.TPCN(cfg).to(a.device)
+    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    if a.resume:
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optim"])
+    with open(os.path.join(a.out, "config.json"), "w") as f:
+        json.dump(cfg, f, indent=1)
+
+    steps_per_epoch = (n_scenes + a.batch - 1) // a.batch
+    total_steps = int(round(a.epochs * steps_per_epoch))
+    miles = [float(m) * total_steps for m in a.milestones.split(",") if m]
+    n_params = sum(p.numel() for p in model.parameters())
+    print(f"config {json.dumps(cfg)}\nparameters {n_params}, {n_scenes} scenes, {total_steps} steps", flush=True)
+    log = open(os.path.join(a.out, "log.jsonl"), "a")
+    ckpt = os.path.join(a.out, "last.pt")
+    t_start = time.time() - state["wall_s"]
+    t_ckpt = time.time()
+    model.train()
+    pbar = tqdm(total=total_steps, initial=state["step"], dynamic_ncols=True, mininterval=5.0)
+    run_loss = None
+    stop = False
+    while state["step"] < total_steps and not stop:
+        ep = state["epoch"]
+        rng_order = np.random.default_rng([a.seed, ep])
+        order = rng_order.permutation(n_scenes)
+        # augmentation is seeded per (seed, epoch, scene): a resumed run continues exactly at state["pos"]
+        while state["pos"] < n_scenes and state["step"] < total_steps:
+            idx = order[state["pos"] : state["pos"] + a.batch]
+            samples = []
+            for i in idx:
+                sc = ds.scene(int(i))
+                if not a.no_augment:
+                    sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]))
+                samples.append(D.make_sample(sc, cfg["crop"]))
+            x, gt, mask, tgt = batch_tensors(samples, a.device)
+            lr = a.lr * a.gamma ** sum(1 for m in miles if state["step"] >= m)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            traj, disp = model(x)
+            loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            state["step"] += 1
+            state["pos"] += len(idx)
+            lv = float(loss.detach())
+            run_loss = lv if run_loss is None else 0.98 * run_loss + 0.02 * lv
+            pbar.update(1)
+            pbar.set_postfix(loss=f"{run_loss:.3f}", reg=f"{float(lreg):.3f}", disp=f"{float(ldisp):.3f}", lr=lr, refresh=False)
+            if state["step"] % 50 == 0:
+                log.write(
+                    json.dumps(
+                        {
+                            "step": state["step"],
+                            "epoch": state["step"] / steps_per_epoch,
+                            "loss": lv,
+                            "loss_avg": run_loss,
+                            "reg": float(lreg),
+                            "disp": float(ldisp),
+                            "lr": lr,
+                            "wall_s": time.time() - t_start,
+                        }
+                    )
+                    + "\n"
+                )
+                log.flush()
+            if time.time() - t_ckpt > 60 * a.checkpoint_minutes:
+                state["wall_s"] = time.time() - t_start
+                save_checkpoint(ckpt, model, opt, cfg, state, a)
+                t_ckpt = time.time()
+            if a.max_minutes and time.time() - t_start > 60 * a.max_minutes:
+                stop = True
+                break
+        if state["pos"] >= n_scenes:
+            state["epoch"] += 1
+            state["pos"] = 0
+            rec = {"epoch": state["epoch"], "step": state["step"], "loss_avg": run_loss, "wall_s": time.time() - t_start}
+            if val is not None:
+                idx = np.arange(min(a.val_scenes, len(val)))
+                rec["val"] = quick_eval(model, val, idx, a.device, a.batch, cfg["crop"])
+            state["history"].append(rec)
+            print(json.dumps(rec), flush=True)
+            log.write(json.dumps(rec) + "\n")
+            log.flush()
+            state["wall_s"] = time.time() - t_start
+            save_checkpoint(os.path.join(a.out, f"epoch{state['epoch']}.pt"), model, opt, cfg, state, a)
+    pbar.close()
+    state["wall_s"] = time.time() - t_start
+    state["final_loss_avg"] = run_loss
+    save_checkpoint(ckpt, model, opt, cfg, state, a)
+    print(json.dumps({"done": True, "step": state["step"], "wall_s": state["wall_s"], "loss_avg": run_loss}))
+
+
+if __name__ == "__main__":
+    main()
