@@ -2,6 +2,9 @@
 #![forbid(unsafe_code)]
 
 pub mod dataset;
+pub mod eval;
 pub mod import;
 pub mod metrics;
+pub mod plot;
+pub mod predict;
 pub mod synth;

@@ -14,6 +14,10 @@ enum Command {
     Synth(tpcn_tools::synth::Args),
     /// Import real data (Argoverse 1 CSV, Argoverse 2 scenarios) into the dataset format.
     Import(tpcn_tools::import::Args),
+    /// Argoverse metrics (minADE, minFDE, miss rate at K = 1 and 6) of a model or a baseline on a dataset.
+    Eval(tpcn_tools::eval::Args),
+    /// Forecast one scene: print, print as JSON, or plot the forecasts.
+    Predict(tpcn_tools::predict::Args),
     /// Print a summary of a dataset file (scenes, instances, points by kind).
     Info {
         /// Dataset file (.tpcnd).
@@ -26,6 +30,8 @@ fn main() {
     let result = match cli.command {
         Command::Synth(a) => tpcn_tools::synth::run(a),
         Command::Import(a) => tpcn_tools::import::run(a),
+        Command::Eval(a) => tpcn_tools::eval::run(a),
+        Command::Predict(a) => tpcn_tools::predict::run(a),
         Command::Info { file } => info(&file),
     };
     if let Err(e) = result {

@@ -1,0 +1,236 @@
+//! `tpcn-tools predict`: forecast one scene with a model (or the constant-velocity baseline), print the best mode of
+//! every forecast agent, or everything as JSON, and optionally draw it ([`crate::plot`]).
+//!
+//! [`Forecaster`] is the one place that turns a scene into forecasts; `eval` uses it too.
+
+use std::path::{Path, PathBuf};
+
+use crate::dataset::{self, Kind, Scene, HISTORY, HORIZON};
+use crate::eval::flat;
+use crate::metrics;
+
+/// Arguments of `tpcn-tools predict`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Model file (`.tpcn`, from `tpcn-tools convert`).
+    #[arg(long, required_unless_present = "baseline", conflicts_with = "baseline")]
+    pub model: Option<PathBuf>,
+    /// Forecast with a baseline instead of a model: `cv` = constant velocity (docs/EVAL.md).
+    #[arg(long, value_enum)]
+    pub baseline: Option<Baseline>,
+    /// The scene: a dataset file (`.tpcnd`), an Argoverse 1 CSV file or an Argoverse 2 scenario folder.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// Which scene of a dataset file (0-based).
+    #[arg(long, default_value_t = 0)]
+    pub index: usize,
+    /// Draw the scene and the forecasts into this PNG file.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Print one JSON object with every agent, mode, trajectory and displacement.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A forecaster that needs no model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Baseline {
+    /// Constant velocity: the mean velocity over the last 5 observed frames, extrapolated (one mode).
+    Cv,
+}
+
+/// One forecast trajectory.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Mode {
+    /// World positions for frames 20..49, m.
+    pub trajectory: Vec<[f64; 2]>,
+    /// The model's predicted endpoint displacement error, m (`None` for a baseline, which predicts none).
+    pub displacement: Option<f64>,
+}
+
+/// The forecast of one agent.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AgentForecast {
+    /// Index of the instance in the scene.
+    pub instance: usize,
+    /// Track id.
+    pub track: i64,
+    /// `target` or `agent`.
+    #[serde(serialize_with = "kind_name")]
+    pub kind: Kind,
+    /// Modes, best first.
+    pub modes: Vec<Mode>,
+}
+
+fn kind_name<S: serde::Serializer>(k: &Kind, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(match k {
+        Kind::Target => "target",
+        Kind::Agent => "agent",
+        Kind::Lane => "lane",
+    })
+}
+
+/// The forecasts of one scene: the target first, then the other agents in scene order.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct SceneForecast {
+    /// One entry per forecast agent.
+    pub agents: Vec<AgentForecast>,
+}
+
+impl SceneForecast {
+    /// The target's forecast.
+    pub fn target(&self) -> Option<&AgentForecast> {
+        self.agents.iter().find(|a| a.kind == Kind::Target)
+    }
+}
+
+/// Something that forecasts scenes.
+pub enum Forecaster {
+    /// The constant-velocity baseline ([`metrics::constant_velocity`]) for the target and every agent.
+    ConstantVelocity,
+}
+
+impl Forecaster {
+    /// Open the model file, or take the baseline (exactly one of them is given; clap enforces it).
+    pub fn open(model: Option<&Path>, baseline: Option<Baseline>) -> anyhow::Result<Forecaster> {
+        match (model, baseline) {
+            (None, Some(Baseline::Cv)) => Ok(Forecaster::ConstantVelocity),
+            (Some(m), None) => anyhow::bail!("{}: the model path is not available in this build yet", m.display()),
+            _ => anyhow::bail!("give exactly one of --model and --baseline"),
+        }
+    }
+
+    /// What forecasts: `cv` or the model file.
+    pub fn name(&self) -> String {
+        match self {
+            Forecaster::ConstantVelocity => "cv".into(),
+        }
+    }
+
+    /// The arithmetic the forecasts are computed in.
+    pub fn precision(&self) -> &'static str {
+        match self {
+            Forecaster::ConstantVelocity => "f64",
+        }
+    }
+
+    /// Forecast one scene. The error says what is wrong with it (the caller adds file and scene).
+    pub fn forecast(&mut self, scene: &Scene) -> Result<SceneForecast, String> {
+        match self {
+            Forecaster::ConstantVelocity => {
+                let mut agents = Vec::new();
+                // Target first, then the other agents in scene order (the engine's output order).
+                let order = scene
+                    .instances
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, i)| i.kind == Kind::Target)
+                    .chain(scene.instances.iter().enumerate().filter(|(_, i)| i.kind == Kind::Agent));
+                for (ii, inst) in order {
+                    let trajectory =
+                        metrics::constant_velocity(&inst.points).map_err(|e| format!("instance {ii}: {e}"))?;
+                    agents.push(AgentForecast {
+                        instance: ii,
+                        track: inst.track,
+                        kind: inst.kind,
+                        modes: vec![Mode { trajectory, displacement: None }],
+                    });
+                }
+                Ok(SceneForecast { agents })
+            }
+        }
+    }
+}
+
+/// Read the scene to forecast: scene `index` of a dataset file, an Argoverse 1 CSV file (`*.csv`), or an
+/// Argoverse 2 scenario folder (a directory).
+pub fn load_scene(path: &Path, index: usize) -> anyhow::Result<Scene> {
+    let (mut scenes, what) = if path.is_dir() {
+        (crate::import::import_av2(&[path.to_path_buf()]).map_err(flat)?.scenes, "scenario folder")
+    } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+        (vec![crate::import::av1::read_file(path).map_err(flat)?], "CSV file")
+    } else {
+        (dataset::read(path).map_err(flat)?.scenes, "dataset")
+    };
+    if index >= scenes.len() {
+        anyhow::bail!("{}: --index {index} is out of range: the {what} has {} scene(s)", path.display(), scenes.len());
+    }
+    Ok(scenes.swap_remove(index))
+}
+
+/// One agent of the JSON output.
+#[derive(serde::Serialize)]
+struct JsonAgent<'a> {
+    #[serde(flatten)]
+    forecast: &'a AgentForecast,
+    /// Ground-truth future (frame, x, y) where the scene has it.
+    ground_truth: Vec<(i32, f64, f64)>,
+}
+
+/// The JSON output of `predict`.
+#[derive(serde::Serialize)]
+struct JsonOut<'a> {
+    model: String,
+    precision: &'static str,
+    file: String,
+    index: usize,
+    scene_id: i64,
+    scene_name: &'a str,
+    /// Frames of the trajectory points.
+    frames: [i32; 2],
+    agents: Vec<JsonAgent<'a>>,
+}
+
+/// Run the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let scene = load_scene(&args.scene, args.index)?;
+    let mut fc = Forecaster::open(args.model.as_deref(), args.baseline)?;
+    let forecast = fc
+        .forecast(&scene)
+        .map_err(|e| anyhow::anyhow!("{}: scene {} (id {}): {e}", args.scene.display(), args.index, scene.id))?;
+    if let Some(png) = &args.plot {
+        crate::plot::draw(png, &scene, &forecast)?;
+    }
+    if args.json {
+        let out = JsonOut {
+            model: fc.name(),
+            precision: fc.precision(),
+            file: args.scene.display().to_string(),
+            index: args.index,
+            scene_id: scene.id,
+            scene_name: &scene.name,
+            frames: [HISTORY, HISTORY + HORIZON - 1],
+            agents: forecast
+                .agents
+                .iter()
+                .map(|a| JsonAgent {
+                    forecast: a,
+                    ground_truth: scene.instances[a.instance].future.iter().map(|p| (p.frame, p.x, p.y)).collect(),
+                })
+                .collect(),
+        };
+        println!("{}", serde_json::to_string(&out)?);
+        return Ok(());
+    }
+    println!(
+        "{} scene {} (id {}{}): {} agents forecast by {}",
+        args.scene.display(),
+        args.index,
+        scene.id,
+        if scene.name.is_empty() { String::new() } else { format!(", {}", scene.name) },
+        forecast.agents.len(),
+        fc.name()
+    );
+    println!("{:>10}  {:<6}  {:>14}  {:>14}  {:>12}", "track", "kind", "end x (m)", "end y (m)", "displ. (m)");
+    for a in &forecast.agents {
+        let Some(best) = a.modes.first() else { continue };
+        let end = best.trajectory.last().copied().unwrap_or([f64::NAN, f64::NAN]);
+        let disp = best.displacement.map(|d| format!("{d:.3}")).unwrap_or_else(|| "-".into());
+        let kind = if a.kind == Kind::Target { "target" } else { "agent" };
+        println!("{:>10}  {kind:<6}  {:>14.3}  {:>14.3}  {disp:>12}", a.track, end[0], end[1]);
+    }
+    if let Some(png) = &args.plot {
+        eprintln!("wrote {}", png.display());
+    }
+    Ok(())
+}

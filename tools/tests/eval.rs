@@ -1,0 +1,341 @@
+//! `tpcn-tools eval` and `tpcn-tools predict`, run as the binary: hand-computed baseline metrics, the JSON outputs,
+//! the plot, and the one-line errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+use tpcn_tools::dataset::{self, Dataset, Instance, Kind, Point, Scene};
+
+const BIN: &str = env!("CARGO_BIN_EXE_tpcn-tools");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("the binary runs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn json(o: &Output) -> Value {
+    assert!(o.status.success(), "exit {:?}, stderr: {}", o.status, stderr(o));
+    let text = stdout(o);
+    assert_eq!(text.trim_end().lines().count(), 1, "exactly one line of JSON: {text}");
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text}"))
+}
+
+fn pt(x: f64, y: f64, frame: i32) -> Point {
+    Point { x, y, frame }
+}
+
+fn agent(kind: Kind, track: i64, points: Vec<Point>, future: Vec<Point>) -> Instance {
+    Instance { kind, track, points, future }
+}
+
+/// Four scenes whose constant-velocity errors are known by hand (docs/EVAL.md, `cv`):
+/// - id 10: straight line at 1 m/frame, future continues: every error 0.
+/// - id 11: 2 m/frame along x, then the target stops at (38, 5): errors 2 (t - 19), ADE 31, FDE 60 (a miss).
+/// - id 12: frames 5, 6 and 15..19 (14 missing), 2 m/frame along y from frame 15: v = 8 / 4 = 2; the future runs
+///   parallel 1.5 m to the side: ADE = FDE = 1.5.
+/// - id 13: a target seen only at frame 19 (v = 0) standing still, last future point 2.0 m away: ADE 2/30,
+///   FDE exactly 2.0 (not a miss).
+/// Other agents and lanes are present and must not change the target's metrics.
+fn hand_dataset() -> Dataset {
+    let lane = agent(Kind::Lane, 100, vec![pt(-10.0, -1.0, 0), pt(60.0, -1.0, 0)], vec![]);
+    let other = agent(Kind::Agent, 7, (10..20).map(|t| pt(5.0, t as f64, t)).collect(), vec![pt(5.0, 20.0, 20)]);
+    let s10 = Scene {
+        id: 10,
+        name: "line".into(),
+        instances: vec![
+            other.clone(),
+            agent(
+                Kind::Target,
+                1,
+                (0..20).map(|t| pt(t as f64, 0.0, t)).collect(),
+                (20..50).map(|t| pt(t as f64, 0.0, t)).collect(),
+            ),
+            lane.clone(),
+        ],
+    };
+    let s11 = Scene {
+        id: 11,
+        name: "stops".into(),
+        instances: vec![
+            agent(
+                Kind::Target,
+                2,
+                (0..20).map(|t| pt(2.0 * t as f64, 5.0, t)).collect(),
+                (20..50).map(|t| pt(38.0, 5.0, t)).collect(),
+            ),
+            lane,
+        ],
+    };
+    let mut obs12 = vec![pt(-50.0, -50.0, 5), pt(-40.0, -40.0, 6)];
+    obs12.extend((15..20).map(|t| pt(3.0, 2.0 * (t - 15) as f64, t)));
+    let s12 = Scene {
+        id: 12,
+        name: String::new(),
+        instances: vec![agent(
+            Kind::Target,
+            3,
+            obs12,
+            (20..50).map(|t| pt(4.5, 8.0 + 2.0 * (t - 19) as f64, t)).collect(),
+        )],
+    };
+    let s13 = Scene {
+        id: 13,
+        name: "still".into(),
+        instances: vec![
+            other,
+            agent(
+                Kind::Target,
+                4,
+                vec![pt(7.0, -7.0, 19)],
+                (20..50).map(|t| pt(7.0, if t == 49 { -5.0 } else { -7.0 }, t)).collect(),
+            ),
+        ],
+    };
+    Dataset { scenes: vec![s10, s11, s12, s13], source: "tools/tests/eval.rs".into() }
+}
+
+fn write_hand(dir: &Path) -> PathBuf {
+    let p = dir.join("hand.tpcnd");
+    dataset::write(&p, &hand_dataset()).unwrap();
+    p
+}
+
+fn num(v: &Value, key: &str) -> f64 {
+    v.get(key).and_then(Value::as_f64).unwrap_or_else(|| panic!("numeric key {key} in {v}"))
+}
+
+#[test]
+fn cv_eval_matches_hand_computed_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", data.to_str().unwrap(), "--json"]));
+    for k in ["scenes", "minADE1", "minFDE1", "MR1", "minADE6", "minFDE6", "MR6", "model", "data", "precision"] {
+        assert!(v.get(k).is_some(), "key {k} in {v}");
+    }
+    assert_eq!(v["scenes"], 4);
+    assert_eq!(v["model"], "cv");
+    let ade = (0.0 + 31.0 + 1.5 + 2.0 / 30.0) / 4.0;
+    let fde = (0.0 + 60.0 + 1.5 + 2.0) / 4.0;
+    for k in ["1", "6"] {
+        // One mode: K = 6 equals K = 1.
+        assert!((num(&v, &format!("minADE{k}")) - ade).abs() < 1e-12, "{v}");
+        assert!((num(&v, &format!("minFDE{k}")) - fde).abs() < 1e-12, "{v}");
+        assert_eq!(num(&v, &format!("MR{k}")), 0.25, "only scene 11 misses; scene 13 is at exactly 2.0 m");
+    }
+}
+
+#[test]
+fn eval_table_shows_the_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let o = run(&["eval", "--baseline", "cv", "--data", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    let row = |name: &str| -> Vec<String> {
+        let line = text.lines().find(|l| l.split_whitespace().next() == Some(name)).unwrap_or_else(|| panic!("{text}"));
+        line.split_whitespace().skip(1).map(str::to_string).collect()
+    };
+    assert_eq!(row("scenes"), ["4"]);
+    assert_eq!(row("minFDE"), ["15.8750", "15.8750"]);
+    assert_eq!(row("MR"), ["0.2500", "0.2500"]);
+}
+
+/// Metrics computed here from `predict --json` output (trajectories and ground truth), independently of
+/// `tpcn_tools::metrics`: `[minADE1, minFDE1, MR1, minADE6, minFDE6, MR6]`.
+fn metrics_from_predictions(preds: &[Value]) -> [f64; 6] {
+    let mut sums = [0.0; 6];
+    for p in preds {
+        let target = p["agents"].as_array().unwrap().iter().find(|a| a["kind"] == "target").expect("target");
+        let gt: Vec<(f64, f64)> = target["ground_truth"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .enumerate()
+            .map(|(k, g)| {
+                assert_eq!(g[0].as_i64(), Some(20 + k as i64), "ground truth frames 20..49");
+                (g[1].as_f64().unwrap(), g[2].as_f64().unwrap())
+            })
+            .collect();
+        assert_eq!(gt.len(), 30);
+        let errs: Vec<(f64, f64)> = target["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| {
+                let d: Vec<f64> = m["trajectory"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .zip(&gt)
+                    .map(|(q, g)| {
+                        ((q[0].as_f64().unwrap() - g.0).powi(2) + (q[1].as_f64().unwrap() - g.1).powi(2)).sqrt()
+                    })
+                    .collect();
+                assert_eq!(d.len(), 30);
+                (d.iter().sum::<f64>() / 30.0, d[29])
+            })
+            .collect();
+        for (slot, k) in [(0, 1), (3, 6)] {
+            let mut best = errs[0];
+            for e in errs.iter().take(k).skip(1) {
+                if e.1 < best.1 {
+                    best = *e;
+                }
+            }
+            sums[slot] += best.0;
+            sums[slot + 1] += best.1;
+            sums[slot + 2] += if best.1 > 2.0 { 1.0 } else { 0.0 };
+        }
+    }
+    sums.map(|s| s / preds.len() as f64)
+}
+
+fn assert_metrics_eq(v: &Value, m: [f64; 6]) {
+    let keys = ["minADE1", "minFDE1", "MR1", "minADE6", "minFDE6", "MR6"];
+    for (k, want) in keys.iter().zip(m) {
+        assert!((num(v, k) - want).abs() <= 1e-9 * want.abs().max(1.0), "{k}: eval {} vs predict {want}", v[k]);
+    }
+}
+
+#[test]
+fn eval_agrees_with_metrics_computed_from_predict_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let d = data.to_str().unwrap();
+    let preds: Vec<Value> = (0..4)
+        .map(|i| json(&run(&["predict", "--baseline", "cv", "--scene", d, "--index", &i.to_string(), "--json"])))
+        .collect();
+    // Spot values: scene 11's forecast ends at 38 + 2 * 30 = 98; scene 12 moves at 2 m/frame along y.
+    let t11 = &preds[1]["agents"][0];
+    assert_eq!((t11["kind"].as_str(), t11["track"].as_i64()), (Some("target"), Some(2)));
+    assert_eq!(t11["modes"][0]["trajectory"][29], serde_json::json!([98.0, 5.0]));
+    assert_eq!(t11["modes"][0]["displacement"], Value::Null);
+    assert_eq!(preds[2]["agents"][0]["modes"][0]["trajectory"][0], serde_json::json!([3.0, 10.0]));
+    // The target comes first, then the other agents (lanes are not forecast).
+    let kinds: Vec<&str> = preds[0]["agents"].as_array().unwrap().iter().map(|a| a["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds, ["target", "agent"]);
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", d, "--json"]));
+    assert_metrics_eq(&v, metrics_from_predictions(&preds));
+}
+
+fn fixture_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/av1")
+}
+
+#[test]
+fn eval_on_a_csv_directory_agrees_with_predict_on_each_file() {
+    let src = fixture_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&src)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "csv"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "fixtures in {}", src.display());
+    for f in &files {
+        std::fs::copy(f, dir.path().join(f.file_name().unwrap())).unwrap();
+    }
+    let preds: Vec<Value> = files
+        .iter()
+        .map(|f| json(&run(&["predict", "--baseline", "cv", "--scene", f.to_str().unwrap(), "--json"])))
+        .collect();
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", dir.path().to_str().unwrap(), "--json"]));
+    assert_eq!(v["scenes"].as_u64(), Some(files.len() as u64));
+    assert_eq!(v["split"], "all");
+    assert_metrics_eq(&v, metrics_from_predictions(&preds));
+}
+
+#[test]
+fn predict_prints_best_endpoints_and_plots_a_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let png = dir.path().join("scene.png");
+    let o = run(&[
+        "predict",
+        "--baseline",
+        "cv",
+        "--scene",
+        data.to_str().unwrap(),
+        "--index",
+        "1",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    let line = text.lines().find(|l| l.contains("target")).unwrap_or_else(|| panic!("{text}"));
+    let cols: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(cols, ["2", "target", "98.000", "5.000", "-"]);
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    let dim = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
+    assert_eq!((dim(16), dim(20)), (800, 800), "IHDR width and height");
+}
+
+fn one_line_error(o: &Output) -> String {
+    assert_eq!(o.status.code(), Some(1), "stdout {} stderr {}", stdout(o), stderr(o));
+    let e = stderr(o);
+    assert_eq!(e.trim_end().lines().count(), 1, "one line: {e}");
+    assert!(stdout(o).is_empty());
+    e.trim_end().to_string()
+}
+
+#[test]
+fn missing_and_corrupt_files_give_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("none.tpcnd");
+    let m = missing.to_str().unwrap();
+    let e = one_line_error(&run(&["eval", "--baseline", "cv", "--data", m]));
+    assert_eq!(e, format!("error: {m}: No such file or directory (os error 2)"));
+    let e = one_line_error(&run(&["predict", "--baseline", "cv", "--scene", m]));
+    assert_eq!(e, format!("error: {m}: No such file or directory (os error 2)"));
+
+    let corrupt = dir.path().join("corrupt.tpcnd");
+    std::fs::write(&corrupt, b"this is not a dataset").unwrap();
+    let c = corrupt.to_str().unwrap();
+    let e = one_line_error(&run(&["eval", "--baseline", "cv", "--data", c]));
+    assert!(e.starts_with(&format!("error: {c}: not a safetensors file: ")), "{e}");
+}
+
+#[test]
+fn scene_faults_name_file_scene_and_id() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut ds = hand_dataset();
+    // Scene 2 (id 12): the target loses future frame 35.
+    ds.scenes[2].instances[0].future.remove(15);
+    let p = dir.path().join("partial.tpcnd");
+    dataset::write(&p, &ds).unwrap();
+    let s = p.to_str().unwrap();
+    let e = one_line_error(&run(&["eval", "--baseline", "cv", "--data", s, "--json"]));
+    assert_eq!(e, format!("error: {s}: scene 2 (id 12): target has 29 of 30 future frames (frame 35 missing)"));
+    let e = one_line_error(&run(&["predict", "--baseline", "cv", "--scene", s, "--index", "4"]));
+    assert_eq!(e, format!("error: {s}: --index 4 is out of range: the dataset has 4 scene(s)"));
+    let e = one_line_error(&run(&["eval", "--baseline", "cv", "--data", s, "--split", "val"]));
+    assert_eq!(
+        e,
+        format!("error: {s}: --split val applies to a directory of CSV files; a dataset file is evaluated whole")
+    );
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    for args in [
+        &["eval", "--data", "x.tpcnd"][..],
+        &["eval", "--baseline", "cv"],
+        &["eval", "--baseline", "cv", "--model", "m.tpcn", "--data", "x.tpcnd"],
+        &["eval", "--baseline", "nope", "--data", "x.tpcnd"],
+        &["predict", "--scene", "x.tpcnd"],
+    ] {
+        let o = run(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+    }
+}
