@@ -14,10 +14,10 @@ import os
 import sys
 
 import torch
-from safetensors.torch import save_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import model as M  # noqa: E402
+import sfile  # noqa: E402
 
 
 def expected_shapes(cfg: dict) -> dict:
@@ -60,12 +60,12 @@ def export(model: M.TPCN, path: str, source: str = "") -> None:
     for name, shape in want.items():
         if list(sd[name].shape) != shape:
             raise ValueError(f"tensor {name}: shape {list(sd[name].shape)}, MODEL.md says {shape}")
-        tensors[name] = sd[name].detach().to("cpu", torch.float32).contiguous()
+        tensors[name] = sd[name].detach().to("cpu", torch.float32).contiguous().numpy()
     meta = {"tpcn.config": config_json(model.cfg)}
     if source:
         meta["tpcn.source"] = source
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    save_file(tensors, path, metadata=meta)
+    sfile.write(path, tensors, meta)
 
 
 def main(argv=None):

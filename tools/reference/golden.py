@@ -19,12 +19,12 @@ import sys
 
 import numpy as np
 import torch
-from safetensors.numpy import save_file
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import data as D  # noqa: E402
 import model as M  # noqa: E402
+import sfile  # noqa: E402
 
 ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
 MODELS = ["synthetic", "av1-agents"]
@@ -98,7 +98,7 @@ def write_golden(name: str, fixtures: list[str], per_fixture: int, out_dir: str)
         "config": json.dumps({k: model.cfg[k] for k in M.CONFIG_KEYS}, separators=(",", ":")),
     }
     out = os.path.join(out_dir, f"{name}.safetensors")
-    save_file(tensors, out, metadata=meta)
+    sfile.write(out, tensors, meta)
     return out
 
 
