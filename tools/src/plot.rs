@@ -8,6 +8,7 @@
 
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -18,7 +19,7 @@ use crate::predict::SceneForecast;
 pub const SIZE: u32 = 800;
 
 /// Smallest half side of the view, m.
-const MIN_HALF: f64 = 20.0;
+const MIN_HALF: f64 = 30.0;
 /// Largest half side of the view, m.
 const MAX_HALF: f64 = 80.0;
 /// Heading rule of docs/MODEL.md section 2: the first earlier point at least this far from "now".
@@ -69,103 +70,196 @@ pub fn mode_colour(rank: usize, k: usize) -> RGBColor {
     rgb(mix(215.0), mix(25.0), mix(28.0))
 }
 
+/// Clip the polyline `pts` to the square `[-half, half]^2`: the visible pieces, each with at least two points.
+///
+/// Plotters clamps coordinates outside the chart to its border, which would bend a line along the edge; clipping
+/// each segment (Liang-Barsky) keeps what is outside out of the picture.
+pub fn clip_polyline(pts: &[(f64, f64)], half: f64) -> Vec<Vec<(f64, f64)>> {
+    let mut pieces: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut cur: Vec<(f64, f64)> = Vec::new();
+    for w in pts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        match clip_segment(a, b, half) {
+            Some((p, q)) => {
+                if cur.last() != Some(&p) {
+                    if cur.len() >= 2 {
+                        pieces.push(std::mem::take(&mut cur));
+                    }
+                    cur.clear();
+                    cur.push(p);
+                }
+                cur.push(q);
+            }
+            None => {
+                if cur.len() >= 2 {
+                    pieces.push(std::mem::take(&mut cur));
+                }
+                cur.clear();
+            }
+        }
+    }
+    if cur.len() >= 2 {
+        pieces.push(cur);
+    }
+    pieces
+}
+
+/// The part of segment `a`-`b` inside `[-half, half]^2`, if any (Liang-Barsky).
+fn clip_segment(a: (f64, f64), b: (f64, f64), half: f64) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [(-dx, a.0 + half), (dx, half - a.0), (-dy, a.1 + half), (dy, half - a.1)] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    if t0 > t1 || !t0.is_finite() || !t1.is_finite() {
+        return None;
+    }
+    let at = |t: f64| {
+        if t == 0.0 {
+            a
+        } else if t == 1.0 {
+            b
+        } else {
+            (a.0 + t * dx, a.1 + t * dy)
+        }
+    };
+    Some((at(t0), at(t1)))
+}
+
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws clipped lines and dots into the chart.
+struct Pen<'a, 'b> {
+    chart: Chart<'a, 'b>,
+    half: f64,
+}
+
+impl Pen<'_, '_> {
+    fn line(&mut self, pts: &[(f64, f64)], colour: RGBColor, width: u32) -> Result<(), String> {
+        for piece in clip_polyline(pts, self.half) {
+            self.chart.draw_series(LineSeries::new(piece, colour.stroke_width(width))).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    fn dot(&mut self, p: (f64, f64), radius: u32, colour: RGBColor) -> Result<(), String> {
+        if p.0.abs() > self.half || p.1.abs() > self.half || !p.0.is_finite() || !p.1.is_finite() {
+            return Ok(());
+        }
+        self.chart.draw_series(std::iter::once(Circle::new(p, radius, colour.filled()))).map_err(|e| e.to_string())?;
+        Ok(())
+    }
+}
+
 /// Write the picture of `scene` with `forecast` to `path` (PNG).
 pub fn draw(path: &Path, scene: &Scene, forecast: &SceneForecast) -> anyhow::Result<()> {
-    let err = |e: String| anyhow::anyhow!("{}: cannot draw: {e}", path.display());
-    let target = scene.target().ok_or_else(|| err("the scene has no single target".into()))?;
+    draw_inner(path, scene, forecast).map_err(|e| anyhow::anyhow!("{}: cannot draw: {e}", path.display()))
+}
+
+fn draw_inner(path: &Path, scene: &Scene, forecast: &SceneForecast) -> Result<(), String> {
+    let target = scene.target().ok_or("the scene has no single target")?;
     let frame = Frame::of_target(&target.points);
-    let to_local = |p: &Point| frame.local(p.x, p.y);
+    let local = |p: &Point| frame.local(p.x, p.y);
+    let local_xy = |p: &[f64; 2]| frame.local(p[0], p[1]);
 
     // View: everything about the target (history, future, forecasts), at least MIN_HALF, at most MAX_HALF.
     let mut half = MIN_HALF;
-    let mut grow = |(x, y): (f64, f64)| half = half.max(x.abs() + 5.0).max(y.abs() + 5.0);
-    target.points.iter().chain(&target.future).for_each(|p| grow(to_local(p)));
+    let mut grow = |(x, y): (f64, f64)| {
+        if x.is_finite() && y.is_finite() {
+            half = half.max(x.abs() + 5.0).max(y.abs() + 5.0);
+        }
+    };
+    target.points.iter().chain(&target.future).for_each(|p| grow(local(p)));
     if let Some(t) = forecast.target() {
-        t.modes.iter().flat_map(|m| &m.trajectory).for_each(|p| grow(frame.local(p[0], p[1])));
+        t.modes.iter().flat_map(|m| &m.trajectory).for_each(|p| grow(local_xy(p)));
     }
     let half = half.min(MAX_HALF).ceil();
 
     let root = BitMapBackend::new(path, (SIZE, SIZE)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    // Title and legend above, a square plot below: equal scale on both axes.
-    let (top, bottom) = (40u32, 10u32);
+    let de = |e: DrawingAreaErrorKind<_>| e.to_string();
+    root.fill(&WHITE).map_err(de)?;
+    // Title, note and legend above, a square plot below: equal scale on both axes.
+    let (top, bottom) = (56u32, 10u32);
     let side = SIZE - top - bottom;
     let square = root.margin(top, bottom, (SIZE - side) / 2, (SIZE - side) / 2);
-    let mut chart =
-        ChartBuilder::on(&square).build_cartesian_2d(-half..half, -half..half).map_err(|e| err(e.to_string()))?;
-    let de = |e: DrawingAreaErrorKind<_>| err(e.to_string());
+    let chart = ChartBuilder::on(&square).build_cartesian_2d(-half..half, -half..half).map_err(de)?;
+    let mut pen = Pen { chart, half };
 
     // Grid every 10 m, axes through the target.
-    let grid = rgb(235, 235, 235);
     let mut g = (-half / 10.0).ceil() * 10.0;
     while g <= half {
-        let col = if g == 0.0 { rgb(200, 200, 200) } else { grid };
-        chart.draw_series(LineSeries::new([(g, -half), (g, half)], col.stroke_width(1))).map_err(de)?;
-        chart.draw_series(LineSeries::new([(-half, g), (half, g)], col.stroke_width(1))).map_err(de)?;
+        let col = if g == 0.0 { rgb(190, 190, 190) } else { rgb(228, 228, 228) };
+        pen.line(&[(g, -half), (g, half)], col, 1)?;
+        pen.line(&[(-half, g), (half, g)], col, 1)?;
         g += 10.0;
     }
-    chart
-        .draw_series(std::iter::once(Rectangle::new([(-half, -half), (half, half)], BLACK.stroke_width(1))))
-        .map_err(de)?;
+    pen.line(&[(-half, -half), (half, -half), (half, half), (-half, half), (-half, -half)], BLACK, 1)?;
 
     let lane = rgb(160, 160, 160);
     let history = rgb(110, 140, 190);
+    let other = rgb(245, 160, 60);
+    let truth = rgb(30, 150, 60);
     for inst in scene.instances.iter().filter(|i| i.kind == Kind::Lane) {
-        chart.draw_series(LineSeries::new(inst.points.iter().map(to_local), lane.stroke_width(2))).map_err(de)?;
+        pen.line(&inst.points.iter().map(local).collect::<Vec<_>>(), lane, 2)?;
     }
     for inst in scene.instances.iter().filter(|i| i.kind == Kind::Agent) {
-        let pts: Vec<(f64, f64)> = inst.points.iter().map(to_local).collect();
-        chart.draw_series(LineSeries::new(pts.iter().copied(), history.stroke_width(2))).map_err(de)?;
+        let pts: Vec<(f64, f64)> = inst.points.iter().map(local).collect();
+        pen.line(&pts, history, 2)?;
         if let Some(&last) = pts.last() {
-            chart.draw_series(std::iter::once(Circle::new(last, 3, history.filled()))).map_err(de)?;
+            pen.dot(last, 3, history)?;
         }
     }
-    // Other agents' best modes, thin.
-    let other = rgb(245, 160, 60);
+    // Other agents' best modes, thin, from their last observed point.
     for a in forecast.agents.iter().filter(|a| a.kind != Kind::Target) {
         if let Some(m) = a.modes.first() {
-            let pts = m.trajectory.iter().map(|p| frame.local(p[0], p[1]));
-            chart.draw_series(LineSeries::new(pts, other.stroke_width(1))).map_err(de)?;
+            let start = scene.instances.get(a.instance).and_then(|i| i.points.last()).map(local);
+            let pts: Vec<(f64, f64)> = start.into_iter().chain(m.trajectory.iter().map(local_xy)).collect();
+            pen.line(&pts, other, 1)?;
         }
     }
-    // Ground truth of the target.
-    let truth = rgb(30, 150, 60);
-    if !target.future.is_empty() {
-        let pts = std::iter::once(to_local(target.points.last().unwrap_or(&target.future[0])))
-            .chain(target.future.iter().map(to_local));
-        chart.draw_series(LineSeries::new(pts, truth.stroke_width(3))).map_err(de)?;
-        if let Some(end) = target.future.last() {
-            chart.draw_series(std::iter::once(Circle::new(to_local(end), 4, truth.filled()))).map_err(de)?;
-        }
+    // Ground truth of the target, from "now".
+    if let Some(end) = target.future.last() {
+        let pts: Vec<(f64, f64)> = std::iter::once((0.0, 0.0)).chain(target.future.iter().map(local)).collect();
+        pen.line(&pts, truth, 3)?;
+        pen.dot(local(end), 4, truth)?;
     }
     // The target's modes, worst first so that the best is drawn on top.
     let k = forecast.target().map_or(0, |t| t.modes.len());
     if let Some(t) = forecast.target() {
         for (rank, m) in t.modes.iter().enumerate().rev() {
             let col = mode_colour(rank, k);
-            let pts: Vec<(f64, f64)> =
-                std::iter::once((0.0, 0.0)).chain(m.trajectory.iter().map(|p| frame.local(p[0], p[1]))).collect();
-            let w = if rank == 0 { 3 } else { 2 };
-            chart.draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(w))).map_err(de)?;
+            let pts: Vec<(f64, f64)> = std::iter::once((0.0, 0.0)).chain(m.trajectory.iter().map(local_xy)).collect();
+            pen.line(&pts, col, if rank == 0 { 3 } else { 2 })?;
             if let Some(&end) = pts.last() {
-                chart.draw_series(std::iter::once(Circle::new(end, 4, col.filled()))).map_err(de)?;
+                pen.dot(end, 4, col)?;
             }
         }
     }
     // The target's history on top.
-    let tp: Vec<(f64, f64)> = target.points.iter().map(to_local).collect();
-    chart.draw_series(LineSeries::new(tp.iter().copied(), BLACK.stroke_width(4))).map_err(de)?;
-    chart.draw_series(std::iter::once(Circle::new((0.0, 0.0), 5, BLACK.filled()))).map_err(de)?;
+    pen.line(&target.points.iter().map(local).collect::<Vec<_>>(), BLACK, 4)?;
+    pen.dot((0.0, 0.0), 5, BLACK)?;
 
-    // Title and legend.
+    // Title (smaller if long), note, legend.
     let title = format!(
         "scene {}{}",
         scene.id,
         if scene.name.is_empty() { String::new() } else { format!(" ({})", scene.name) }
     );
-    text(&root, 10, 4, &title, &BLACK, 2).map_err(de)?;
-    let note = format!("view {:.0} m, grid 10 m, +x = target heading", 2.0 * half);
-    text(&root, SIZE as i32 - 10 - 8 * note.len() as i32, 8, &note, &BLACK, 1).map_err(de)?;
+    let scale = if 16 * title.chars().count() as i32 <= SIZE as i32 - 20 { 2 } else { 1 };
+    text(&root, 10, 4, &title, &BLACK, scale).map_err(de)?;
+    let note = format!("view {:.0} m x {:.0} m, grid 10 m, +x = target heading, +y = its left", 2.0 * half, 2.0 * half);
+    text(&root, 10, 24, &note, &BLACK, 1).map_err(de)?;
     let mut x = 10;
     let legend: Vec<(String, RGBColor)> = [
         ("lane".to_string(), lane),
@@ -175,12 +269,12 @@ pub fn draw(path: &Path, scene: &Scene, forecast: &SceneForecast) -> anyhow::Res
     ]
     .into_iter()
     .chain((0..k).map(|r| (format!("mode {}", r + 1), mode_colour(r, k))))
-    .chain((forecast.agents.len() > 1).then(|| ("other best".to_string(), other)))
+    .chain((forecast.agents.len() > 1).then(|| ("others".to_string(), other)))
     .collect();
     for (label, col) in legend {
-        root.draw(&Rectangle::new([(x, 26), (x + 14, 32)], col.filled())).map_err(de)?;
-        text(&root, x + 18, 25, &label, &BLACK, 1).map_err(de)?;
-        x += 18 + 8 * label.len() as i32 + 14;
+        root.draw(&Rectangle::new([(x, 40), (x + 14, 46)], col.filled())).map_err(de)?;
+        text(&root, x + 18, 39, &label, &BLACK, 1).map_err(de)?;
+        x += 18 + 8 * label.len() as i32 + 12;
     }
     root.present().map_err(de)?;
     Ok(())
@@ -213,4 +307,45 @@ fn text<DB: DrawingBackend>(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clipping_cuts_at_the_border_and_splits_pieces() {
+        // Inside, out through x = 10 at y = 0, back in through y = -10 at x = 0.
+        let pts = [(0.0, 0.0), (20.0, 0.0), (20.0, -20.0), (0.0, -20.0), (0.0, 0.0), (5.0, 5.0)];
+        let pieces = clip_polyline(&pts, 10.0);
+        assert_eq!(pieces, vec![vec![(0.0, 0.0), (10.0, 0.0)], vec![(0.0, -10.0), (0.0, 0.0), (5.0, 5.0)]]);
+        // Entirely outside: nothing; on a diagonal through the corner region: cut on both sides.
+        assert!(clip_polyline(&[(11.0, 0.0), (11.0, 5.0)], 10.0).is_empty());
+        assert_eq!(clip_polyline(&[(-20.0, -20.0), (20.0, 20.0)], 10.0), vec![vec![(-10.0, -10.0), (10.0, 10.0)]]);
+        assert!(clip_polyline(&[(1.0, 1.0)], 10.0).is_empty());
+    }
+
+    #[test]
+    fn frame_uses_the_first_point_half_a_metre_back() {
+        let pt = |x: f64, y: f64, frame: i32| Point { x, y, frame };
+        // Heading +y (the 0.3 m jitter step at frame 18 is skipped: it is closer than 0.5 m).
+        let f = Frame::of_target(&[pt(5.0, 1.0, 10), pt(5.3, 2.7, 18), pt(5.0, 3.0, 19)]);
+        assert_eq!((f.origin, f.c, f.s), ([5.0, 3.0], 0.0, 1.0));
+        // A point 2 m ahead of the target maps to local (2, 0); one to the world's -x to local (0, 1): its left.
+        let (ax, ay) = f.local(5.0, 5.0);
+        assert!((ax - 2.0).abs() < 1e-12 && ay.abs() < 1e-12);
+        let (lx, ly) = f.local(4.0, 3.0);
+        assert!(lx.abs() < 1e-12 && (ly - 1.0).abs() < 1e-12);
+        // Stationary: world axes.
+        let f = Frame::of_target(&[pt(1.0, 1.0, 18), pt(1.1, 1.0, 19)]);
+        assert_eq!((f.c, f.s), (1.0, 0.0));
+    }
+
+    #[test]
+    fn best_mode_is_the_strongest_colour() {
+        let sat = |c: RGBColor| c.1 as i32 + c.2 as i32;
+        assert_eq!(mode_colour(0, 6), RGBColor(215, 25, 28));
+        assert!((1..6).all(|r| sat(mode_colour(r, 6)) > sat(mode_colour(r - 1, 6))));
+        assert_eq!(mode_colour(0, 1), RGBColor(215, 25, 28));
+    }
 }

@@ -43,6 +43,7 @@ fn agent(kind: Kind, track: i64, points: Vec<Point>, future: Vec<Point>) -> Inst
 ///   parallel 1.5 m to the side: ADE = FDE = 1.5.
 /// - id 13: a target seen only at frame 19 (v = 0) standing still, last future point 2.0 m away: ADE 2/30,
 ///   FDE exactly 2.0 (not a miss).
+///
 /// Other agents and lanes are present and must not change the target's metrics.
 fn hand_dataset() -> Dataset {
     let lane = agent(Kind::Lane, 100, vec![pt(-10.0, -1.0, 0), pt(60.0, -1.0, 0)], vec![]);

@@ -40,7 +40,7 @@ fn straight_line_exact_forecast_has_zero_error_and_offset_forecast_its_offset() 
     let exact = mode(|t| (10.0 + t as f64, -3.0));
     // 3-4-5 offset: every frame off by exactly 5 m.
     let off = mode(|t| (13.0 + t as f64, 1.0));
-    let m = scene_metrics(&[exact.clone()], &tgt).unwrap();
+    let m = scene_metrics(std::slice::from_ref(&exact), &tgt).unwrap();
     assert_eq!(m.modes[0], ModeError { ade: 0.0, fde: 0.0 });
     let m = scene_metrics(&[off, exact], &tgt).unwrap();
     assert_eq!(m.modes[0], ModeError { ade: 5.0, fde: 5.0 });
