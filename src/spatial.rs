@@ -1,0 +1,192 @@
+//! MODEL.md 3.1-3.2: the spatial module of one block (point branch, voxel branch, fusion).
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
+
+use crate::ball_query::{Grid, Neighbours};
+use crate::blob::BlockWeights;
+use crate::error::{Error, Resource};
+use crate::kernels::{linear, relu_in_place, Kernel};
+use crate::observer::{Observer, Tap};
+use crate::scatter::{copy, scatter_mean};
+use crate::voxel_hash::CellTable;
+
+/// Widths of one block.
+#[derive(Clone, Copy, Debug)]
+pub struct Widths {
+    /// Input width `C_in(b)`.
+    pub cin: usize,
+    /// C.
+    pub c: usize,
+    /// Cb.
+    pub cb: usize,
+}
+
+/// Buffers the spatial module works in (owned by the engine).
+pub struct Buffers<'a, const P: usize, const V: usize, const W: usize> {
+    /// Local positions (`n` used).
+    pub pos: &'a [[f32; 2]],
+    /// `F_b` (input).
+    pub feat: &'a [[f32; W]],
+    /// Feature part of the point layer, then the output `S_b`.
+    pub out: &'a mut [[f32; W]],
+    /// Point branch output `pt`.
+    pub pt: &'a mut [[f32; W]],
+    /// Ball-query grid.
+    pub grid: &'a mut Grid<P>,
+    /// Voxel table.
+    pub vtable: &'a mut CellTable<V>,
+    /// Voxel slot of each point.
+    pub vox_of: &'a mut [u32],
+    /// Points per voxel.
+    pub vcount: &'a mut [u32],
+    /// `V0`, `V1`, `V2` per voxel.
+    pub va: &'a mut [[f32; W]],
+    /// `U` per voxel.
+    pub ub: &'a mut [[f32; W]],
+    /// `W2` per voxel.
+    pub wb: &'a mut [[f32; W]],
+    /// Scratch rows.
+    pub tmp: &'a mut [[f32; W]; 4],
+}
+
+#[inline]
+fn head<const W: usize>(r: &[f32; W], n: usize) -> &[f32] {
+    r.get(..n).unwrap_or(&[])
+}
+#[inline]
+fn head_mut<const W: usize>(r: &mut [f32; W], n: usize) -> &mut [f32] {
+    r.get_mut(..n).unwrap_or(&mut [])
+}
+
+/// The voxel of a position and its in-voxel offset embedding `e` (MODEL.md 3.2).
+#[inline]
+pub fn voxel_of(p: [f32; 2], s: f32) -> ([i32; 2], [f32; 2]) {
+    let q = [p[0] / s, p[1] / s];
+    let fl = [libm::floorf(q[0]), libm::floorf(q[1])];
+    ([fl[0] as i32, fl[1] as i32], [2.0 * (q[0] - fl[0]) - 1.0, 2.0 * (q[1] - fl[1]) - 1.0])
+}
+
+/// Offsets `o_k = (dx, dy)` of the submanifold conv, `k = (dy + 1) * 3 + (dx + 1)`.
+pub const CONV_OFFSETS: [[i32; 2]; 9] = [[-1, -1], [0, -1], [1, -1], [-1, 0], [0, 0], [1, 0], [-1, 1], [0, 1], [1, 1]];
+
+/// Runs the spatial module of block `b` on `n` points; returns the number of voxels and of kept neighbours.
+#[allow(clippy::too_many_arguments)]
+pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
+    kernel: &K,
+    w: &BlockWeights<'_>,
+    b: usize,
+    wd: Widths,
+    radius: f32,
+    voxel: f32,
+    ns: usize,
+    n: usize,
+    buf: Buffers<'_, P, V, W>,
+    obs: &mut O,
+) -> Result<(usize, usize), Error> {
+    let Widths { cin, c, cb } = wd;
+    let bt = b as u8;
+    let pos = buf.pos.get(..n).unwrap_or(&[]);
+    let [t0, t1, t2, t3] = buf.tmp;
+
+    // ---- point branch ----
+    buf.grid.build(pos, radius).map_err(|e| Error::Capacity {
+        resource: Resource::Points,
+        capacity: e.capacity,
+        needed: e.capacity + 1,
+    })?;
+    // feature part `Wp[:, 2:] F_j` once per point (the offset columns get a zero input)
+    for (o, f) in buf.out.iter_mut().zip(buf.feat).take(n) {
+        let o = head_mut(o, c);
+        o.fill(0.0);
+        kernel.matvec_add(&w.point.weight, &[&[0.0, 0.0], head(f, cin)], o);
+    }
+    for (ch, ((a, bb), bias)) in t0.iter_mut().zip(t1.iter_mut()).zip(w.point.bias.iter()).enumerate().take(c) {
+        *a = w.point.weight.get(ch, 0);
+        *bb = w.point.weight.get(ch, 1);
+        if let Some(v) = t2.get_mut(ch) {
+            *v = bias;
+        }
+    }
+    let mut nb: Neighbours<NS> = Neighbours::new();
+    let mut kept = 0;
+    for (i, pt) in buf.pt.iter_mut().enumerate().take(n) {
+        buf.grid.query(pos, i, ns, &mut nb);
+        let pt = head_mut(pt, c);
+        kept += nb.as_slice().len();
+        pt.fill(0.0); // ReLU outputs are >= 0 and i is its own neighbour: 0 is neutral for the max
+        for q in nb.as_slice() {
+            let (ox, oy) = (q.e[0] / radius, q.e[1] / radius);
+            let pre = buf.out.get(q.j as usize).map_or(&[][..], |r| head(r, c));
+            for ((((m, &p), &w0), &w1), &bias) in pt.iter_mut().zip(pre).zip(t0.iter()).zip(t1.iter()).zip(t2.iter()) {
+                let v = (ox * w0 + oy * w1) + p + bias;
+                *m = m.max(v);
+            }
+        }
+        obs.row(Tap::PointBranch(bt), i, pt);
+    }
+
+    // ---- voxel branch ----
+    buf.vtable.clear();
+    for (vo, p) in buf.vox_of.iter_mut().zip(pos) {
+        let (key, _) = voxel_of(*p, voxel);
+        *vo = buf.vtable.insert(key).map_err(|e| Error::Capacity {
+            resource: Resource::Voxels,
+            capacity: e.capacity,
+            needed: e.capacity + 1,
+        })?;
+    }
+    let nv = buf.vtable.len();
+    let feat = buf.feat.get(..n).unwrap_or(&[]);
+    scatter_mean(feat, buf.vox_of.get(..n).unwrap_or(&[]), cin, nv, buf.va, buf.vcount);
+    for (v, row) in buf.va.iter_mut().enumerate().take(nv) {
+        obs.row(Tap::VoxelMean(bt), v, head(row, cin));
+        let t = head_mut(t0, c);
+        linear(kernel, &w.proj, &[head(row, cin)], t, true);
+        copy(head_mut(row, c), t);
+        obs.row(Tap::VoxelProj(bt), v, t);
+    }
+    for (v, (row, u)) in buf.va.iter().zip(buf.ub.iter_mut()).enumerate().take(nv) {
+        let u = head_mut(u, cb);
+        linear(kernel, &w.down, &[head(row, c)], u, true);
+        obs.row(Tap::VoxelDown(bt), v, u);
+    }
+    for (v, out) in buf.wb.iter_mut().enumerate().take(nv) {
+        let out = head_mut(out, cb);
+        out.fill(0.0);
+        let key = buf.vtable.key(v as u32).unwrap_or([0, 0]);
+        for (k, o) in CONV_OFFSETS.iter().enumerate() {
+            let nkey = [key[0].wrapping_add(o[0]), key[1].wrapping_add(o[1])];
+            let Some(nbv) = buf.vtable.get(nkey) else { continue };
+            let Some(u) = buf.ub.get(nbv as usize) else { continue };
+            kernel.matvec_add(&w.conv.weight.row_block(k * cb, cb), &[head(u, cb)], out);
+        }
+        for (o, bias) in out.iter_mut().zip(w.conv.bias.iter()) {
+            *o += bias;
+        }
+        relu_in_place(out);
+        obs.row(Tap::VoxelConv(bt), v, out);
+    }
+    for (v, (row, w2)) in buf.va.iter_mut().zip(buf.wb.iter()).enumerate().take(nv) {
+        let z = head_mut(t0, c);
+        linear(kernel, &w.up, &[head(w2, cb)], z, false);
+        for (a, zz) in head_mut(row, c).iter_mut().zip(z.iter()) {
+            *a = (*a + *zz).max(0.0);
+        }
+        obs.row(Tap::VoxelOut(bt), v, head(row, c));
+    }
+
+    // ---- voxel -> point, fusion ----
+    for (i, ((p, vo), (out, pt))) in
+        pos.iter().zip(buf.vox_of.iter()).zip(buf.out.iter_mut().zip(buf.pt.iter())).enumerate()
+    {
+        let (_, e) = voxel_of(*p, voxel);
+        let v2 = buf.va.get(*vo as usize).map_or(&[][..], |r| head(r, c));
+        let vx = head_mut(t0, c);
+        linear(kernel, &w.to_point, &[v2, &e], vx, true);
+        obs.row(Tap::VoxelToPoint(bt), i, vx);
+        let s = head_mut(t3, c);
+        linear(kernel, &w.fuse, &[head(pt, c), vx], s, true);
+        copy(head_mut(out, c), s);
+        obs.row(Tap::Spatial(bt), i, s);
+    }
+    Ok((nv, kept))
+}
