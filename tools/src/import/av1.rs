@@ -292,7 +292,7 @@ pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, File
         ));
     }
     // frame_of[track][frame] = index of the row, to catch duplicates.
-    let mut cells: Vec<[Option<u32>; FRAMES]> = vec![[None; FRAMES]; tracks.len()];
+    let mut cells: Vec<[Option<usize>; FRAMES]> = vec![[None; FRAMES]; tracks.len()];
     let mut stats = FileStats::default();
     for (k, r) in rows.iter().enumerate() {
         let (frame, snapped) = frame_of(&stamps, r.ts).ok_or_else(|| {
@@ -313,17 +313,17 @@ pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, File
                 ErrorKind::Duplicate,
                 format!(
                     "track already has a row at frame {frame} (timestamp {}) on line {}",
-                    stamps[frame], rows[prev as usize].line
+                    stamps[frame], rows[prev].line
                 ),
             ));
         }
-        cells[r.track][frame] = Some(k as u32);
+        cells[r.track][frame] = Some(k);
         stats.snapped_rows += snapped as usize;
     }
     let mut instances = Vec::with_capacity(tracks.len());
     for (t, cell) in cells.iter().enumerate() {
-        let pt = |(f, c): (usize, &Option<u32>)| {
-            c.map(|k| Point { x: rows[k as usize].x, y: rows[k as usize].y, frame: f as i32 })
+        let pt = |(f, c): (usize, &Option<usize>)| {
+            c.map(|k| Point { x: rows[k].x, y: rows[k].y, frame: f as i32 })
         };
         let points: Vec<Point> = cell.iter().enumerate().take(HISTORY as usize).filter_map(pt).collect();
         let future: Vec<Point> = cell.iter().enumerate().skip(HISTORY as usize).filter_map(pt).collect();
