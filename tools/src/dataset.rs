@@ -269,8 +269,27 @@ pub fn to_bytes(ds: &Dataset) -> Result<Vec<u8>, DatasetError> {
     let names: Vec<&str> = ds.scenes.iter().map(|s| s.name.as_str()).collect();
     meta.insert("names".to_string(), serde_json::to_string(&names).expect("strings serialise"));
     let meta: std::collections::HashMap<String, String> = meta.into_iter().collect();
-    safetensors::serialize(views, &Some(meta))
-        .map_err(|e| DatasetError::Container { path: "<write>".into(), msg: e.to_string() })
+    let bytes = safetensors::serialize(views, &Some(meta))
+        .map_err(|e| DatasetError::Container { path: "<write>".into(), msg: e.to_string() })?;
+    canonical_header(bytes)
+}
+
+/// Rewrite the safetensors JSON header with sorted keys: `safetensors::serialize` writes `__metadata__` in
+/// `HashMap` order, which differs from run to run; same dataset, same bytes needs a canonical header.
+/// Tensor entries keep their data offsets, so only the header text (and its padded length) changes.
+fn canonical_header(bytes: Vec<u8>) -> Result<Vec<u8>, DatasetError> {
+    let err = |msg: String| DatasetError::Container { path: "<write>".into(), msg };
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("safetensors writes an 8-byte length")) as usize;
+    let header: serde_json::Value =
+        serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| err(format!("header: {e}")))?;
+    // serde_json's map is a BTreeMap (no `preserve_order`), so this serialises keys sorted.
+    let mut text = serde_json::to_vec(&header).map_err(|e| err(format!("header: {e}")))?;
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
 }
 
 /// Write a dataset file.
