@@ -1,0 +1,259 @@
+//! `tpcn-tools convert`: exported safetensors weights (docs/MODEL.md section 6, metadata `tpcn.config`) -> model
+//! blob (docs/FORMAT.md).
+//!
+//! Every tensor is checked by name: a missing, extra or misshapen tensor, or one that is not F32, is an error naming
+//! it. The blob is written by the core's allocation-free writer ([`tpcn::blob::write`]) and read back with
+//! [`tpcn::Model::from_bytes`] before it is saved, so a blob that this command writes is one the core accepts.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use safetensors::tensor::Dtype;
+use safetensors::SafeTensors;
+use tpcn::blob::{self, Precision, TensorSource};
+use tpcn::config::{BLOCKS, MAX_INTERVALS};
+use tpcn::{Config, Model, TensorId};
+
+/// Weight precision of the blob.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PrecisionArg {
+    /// f32 weights.
+    F32,
+    /// f16 weights (biases stay f32).
+    F16,
+}
+
+impl From<PrecisionArg> for Precision {
+    fn from(p: PrecisionArg) -> Self {
+        match p {
+            PrecisionArg::F32 => Precision::F32,
+            PrecisionArg::F16 => Precision::F16,
+        }
+    }
+}
+
+/// Arguments of `tpcn-tools convert`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Exported weights (.safetensors with `tpcn.config` metadata).
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Output model blob (.tpcn).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Weight precision.
+    #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
+    pub precision: PrecisionArg,
+}
+
+/// The `tpcn.config` JSON object (MODEL.md section 5); every key required, no other key accepted.
+#[derive(serde::Deserialize, serde::Serialize, Debug, Clone, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigJson {
+    /// Schema version.
+    pub version: u32,
+    /// Input features.
+    pub in_features: usize,
+    /// C.
+    pub width: usize,
+    /// Cb.
+    pub bottleneck: usize,
+    /// Cm.
+    pub temporal: usize,
+    /// H.
+    pub head: usize,
+    /// Ball radii per block.
+    pub radii: Vec<f64>,
+    /// Voxel sizes per block.
+    pub voxel_sizes: Vec<f64>,
+    /// nsample.
+    pub nsample: usize,
+    /// MIL intervals.
+    pub intervals: Vec<u32>,
+    /// K.
+    pub modes: usize,
+    /// T.
+    pub horizon: usize,
+    /// Observed frames.
+    pub history: usize,
+    /// Crop half side.
+    pub crop: f64,
+}
+
+impl ConfigJson {
+    /// The core config (f64 values rounded to f32), validated.
+    pub fn to_config(&self) -> Result<Config> {
+        let four = |key: &str, v: &[f64]| -> Result<[f32; BLOCKS]> {
+            let a: [f64; BLOCKS] =
+                v.try_into().map_err(|_| anyhow!("config `{key}` needs {BLOCKS} entries, has {}", v.len()))?;
+            Ok(a.map(|x| x as f32))
+        };
+        if self.intervals.len() > MAX_INTERVALS {
+            bail!("config `intervals` has {} entries, at most {MAX_INTERVALS} supported", self.intervals.len());
+        }
+        let mut intervals = [0u32; MAX_INTERVALS];
+        intervals[..self.intervals.len()].copy_from_slice(&self.intervals);
+        let c = Config {
+            version: self.version,
+            in_features: self.in_features,
+            width: self.width,
+            bottleneck: self.bottleneck,
+            temporal: self.temporal,
+            head: self.head,
+            radii: four("radii", &self.radii)?,
+            voxel_sizes: four("voxel_sizes", &self.voxel_sizes)?,
+            nsample: self.nsample,
+            intervals,
+            n_intervals: self.intervals.len(),
+            modes: self.modes,
+            horizon: self.horizon,
+            history: self.history,
+            crop: self.crop as f32,
+        };
+        c.validate().map_err(|e| anyhow!("{e}"))?;
+        Ok(c)
+    }
+
+    /// From a core config.
+    pub fn from_config(c: &Config) -> ConfigJson {
+        ConfigJson {
+            version: c.version,
+            in_features: c.in_features,
+            width: c.width,
+            bottleneck: c.bottleneck,
+            temporal: c.temporal,
+            head: c.head,
+            radii: c.radii.iter().map(|&v| v as f64).collect(),
+            voxel_sizes: c.voxel_sizes.iter().map(|&v| v as f64).collect(),
+            nsample: c.nsample,
+            intervals: c.intervals().to_vec(),
+            modes: c.modes,
+            horizon: c.horizon,
+            history: c.history,
+            crop: c.crop as f64,
+        }
+    }
+}
+
+/// Tensors by id, f32 values.
+pub struct Tensors(pub BTreeMap<TensorId, Vec<f32>>);
+
+impl TensorSource for Tensors {
+    fn tensor(&self, id: TensorId) -> Option<&[f32]> {
+        self.0.get(&id).map(|v| v.as_slice())
+    }
+}
+
+/// Parses safetensors bytes: the config and every tensor, checked against MODEL.md section 6.
+pub fn read_weights(bytes: &[u8]) -> Result<(Config, Tensors)> {
+    let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| anyhow!("not a safetensors file: {e:?}"))?;
+    let cfg_json = meta
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("tpcn.config"))
+        .ok_or_else(|| anyhow!("metadata lacks `tpcn.config`"))?;
+    let cj: ConfigJson = serde_json::from_str(cfg_json).context("metadata `tpcn.config`")?;
+    let cfg = cj.to_config()?;
+    let st = SafeTensors::deserialize(bytes).map_err(|e| anyhow!("not a safetensors file: {e:?}"))?;
+    let expected: BTreeMap<String, (TensorId, Vec<usize>)> =
+        TensorId::all(&cfg).map(|(id, s)| (id.to_string(), (id, s.dims().to_vec()))).collect();
+    let mut extra: Vec<String> = st.names().into_iter().filter(|n| !expected.contains_key(*n)).cloned().collect();
+    extra.sort();
+    if let Some(n) = extra.first() {
+        bail!("unexpected tensor `{n}` ({} unexpected in all: {})", extra.len(), extra.join(", "));
+    }
+    let mut out = BTreeMap::new();
+    for (name, (id, shape)) in &expected {
+        let t = st.tensor(name).map_err(|_| anyhow!("missing tensor `{name}` (shape {shape:?})"))?;
+        if t.shape() != shape.as_slice() {
+            bail!("tensor `{name}` has shape {:?}, expected {shape:?}", t.shape());
+        }
+        if t.dtype() != Dtype::F32 {
+            bail!("tensor `{name}` has dtype {:?}, expected F32", t.dtype());
+        }
+        let vals: Vec<f32> = t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        if let Some(k) = vals.iter().position(|v| !v.is_finite()) {
+            bail!("tensor `{name}` element {k} is not finite");
+        }
+        out.insert(*id, vals);
+    }
+    Ok((cfg, Tensors(out)))
+}
+
+/// Blob bytes for a config and tensors; read back by the core before they are returned.
+pub fn to_blob(cfg: &Config, tensors: &dyn TensorSource, precision: Precision) -> Result<Vec<u8>> {
+    let mut buf = vec![0u8; blob::encoded_len(cfg, precision)];
+    let n = blob::write(cfg, precision, tensors, &mut buf).map_err(|e| anyhow!("{e}"))?;
+    buf.truncate(n);
+    Model::from_bytes(&buf).map_err(|e| anyhow!("the written blob does not read back: {e}"))?;
+    Ok(buf)
+}
+
+/// Converts safetensors bytes to blob bytes.
+pub fn convert_bytes(weights: &[u8], precision: Precision) -> Result<Vec<u8>> {
+    let (cfg, tensors) = read_weights(weights)?;
+    to_blob(&cfg, &tensors, precision)
+}
+
+/// Converts a file.
+pub fn convert_file(weights: &Path, out: &Path, precision: Precision) -> Result<usize> {
+    let bytes = std::fs::read(weights).with_context(|| format!("{}", weights.display()))?;
+    let blob = convert_bytes(&bytes, precision).with_context(|| format!("{}", weights.display()))?;
+    std::fs::write(out, &blob).with_context(|| format!("{}", out.display()))?;
+    Ok(blob.len())
+}
+
+/// Entry point of `tpcn-tools convert`.
+pub fn run(a: Args) -> Result<()> {
+    let n = convert_file(&a.weights, &a.out, a.precision.into())?;
+    println!("{}: {} bytes ({:?} weights)", a.out.display(), n, a.precision);
+    Ok(())
+}
+
+/// Safetensors bytes of `tensors` with `tpcn.config` metadata for `cfg` (what the reference exports; for tests and
+/// random models).
+pub fn to_safetensors(cfg: &Config, tensors: &Tensors) -> Result<Vec<u8>> {
+    use safetensors::tensor::TensorView;
+    let shapes: BTreeMap<TensorId, Vec<usize>> = TensorId::all(cfg).map(|(id, s)| (id, s.dims().to_vec())).collect();
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        .0
+        .iter()
+        .map(|(id, v)| {
+            let shape = shapes.get(id).cloned().unwrap_or_else(|| vec![v.len()]);
+            (id.to_string(), shape, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+        })
+        .collect();
+    let views: Vec<(String, TensorView<'_>)> = bytes
+        .iter()
+        .map(|(n, s, b)| Ok((n.clone(), TensorView::new(Dtype::F32, s.clone(), b)?)))
+        .collect::<Result<_, safetensors::SafeTensorError>>()
+        .map_err(|e| anyhow!("{e:?}"))?;
+    let meta = std::collections::HashMap::from([(
+        "tpcn.config".to_string(),
+        serde_json::to_string(&ConfigJson::from_config(cfg))?,
+    )]);
+    safetensors::serialize(views, &Some(meta)).map_err(|e| anyhow!("{e:?}"))
+}
+
+/// Deterministic random weights for `cfg` (uniform in +-1/sqrt(fan_in), as PyTorch's default init; biases too).
+pub fn random_weights(cfg: &Config, seed: u64) -> Tensors {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut out = BTreeMap::new();
+    let fan_in: BTreeMap<TensorId, usize> = TensorId::all(cfg)
+        .filter(|(id, _)| !id.is_bias())
+        .map(|(id, s)| (id, if s.rank == 3 { s.dims[0] * s.dims[2] } else { s.dims[1] }))
+        .collect();
+    for (id, s) in TensorId::all(cfg) {
+        let fan = if id.is_bias() { fan_in.get(&TensorId(id.0 - 1)).copied().unwrap_or(1) } else { fan_in[&id] };
+        let bound = 1.0 / (fan.max(1) as f64).sqrt();
+        out.insert(id, (0..s.numel()).map(|_| ((next() * 2.0 - 1.0) * bound) as f32).collect());
+    }
+    Tensors(out)
+}
