@@ -18,6 +18,8 @@ enum Command {
     Eval(tpcn_tools::eval::Args),
     /// Forecast one scene: print, print as JSON, or plot the forecasts.
     Predict(tpcn_tools::predict::Args),
+    /// Convert exported safetensors weights into a model blob for the core (docs/FORMAT.md).
+    Convert(tpcn_tools::convert::Args),
     /// Print a summary of a dataset file (scenes, instances, points by kind).
     Info {
         /// Dataset file (.tpcnd).
@@ -32,6 +34,7 @@ fn main() {
         Command::Import(a) => tpcn_tools::import::run(a),
         Command::Eval(a) => tpcn_tools::eval::run(a),
         Command::Predict(a) => tpcn_tools::predict::run(a),
+        Command::Convert(a) => tpcn_tools::convert::run(a),
         Command::Info { file } => info(&file),
     };
     if let Err(e) = result {
