@@ -131,11 +131,14 @@ struct Naive<'a> {
     w: &'a Weights,
 }
 
+/// Per block: `S_b` and `F_{b+1}`, per point.
+type BlockOut = (Vec<Vec<f32>>, Vec<Vec<f32>>);
+
 struct NaiveOut {
     track: i64,
     disp: Vec<f32>,
     world: Vec<Vec<[f64; 2]>>,
-    blocks: Vec<(Vec<Vec<f32>>, Vec<Vec<f32>>)>,
+    blocks: Vec<BlockOut>,
 }
 
 impl Naive<'_> {
