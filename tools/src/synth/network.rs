@@ -67,6 +67,10 @@ pub struct Lane {
     pub cap: f64,
     /// Vehicles enter the network at the start of this lane.
     pub entry: bool,
+    /// Connectors: the movement it makes (`Follow` for road lanes).
+    pub movement: Movement,
+    /// Connectors: the other connectors it crosses or merges with (sorted lane ids).
+    pub conflicts: Vec<usize>,
 }
 
 /// Parallel lanes of one driving direction sharing a reference line (lane changes happen between its slots).
@@ -215,6 +219,8 @@ fn carriageway(net: &mut Network, refl: Vec<V2>, specs: &[LaneSpec], park: (f64,
             stop: None,
             cap: f64::INFINITY,
             entry: sp.entry,
+            movement: Movement::Follow,
+            conflicts: Vec::new(),
         });
         ids.push(id);
     }
@@ -425,6 +431,7 @@ fn intersection(net: &mut Network, rng: &mut Rng, median: f64) {
         a.out_lanes = carriageway(net, refl_out, &specs, (P::PARKING_CLEARANCE, 0.0));
     }
     // Connectors.
+    let connectors_from = net.lanes.len();
     for ai in 0..arms.len() {
         for bi in 0..arms.len() {
             if ai == bi {
@@ -460,8 +467,46 @@ fn intersection(net: &mut Network, rng: &mut Rng, median: f64) {
                     stop: None,
                     cap,
                     entry: false,
+                    movement: mv,
+                    conflicts: Vec::new(),
                 });
                 net.lanes[from].next.push((id, mv));
+            }
+        }
+    }
+    conflicts(net, connectors_from);
+}
+
+/// Connector pairs that cross (sampled points closer than [`P::CONFLICT_DIST`]) or merge into the same lane; pairs
+/// leaving the same lane do not conflict (they queue).
+fn conflicts(net: &mut Network, first: usize) {
+    let ids: Vec<usize> = (first..net.lanes.len()).collect();
+    let sample = |l: &Lane| -> Vec<V2> { l.line.pts.iter().step_by(4).copied().collect() };
+    let pts: Vec<Vec<V2>> = ids.iter().map(|&i| sample(&net.lanes[i])).collect();
+    let bbox: Vec<[f64; 4]> = pts
+        .iter()
+        .map(|p| {
+            p.iter().fold([f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY], |b, q| {
+                [b[0].min(q[0]), b[1].min(q[1]), b[2].max(q[0]), b[3].max(q[1])]
+            })
+        })
+        .collect();
+    let from: Vec<Option<usize>> =
+        ids.iter().map(|&c| net.lanes.iter().position(|l| l.next.iter().any(|&(n, _)| n == c))).collect();
+    let d = P::CONFLICT_DIST;
+    for a in 0..ids.len() {
+        for b in a + 1..ids.len() {
+            if from[a] == from[b] {
+                continue;
+            }
+            let merge = net.lanes[ids[a]].next.first().map(|x| x.0) == net.lanes[ids[b]].next.first().map(|x| x.0);
+            let (ba, bb) = (bbox[a], bbox[b]);
+            let overlap = ba[0] - d <= bb[2] && bb[0] - d <= ba[2] && ba[1] - d <= bb[3] && bb[1] - d <= ba[3];
+            let cross = overlap
+                && pts[a].iter().any(|p| pts[b].iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < d * d));
+            if merge || cross {
+                net.lanes[ids[a]].conflicts.push(ids[b]);
+                net.lanes[ids[b]].conflicts.push(ids[a]);
             }
         }
     }

@@ -40,6 +40,8 @@ pub const POCKET_P: f64 = 0.5;
 pub const POCKET_LEN: (f64, f64) = (30.0, 55.0);
 /// Turn connectors: Bezier handle length / chord (0.39 ~ a circular quarter arc).
 pub const TURN_HANDLE: f64 = 0.39;
+/// Two connectors conflict when their points (every 2 m) come closer than this, m.
+pub const CONFLICT_DIST: f64 = 2.0;
 /// Probability that a 4-way intersection is signalised (else all-way stop).
 pub const SIGNAL_P_4WAY: f64 = 0.7;
 /// Probability that a T junction is signalised (else the side road has a stop sign).
@@ -86,6 +88,10 @@ pub const MAX_DECEL: f64 = 8.0;
 pub const YELLOW_DECEL: f64 = 3.0;
 /// Wait at a stop sign after stopping, s.
 pub const STOP_WAIT: (f64, f64) = (0.5, 2.0);
+/// A yielding driver decides this far (plus its comfortable stopping distance) before the lane end, m.
+pub const DECISION_DIST: f64 = 8.0;
+/// A yielding driver lets a priority vehicle go when it would reach its stop line within this time, s.
+pub const GAP_ACCEPT: f64 = 4.0;
 /// Car length, m.
 pub const CAR_LENGTH: (f64, f64) = (4.0, 5.2);
 /// Probability of a truck or bus; its length, m.

@@ -76,6 +76,19 @@ struct Vehicle {
     cursor: usize,
     alive: bool,
     track: usize,
+    /// Decided to enter the coming connector (others treat it as occupied).
+    committed: bool,
+}
+
+/// A vehicle about to enter an intersection connector.
+#[derive(Clone, Copy, Debug)]
+struct Approach {
+    /// The connector.
+    conn: usize,
+    /// Distance from the vehicle's front to the end of its lane, m.
+    dist: f64,
+    /// Has priority (straight or right on green, or on an uncontrolled main road).
+    major: bool,
 }
 
 impl Vehicle {
@@ -185,6 +198,7 @@ fn route(net: &Network, rng: &mut Rng, lane: usize, station: f64, d: &Driver, ma
         cursor: 0,
         alive: true,
         track: 0,
+        committed: false,
     };
     let mut s = 0.0;
     let mut push = |v: &mut Vehicle, geom: Geom, g0: f64, g1: f64, key: usize, k0: f64, cap: f64, lc: bool| {
@@ -288,6 +302,42 @@ fn lane_change(
     Some(lb.line.s[kb - kb0])
 }
 
+/// The connector a vehicle is about to enter, if it drives on a lane that ends at an intersection.
+fn approach(net: &Network, v: &Vehicle, t: f64) -> Option<Approach> {
+    let p = v.pieces[v.cursor];
+    let (Geom::Lane(l), Some(next)) = (p.geom, v.pieces.get(v.cursor + 1)) else { return None };
+    let Geom::Lane(conn) = next.geom else { return None };
+    if net.lanes[conn].cw.is_some() {
+        return None;
+    }
+    let mv = net.lanes[conn].movement;
+    let major = mv != Movement::Left
+        && match net.lanes[l].stop.map(|s| s.control) {
+            None => true,
+            Some(Control::StopSign) => false,
+            Some(Control::Signal(sig, group)) => net.signals[sig].light(group, t) != Light::Red,
+        };
+    Some(Approach { conn, dist: p.s1 - (v.s + 0.5 * v.d.length), major })
+}
+
+/// Distance from the front to the next stop line if the driver must stop there now.
+fn stop_demand(net: &Network, v: &Vehicle, t: f64) -> Option<f64> {
+    let &(ss, control) = v.stops.get(v.next_stop)?;
+    let dist = ss - (v.s + 0.5 * v.d.length);
+    if dist >= P::LOOKAHEAD {
+        return None;
+    }
+    let must = match control {
+        Control::StopSign => v.wait.map_or(true, |w| w > 0.0),
+        Control::Signal(sig, group) => match net.signals[sig].light(group, t) {
+            Light::Green => false,
+            Light::Yellow => dist > v.v * v.v / (2.0 * P::YELLOW_DECEL),
+            Light::Red => dist > v.v * v.v / (2.0 * P::MAX_DECEL),
+        },
+    };
+    must.then_some(dist)
+}
+
 /// IDM acceleration towards desired speed `v0` behind a leader at `gap` moving at `vl`.
 fn idm(d: &Driver, v: f64, v0: f64, leader: Option<(f64, f64)>) -> f64 {
     let free = 1.0 - (v / v0).powi(P::IDM_DELTA);
@@ -386,18 +436,53 @@ pub fn simulate(net: &Network, rng: &mut Rng) -> Traffic {
             vehicles.push(v);
             next_arrival[e] = t + rng.exp(1.0 / rate);
         }
-        // Accelerations.
+        // Accelerations, with yielding at intersections: a driver about to enter a connector waits while a
+        // conflicting connector is occupied (or claimed), and a driver without priority also waits for priority
+        // vehicles that reach their stop line within GAP_ACCEPT.
+        let appr: Vec<Option<Approach>> =
+            vehicles.iter().map(|v| if v.alive { approach(net, v, t) } else { None }).collect();
+        let mut claimed = vec![false; net.lanes.len()];
+        for (v, a) in vehicles.iter().zip(&appr) {
+            if let (true, Some(a)) = (v.committed, a) {
+                claimed[a.conn] = true;
+            }
+        }
         let mut acc = vec![0.0; vehicles.len()];
+        let mut commit = vec![false; vehicles.len()];
         for (i, v) in vehicles.iter().enumerate() {
             if !v.alive {
                 continue;
             }
             acc[i] = acceleration(net, &occ, i, v, t);
+            let Some(ap) = appr[i] else { continue };
+            if ap.dist > P::DECISION_DIST + v.v * v.v / (2.0 * v.d.b) || stop_demand(net, v, t).is_some() {
+                continue;
+            }
+            if v.committed {
+                commit[i] = true;
+                continue;
+            }
+            let conf = &net.lanes[ap.conn].conflicts;
+            let busy = conf.iter().any(|&c| claimed[c] || !occ[c].is_empty());
+            let threat = !ap.major
+                && appr.iter().enumerate().any(|(j, b)| {
+                    b.is_some_and(|b| {
+                        j != i && b.major && conf.contains(&b.conn) && b.dist / vehicles[j].v.max(0.5) < P::GAP_ACCEPT
+                    })
+                });
+            if busy || threat {
+                let v0 = v.d.v0.min(v.pieces[v.cursor].cap);
+                acc[i] = acc[i].min(idm(&v.d, v.v, v0, Some((ap.dist + v.d.jam - 0.5, 0.0)))).max(-P::MAX_DECEL);
+            } else {
+                commit[i] = true;
+                claimed[ap.conn] = true;
+            }
         }
         for (i, v) in vehicles.iter_mut().enumerate() {
             if !v.alive {
                 continue;
             }
+            v.committed = commit[i];
             let nv = (v.v + acc[i] * P::DT).max(0.0);
             v.s += 0.5 * (v.v + nv) * P::DT;
             v.v = nv;
@@ -478,21 +563,8 @@ fn acceleration(net: &Network, occ: &[Vec<(f64, f64, f64, usize)>], i: usize, v:
         }
     }
     // Stop line.
-    if let Some(&(ss, control)) = v.stops.get(v.next_stop) {
-        let dist = ss - (v.s + half);
-        if dist < P::LOOKAHEAD {
-            let must_stop = match control {
-                Control::StopSign => v.wait.map_or(true, |w| w > 0.0),
-                Control::Signal(sig, group) => match net.signals[sig].light(group, t) {
-                    Light::Green => false,
-                    Light::Yellow => dist > v.v * v.v / (2.0 * P::YELLOW_DECEL),
-                    Light::Red => dist > v.v * v.v / (2.0 * P::MAX_DECEL),
-                },
-            };
-            if must_stop {
-                a = a.min(idm(&v.d, v.v, v0, Some((dist + v.d.jam - 0.5, 0.0))));
-            }
-        }
+    if let Some(dist) = stop_demand(net, v, t) {
+        a = a.min(idm(&v.d, v.v, v0, Some((dist + v.d.jam - 0.5, 0.0))));
     }
     a.clamp(-P::MAX_DECEL, v.d.a)
 }
