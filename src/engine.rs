@@ -65,6 +65,7 @@ pub struct Engine<
     tmp: [[f32; W]; 4],
     hid: [[f32; H]; 2],
     agents: [AgentForecast; A],
+    n_points: usize,
 }
 
 impl<
@@ -115,6 +116,7 @@ impl<
             tmp: [[0.0; W]; 4],
             hid: [[0.0; H]; 2],
             agents: [AgentForecast::ZERO; A],
+            n_points: 0,
         }
     }
 
@@ -131,6 +133,14 @@ impl<
         need(Resource::Width, W, c.max_row_width())?;
         need(Resource::HeadWidth, H, c.head)?;
         need(Resource::Nsample, NS, c.nsample)
+    }
+
+    /// Debug view of the last forecast's preprocessed points (MODEL.md 2.3-2.6): local positions, surviving
+    /// instance index and key frame of each point, in canonical order. Empty before the first forecast; after a
+    /// failed one it may hold a partial scene.
+    pub fn points(&self) -> (&[[f32; 2]], &[u32], &[u8]) {
+        let n = self.n_points;
+        (self.pos.get(..n).unwrap_or(&[]), self.ins.get(..n).unwrap_or(&[]), self.kt.get(..n).unwrap_or(&[]))
     }
 
     /// Forecasts every agent of `scene` (portable scalar kernel, no observer).
@@ -161,6 +171,7 @@ impl<
         obs: &mut O,
     ) -> Result<Prediction<'_>, Error> {
         self.check(model)?;
+        self.n_points = 0;
         let target = scene.validate()?;
         let cfg = model.config();
         let (frame, counts): (Frame, preprocess::Counts) = preprocess::run(
@@ -176,6 +187,7 @@ impl<
             },
         )?;
         let n = counts.points;
+        self.n_points = n;
         for (i, row) in self.feat.iter().enumerate().take(n) {
             obs.row(Tap::Input, i, row.get(..cfg.in_features).unwrap_or(&[]));
         }

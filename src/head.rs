@@ -34,9 +34,10 @@ pub fn rank_modes(disp: &[f32], order: &mut [u8]) {
 }
 
 /// The forecast agents in output order: the target, then the other agents in canonical order.
-pub fn agents(inst: &[Instance]) -> impl Iterator<Item = &Instance> {
-    let target = inst.iter().filter(|i| i.kind == Kind::Target);
-    target.chain(inst.iter().filter(|i| i.kind == Kind::Agent))
+/// Yields (surviving instance index, instance).
+pub fn agents(inst: &[Instance]) -> impl Iterator<Item = (usize, &Instance)> {
+    let target = inst.iter().enumerate().filter(|i| i.1.kind == Kind::Target);
+    target.chain(inst.iter().enumerate().filter(|i| i.1.kind == Kind::Agent))
 }
 
 /// Runs the head; fills `out` and returns the number of forecast agents.
@@ -61,7 +62,7 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     }
     let [g, _, _, _] = tmp;
     let [h1, h2] = hid;
-    for (a, (ins, fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
+    for (a, ((q, ins), fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
         let g = g.get_mut(..c).unwrap_or(&mut []);
         run_mean(feat.get(ins.range()).unwrap_or(&[]), 0, c, g);
         obs.row(Tap::HeadMean, a, g);
@@ -80,6 +81,8 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         let anchor = pos.get(ins.range().end.wrapping_sub(1)).copied().unwrap_or([0.0; 2]);
         fc.track = ins.track;
         fc.instance = ins.source;
+        fc.index = q as u32;
+        fc.anchor = anchor;
         fc.modes = k;
         fc.order = order;
         let mut raw = [[[0.0f32; 2]; HORIZON]; MAX_MODES];

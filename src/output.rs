@@ -11,6 +11,10 @@ pub struct AgentForecast {
     pub track: i64,
     /// Index of the instance in the scene.
     pub instance: u32,
+    /// Index of the instance among the instances that survived the crop (MODEL.md 2.6).
+    pub index: u32,
+    /// Anchor: the local position of the instance's last surviving point.
+    pub anchor: [f32; 2],
     /// Number of modes K (the first K entries of the arrays are used).
     pub modes: usize,
     /// Predicted displacement per mode, sorted ascending.
@@ -28,6 +32,8 @@ impl AgentForecast {
     pub const ZERO: AgentForecast = AgentForecast {
         track: 0,
         instance: 0,
+        index: 0,
+        anchor: [0.0; 2],
         modes: 0,
         disp: [0.0; MAX_MODES],
         order: [0; MAX_MODES],
