@@ -98,6 +98,8 @@ def parse_args(argv=None):
     p.add_argument("--gamma", type=float, default=0.1)
     p.add_argument("--milestones", default="0.7,0.9", help="fractions of the run where lr *= gamma")
     p.add_argument("--target-weight", type=float, default=4.0)
+    p.add_argument("--head-lr-mult", type=float, default=1.0,
+                   help="lr multiplier of head.traj and head.disp (their outputs are metres, up to ~60)")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--max-minutes", type=float, default=0.0, help="stop (and checkpoint) after this wall time")
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
@@ -166,7 +168,9 @@ def main(argv=None):
         state = {"step": 0, "epoch": 0, "order": None, "pos": 0, "wall_s": 0.0, "history": []}
         torch.manual_seed(a.seed)
     model = M.TPCN(cfg).to(a.device)
-    opt = torch.optim.Adam(model.parameters(), lr=a.lr)
+    head_out = [p for n, p in model.named_parameters() if n.startswith(("head.traj.", "head.disp."))]
+    rest = [p for n, p in model.named_parameters() if not n.startswith(("head.traj.", "head.disp."))]
+    opt = torch.optim.Adam([{"params": rest, "mult": 1.0}, {"params": head_out, "mult": a.head_lr_mult}], lr=a.lr)
     if a.resume:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])
@@ -202,7 +206,7 @@ def main(argv=None):
             x, gt, mask, tgt = batch_tensors(samples, a.device)
             lr = a.lr * a.gamma ** sum(1 for m in miles if state["step"] >= m)
             for g in opt.param_groups:
-                g["lr"] = lr
+                g["lr"] = lr * g["mult"]
             traj, disp = model(x)
             loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight)
             opt.zero_grad(set_to_none=True)
