@@ -92,6 +92,14 @@ struct Approach {
 }
 
 impl Vehicle {
+    /// Append geometry stations `g.0..g.1` of `geom` occupying lane `key.0` from station `key.1`.
+    fn push(&mut self, geom: Geom, g: (f64, f64), key: (usize, f64), cap: f64, lane_change: bool) {
+        if g.1 > g.0 {
+            let s0 = self.end();
+            let (g0, k0) = (g.0, key.1);
+            self.pieces.push(Piece { geom, g0, key: key.0, k0, s0, s1: s0 + (g.1 - g.0), cap, lane_change });
+        }
+    }
     fn end(&self) -> f64 {
         self.pieces.last().map_or(0.0, |p| p.s1)
     }
@@ -200,17 +208,10 @@ fn route(net: &Network, rng: &mut Rng, lane: usize, station: f64, d: &Driver, ma
         track: 0,
         committed: false,
     };
-    let mut s = 0.0;
-    let mut push = |v: &mut Vehicle, geom: Geom, g0: f64, g1: f64, key: usize, k0: f64, cap: f64, lc: bool| {
-        if g1 > g0 {
-            v.pieces.push(Piece { geom, g0, key, k0, s0: s, s1: s + (g1 - g0), cap, lane_change: lc });
-            s += g1 - g0;
-        }
-    };
     let mut last = lane;
     let mut from = station;
     if target != lane {
-        if let Some(done) = lane_change(net, rng, lane, target, station, d, &mut v, &mut push) {
+        if let Some(done) = lane_change(net, rng, lane, target, station, d, &mut v) {
             last = target;
             from = done;
         } else if !own_moves.contains(&mv) && mv != Movement::Follow {
@@ -218,16 +219,16 @@ fn route(net: &Network, rng: &mut Rng, lane: usize, station: f64, d: &Driver, ma
         }
     }
     let lt = &net.lanes[last];
-    push(&mut v, Geom::Lane(last), from, lt.line.length(), last, from, lt.cap, false);
+    v.push(Geom::Lane(last), (from, lt.line.length()), (last, from), lt.cap, false);
     if mv != Movement::Follow {
         let options: Vec<usize> = lt.next.iter().filter(|&&(_, m)| m == mv).map(|&(id, _)| id).collect();
         if !options.is_empty() {
             let c = options[rng.int(0, options.len() - 1)];
             let cl = &net.lanes[c];
-            push(&mut v, Geom::Lane(c), 0.0, cl.line.length(), c, 0.0, cl.cap, false);
+            v.push(Geom::Lane(c), (0.0, cl.line.length()), (c, 0.0), cl.cap, false);
             if let Some(&(out, _)) = cl.next.first() {
                 let ol = &net.lanes[out];
-                push(&mut v, Geom::Lane(out), 0.0, ol.line.length(), out, 0.0, ol.cap, false);
+                v.push(Geom::Lane(out), (0.0, ol.line.length()), (out, 0.0), ol.cap, false);
             }
         }
     }
@@ -247,7 +248,6 @@ fn route(net: &Network, rng: &mut Rng, lane: usize, station: f64, d: &Driver, ma
 
 /// Plan a lane change from `a` (at `station`) to the adjacent lane `b` of the same carriageway; pushes the pieces up
 /// to the end of the manoeuvre and returns the station on `b` where it ends, or `None` when there is no room.
-#[allow(clippy::type_complexity)]
 fn lane_change(
     net: &Network,
     rng: &mut Rng,
@@ -256,7 +256,6 @@ fn lane_change(
     station: f64,
     d: &Driver,
     v: &mut Vehicle,
-    push: &mut impl FnMut(&mut Vehicle, Geom, f64, f64, usize, f64, f64, bool),
 ) -> Option<f64> {
     let (la, lb) = (&net.lanes[a], &net.lanes[b]);
     let ((ci, _, ka0), (_, _, kb0)) = (la.cw?, lb.cw?);
@@ -296,9 +295,9 @@ fn lane_change(
     let g_mid = v.own.s[km - ka];
     let g_end = v.own.length();
     let sa = la.line.s[ka - ka0];
-    push(v, Geom::Lane(a), station, sa, a, station, la.cap, false);
-    push(v, Geom::Own, 0.0, g_mid, a, sa, la.cap, true);
-    push(v, Geom::Own, g_mid, g_end, b, lb.line.s[km - kb0], lb.cap, true);
+    v.push(Geom::Lane(a), (station, sa), (a, station), la.cap, false);
+    v.push(Geom::Own, (0.0, g_mid), (a, sa), la.cap, true);
+    v.push(Geom::Own, (g_mid, g_end), (b, lb.line.s[km - kb0]), lb.cap, true);
     Some(lb.line.s[kb - kb0])
 }
 
