@@ -556,8 +556,11 @@ fn av2_errors_name_the_file() {
     }
 }
 
+/// A parquet row: track id, timestep, x, y.
+type Row<'a> = (&'a str, i64, f64, f64);
+
 /// Write a scenario parquet with the columns the importer reads (uncompressed; the reader handles both).
-fn write_parquet(path: &Path, scenario: &str, focal: &str, rows: &[(&str, i64, f64, f64)]) {
+fn write_parquet(path: &Path, scenario: &str, focal: &str, rows: &[Row]) {
     use parquet::data_type::{ByteArray, ByteArrayType, DoubleType, Int64Type};
     use parquet::file::properties::WriterProperties;
     use parquet::file::writer::SerializedFileWriter;
@@ -572,7 +575,7 @@ fn write_parquet(path: &Path, scenario: &str, focal: &str, rows: &[(&str, i64, f
         SerializedFileWriter::new(file, std::sync::Arc::new(schema), WriterProperties::builder().build().into())
             .unwrap();
     let mut rg = w.next_row_group().unwrap();
-    let strings = |f: &dyn Fn(&(&str, i64, f64, f64)) -> String| -> Vec<ByteArray> {
+    let strings = |f: &dyn Fn(&Row) -> String| -> Vec<ByteArray> {
         rows.iter().map(|r| ByteArray::from(f(r).as_str())).collect()
     };
     let mut k = 0;
@@ -593,7 +596,7 @@ fn write_parquet(path: &Path, scenario: &str, focal: &str, rows: &[(&str, i64, f
     w.close().unwrap();
 }
 
-fn small_scenario(dir: &Path, rows: &[(&str, i64, f64, f64)]) -> PathBuf {
+fn small_scenario(dir: &Path, rows: &[Row]) -> PathBuf {
     let sc = dir.join("s");
     std::fs::create_dir_all(&sc).unwrap();
     write_parquet(&sc.join("scenario_s.parquet"), "s", "F", rows);
@@ -606,7 +609,7 @@ fn av2_test_split_scenario_has_no_future_and_window_is_applied() {
     let dir = tempfile::tempdir().unwrap();
     // F: timesteps 0..49 (a test-split scenario: no future). A: 29 (outside), 30, 49. B: only 60 (future only).
     // C: only 10 (before the window).
-    let mut rows: Vec<(&str, i64, f64, f64)> = (0..50).map(|t| ("F", t, t as f64, -(t as f64))).collect();
+    let mut rows: Vec<Row> = (0..50).map(|t| ("F", t, t as f64, -(t as f64))).collect();
     rows.extend([
         ("A", 29, 9.0, 9.0),
         ("A", 30, 1.0, 2.0),
@@ -629,12 +632,12 @@ fn av2_test_split_scenario_has_no_future_and_window_is_applied() {
 #[test]
 fn av2_malformed_tracks_are_errors_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
-    let check = |rows: &[(&str, i64, f64, f64)], want: &str| {
+    let check = |rows: &[Row], want: &str| {
         let sc = small_scenario(dir.path(), rows);
         let e = av2::read_scenario(&sc, 0).unwrap_err().to_string();
         assert!(e.contains("scenario_s.parquet") && e.contains(want), "`{e}` lacks `{want}`");
     };
-    let focal: Vec<(&str, i64, f64, f64)> = (30..50).map(|t| ("F", t, 0.0, 0.0)).collect();
+    let focal: Vec<Row> = (30..50).map(|t| ("F", t, 0.0, 0.0)).collect();
     let mut rows = focal.clone();
     rows.push(("F", 40, 1.0, 1.0));
     check(&rows, "row 20: track `F` already has timestep 40 at row 10");
@@ -659,7 +662,7 @@ fn av2_shared_scenarios_import() {
         println!("skipped: shared data not found ({} missing)", root.display());
         return;
     }
-    let ds = import::import_av2(&[root.clone()]).unwrap();
+    let ds = import::import_av2(std::slice::from_ref(&root)).unwrap();
     assert_eq!(ds.scenes.len(), 4);
     for (k, s) in ds.scenes.iter().enumerate() {
         assert_eq!(s.id, k as i64);
