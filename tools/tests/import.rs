@@ -296,6 +296,22 @@ fn av1_object_type_and_city_faults() {
 }
 
 #[test]
+fn av1_encoding() {
+    // Invalid UTF-8 on line 4 is named; a leading byte-order mark is accepted.
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = good_csv().join("\n").into_bytes();
+    let at = good_csv()[..3].iter().map(|l| l.len() + 1).sum::<usize>() + 2;
+    bytes[at] = 0xff;
+    let p = dir.path().join("14.csv");
+    std::fs::write(&p, &bytes).unwrap();
+    let e = av1::read_file(&p).unwrap_err().to_string();
+    assert!(e.starts_with(&format!("{}:4: not UTF-8", p.display())), "{e}");
+    let p = dir.path().join("15.csv");
+    std::fs::write(&p, format!("\u{feff}{}", good_csv().join("\n"))).unwrap();
+    assert_eq!(av1::read_file(&p).unwrap().instances.len(), 2);
+}
+
+#[test]
 fn av1_file_name_must_be_a_number() {
     let e = error_at("scene.csv", &good_csv(), None);
     assert!(e.contains("not `<number>.csv`"), "{e}");
@@ -674,4 +690,49 @@ fn av2_shared_scenarios_import() {
         let has_future = s.instances.iter().any(|i| !i.future.is_empty());
         assert_eq!(has_future, split.trim() != "test", "{}: split {split}", s.name);
     }
+}
+
+// ---------------------------------------------------------------- the command line
+
+fn cli(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_tpcn-tools")).arg("import").args(args).output().unwrap()
+}
+
+#[test]
+fn cli_imports_a_directory_split_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("val.tpcnd");
+    let o = cli(&[
+        "av1".as_ref(),
+        "--in".as_ref(),
+        fixtures().join("av1").as_os_str(),
+        "--split".as_ref(),
+        "val".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("3 of 3 selected files imported, 0 skipped; 3 future-only tracks not written"), "{err}");
+    assert!(err.contains("warning: ") && err.contains("not the 3000"), "{err}");
+    let ds = dataset::read(&out).unwrap();
+    assert_eq!(ds.scenes.iter().map(|s| s.id).collect::<Vec<_>>(), vec![1554, 3463, 3553]);
+    assert_eq!(ds.source, "tpcn-tools import av1 --split val --in av1");
+}
+
+#[test]
+fn cli_av2_reproduces_the_committed_fixture_and_fails_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("s.tpcnd");
+    let o = cli(&["av2".as_ref(), "--in".as_ref(), av2_fixture().as_os_str(), "--out".as_ref(), out.as_os_str()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(&out).unwrap() == std::fs::read(fixtures().join(format!("av2_{AV2_ID}.tpcnd"))).unwrap());
+    // A broken CSV in a list of files: exit status 1, the message names the file and line, no output written.
+    let bad = write_csv(dir.path(), "20.csv", &[av1::HEADER.to_string(), "1,a,AGENT,x,1,PIT".to_string()]);
+    let out = dir.path().join("bad.tpcnd");
+    let o = cli(&["av1".as_ref(), "--in".as_ref(), bad.as_os_str(), "--out".as_ref(), out.as_os_str()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains(&format!("{}:2: X `x` is not a number", bad.display())), "{err}");
+    assert!(!out.exists());
 }

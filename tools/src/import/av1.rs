@@ -157,7 +157,16 @@ pub fn read_file(path: &Path) -> Result<Scene, ImportError> {
 /// Read one Argoverse 1 CSV file into a scene, with what the import counted.
 pub fn read_file_stats(path: &Path) -> Result<(Scene, FileStats), ImportError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|error| ImportError::Io { path: shown.clone(), error })?;
+    let bytes = std::fs::read(path).map_err(|error| ImportError::Io { path: shown.clone(), error })?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        ImportError::Line {
+            path: shown.clone(),
+            line: valid.iter().filter(|&&b| b == b'\n').count() + 1,
+            kind: ErrorKind::Encoding,
+            msg: format!("not UTF-8 (byte {})", valid.len()),
+        }
+    })?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let id = file_number(path).ok_or_else(|| ImportError::File {
         path: shown.clone(),
@@ -187,9 +196,11 @@ struct Row {
     y: f64,
 }
 
-/// Parse the text of one file. `path` is used in error messages only; `id` and `name` become the scene's.
+/// Parse the text of one file (a leading byte-order mark is ignored). `path` is used in error messages only; `id`
+/// and `name` become the scene's.
 pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, FileStats), ImportError> {
     let at = |line: usize, kind: ErrorKind, msg: String| ImportError::Line { path: path.to_string(), line, kind, msg };
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate().map(|(k, l)| (k + 1, l.strip_suffix('\r').unwrap_or(l)));
     match lines.next() {
         Some((_, h)) if h == HEADER => {}
@@ -322,9 +333,7 @@ pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, File
     }
     let mut instances = Vec::with_capacity(tracks.len());
     for (t, cell) in cells.iter().enumerate() {
-        let pt = |(f, c): (usize, &Option<usize>)| {
-            c.map(|k| Point { x: rows[k].x, y: rows[k].y, frame: f as i32 })
-        };
+        let pt = |(f, c): (usize, &Option<usize>)| c.map(|k| Point { x: rows[k].x, y: rows[k].y, frame: f as i32 });
         let points: Vec<Point> = cell.iter().enumerate().take(HISTORY as usize).filter_map(pt).collect();
         let future: Vec<Point> = cell.iter().enumerate().skip(HISTORY as usize).filter_map(pt).collect();
         if points.is_empty() {

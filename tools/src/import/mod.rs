@@ -35,6 +35,8 @@ pub enum ErrorKind {
     Io,
     /// The file name does not carry the scene id.
     Name,
+    /// A text file that is not valid UTF-8.
+    Encoding,
     /// Missing or wrong header.
     Header,
     /// A row with the wrong number of fields, or a missing column.
@@ -65,6 +67,7 @@ impl ErrorKind {
         match self {
             ErrorKind::Io => "unreadable",
             ErrorKind::Name => "file name is not a number",
+            ErrorKind::Encoding => "not UTF-8",
             ErrorKind::Header => "bad header",
             ErrorKind::Columns => "missing or extra columns",
             ErrorKind::Number => "bad number",
