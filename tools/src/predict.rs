@@ -4,6 +4,7 @@
 //! [`Forecaster`] is the one place that turns a scene into forecasts; `eval` uses it too.
 
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 use crate::dataset::{self, Kind, Scene, HISTORY, HORIZON};
 use crate::eval::flat;
@@ -84,18 +85,59 @@ impl SceneForecast {
     }
 }
 
+/// The engine and the scene buffer of the model path. Both are large (docs/ENGINE.md) and `const`-constructible,
+/// so they live in statics (`.bss`), never on the stack; one forecast runs at a time.
+static ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
+static SCENE: Mutex<tpcn::Scene> = Mutex::new(tpcn::Scene::new());
+
 /// Something that forecasts scenes.
 pub enum Forecaster {
     /// The constant-velocity baseline ([`metrics::constant_velocity`]) for the target and every agent.
     ConstantVelocity,
+    /// A model blob run by the core engine ([`tpcn::Engine`]).
+    Model {
+        /// The model file.
+        path: PathBuf,
+        /// The validated model. Its bytes are leaked: one model per process, alive until it exits.
+        model: Box<tpcn::Model<'static>>,
+    },
+}
+
+fn dataset_kind(k: tpcn::Kind) -> Kind {
+    match k {
+        tpcn::Kind::Target => Kind::Target,
+        tpcn::Kind::Agent => Kind::Agent,
+        tpcn::Kind::Lane => Kind::Lane,
+    }
+}
+
+fn core_kind(k: Kind) -> tpcn::Kind {
+    match k {
+        Kind::Target => tpcn::Kind::Target,
+        Kind::Agent => tpcn::Kind::Agent,
+        Kind::Lane => tpcn::Kind::Lane,
+    }
 }
 
 impl Forecaster {
     /// Open the model file, or take the baseline (exactly one of them is given; clap enforces it).
+    ///
+    /// The model is validated ([`tpcn::Model::from_bytes`]) and checked against the engine's capacities here, so
+    /// a bad file fails before any scene is read.
     pub fn open(model: Option<&Path>, baseline: Option<Baseline>) -> anyhow::Result<Forecaster> {
         match (model, baseline) {
             (None, Some(Baseline::Cv)) => Ok(Forecaster::ConstantVelocity),
-            (Some(m), None) => anyhow::bail!("{}: the model path is not available in this build yet", m.display()),
+            (Some(path), None) => {
+                let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                let model = tpcn::Model::from_bytes(bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                ENGINE
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .check(&model)
+                    .map_err(|e| anyhow::anyhow!("{}: the model does not fit the engine: {e}", path.display()))?;
+                Ok(Forecaster::Model { path: path.to_path_buf(), model: Box::new(model) })
+            }
             _ => anyhow::bail!("give exactly one of --model and --baseline"),
         }
     }
@@ -104,13 +146,19 @@ impl Forecaster {
     pub fn name(&self) -> String {
         match self {
             Forecaster::ConstantVelocity => "cv".into(),
+            Forecaster::Model { path, .. } => path.display().to_string(),
         }
     }
 
-    /// The arithmetic the forecasts are computed in.
+    /// The arithmetic the forecasts are computed in: `f64` for the baseline; for a model the storage of its
+    /// weight matrices (`f32` or `f16`; activations are f32, docs/MODEL.md).
     pub fn precision(&self) -> &'static str {
         match self {
             Forecaster::ConstantVelocity => "f64",
+            Forecaster::Model { model, .. } => match model.head.fc1.weight.dtype() {
+                tpcn::kernels::DType::F32 => "f32",
+                tpcn::kernels::DType::F16 => "f16",
+            },
         }
     }
 
@@ -136,6 +184,34 @@ impl Forecaster {
                         modes: vec![Mode { trajectory, displacement: None }],
                     });
                 }
+                Ok(SceneForecast { agents })
+            }
+            Forecaster::Model { model, .. } => {
+                let mut engine = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+                let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+                core.clear();
+                let mut pts = Vec::new();
+                for inst in &scene.instances {
+                    pts.clear();
+                    pts.extend(inst.points.iter().map(|p| tpcn::Point::new(p.x, p.y, p.frame)));
+                    core.add(core_kind(inst.kind), inst.track, &pts).map_err(|e| e.to_string())?;
+                }
+                let pred = engine.predict(model, &core).map_err(|e| e.to_string())?;
+                let agents = pred
+                    .agents
+                    .iter()
+                    .map(|a| AgentForecast {
+                        instance: a.instance as usize,
+                        track: a.track,
+                        kind: core.instances().get(a.instance as usize).map_or(Kind::Agent, |i| dataset_kind(i.kind)),
+                        modes: a
+                            .world()
+                            .iter()
+                            .zip(a.disp())
+                            .map(|(w, &d)| Mode { trajectory: w.to_vec(), displacement: Some(f64::from(d)) })
+                            .collect(),
+                    })
+                    .collect();
                 Ok(SceneForecast { agents })
             }
         }
@@ -205,7 +281,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .iter()
                 .map(|a| JsonAgent {
                     forecast: a,
-                    ground_truth: scene.instances[a.instance].future.iter().map(|p| (p.frame, p.x, p.y)).collect(),
+                    ground_truth: scene
+                        .instances
+                        .get(a.instance)
+                        .map(|i| i.future.iter().map(|p| (p.frame, p.x, p.y)).collect())
+                        .unwrap_or_default(),
                 })
                 .collect(),
         };

@@ -340,3 +340,68 @@ fn usage_errors_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
     }
 }
+
+/// A model blob from random weights (default config), made by the `convert` subcommand from a safetensors export.
+fn random_model(dir: &Path, seed: u64) -> PathBuf {
+    let cfg = tpcn::Config::default();
+    let w = tpcn_tools::convert::random_weights(&cfg, seed);
+    let st = dir.join("random.safetensors");
+    std::fs::write(&st, tpcn_tools::convert::to_safetensors(&cfg, &w).unwrap()).unwrap();
+    let blob = dir.join("random.tpcn");
+    let o = run(&["convert", "--weights", st.to_str().unwrap(), "--out", blob.to_str().unwrap()]);
+    assert!(o.status.success(), "convert: {}", stderr(&o));
+    blob
+}
+
+#[test]
+fn model_eval_runs_end_to_end_and_agrees_with_predict() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let model = random_model(dir.path(), 11);
+    let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
+    let v = json(&run(&["eval", "--model", m, "--data", d, "--json"]));
+    assert_eq!(v["scenes"], 4);
+    assert_eq!(v["model"], m);
+    assert_eq!(v["precision"], "f32");
+    assert!(num(&v, "minFDE6") <= num(&v, "minFDE1") && num(&v, "MR6") <= num(&v, "MR1"), "{v}");
+    let preds: Vec<Value> = (0..4)
+        .map(|i| json(&run(&["predict", "--model", m, "--scene", d, "--index", &i.to_string(), "--json"])))
+        .collect();
+    for p in &preds {
+        for a in p["agents"].as_array().unwrap() {
+            let modes = a["modes"].as_array().unwrap();
+            assert_eq!(modes.len(), 6, "K = 6 modes per agent");
+            let disp: Vec<f64> =
+                modes.iter().map(|m| m["displacement"].as_f64().expect("a model predicts it")).collect();
+            assert!(disp.windows(2).all(|w| w[0] <= w[1]), "modes ranked by displacement: {disp:?}");
+            for md in modes {
+                let t = md["trajectory"].as_array().unwrap();
+                assert_eq!(t.len(), 30);
+                assert!(t.iter().all(|q| q[0].as_f64().is_some_and(f64::is_finite) && q[1].as_f64().is_some()));
+            }
+        }
+        assert_eq!(p["agents"][0]["kind"], "target");
+    }
+    assert_metrics_eq(&v, metrics_from_predictions(&preds));
+}
+
+#[test]
+fn model_faults_are_one_line_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let d = data.to_str().unwrap();
+    let missing = dir.path().join("none.tpcn");
+    let e = one_line_error(&run(&["eval", "--model", missing.to_str().unwrap(), "--data", d]));
+    assert_eq!(e, format!("error: {}: No such file or directory (os error 2)", missing.display()));
+    // A blob with one flipped byte in its data fails its checksum: the message names the file.
+    let model = random_model(dir.path(), 3);
+    let mut bytes = std::fs::read(&model).unwrap();
+    let at = bytes.len() - 100;
+    bytes[at] ^= 0x40;
+    let bad = dir.path().join("bad.tpcn");
+    std::fs::write(&bad, &bytes).unwrap();
+    let e = one_line_error(&run(&["eval", "--model", bad.to_str().unwrap(), "--data", d]));
+    assert!(e.starts_with(&format!("error: {}: ", bad.display())), "{e}");
+    let e = one_line_error(&run(&["predict", "--model", bad.to_str().unwrap(), "--scene", d]));
+    assert!(e.starts_with(&format!("error: {}: ", bad.display())), "{e}");
+}
