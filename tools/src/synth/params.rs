@@ -11,11 +11,11 @@ pub const MEDIAN_P: f64 = 0.4;
 /// Median half width, m.
 pub const MEDIAN_HALF: (f64, f64) = (0.5, 2.0);
 /// Lanes per direction on straight / curved roads: probabilities of 1, 2, 3, 4.
-pub const ROAD_LANES_P: [f64; 4] = [0.10, 0.35, 0.35, 0.20];
+pub const ROAD_LANES_P: [f64; 4] = [0.05, 0.30, 0.40, 0.25];
 /// Lanes per direction on the main road of an intersection: probabilities of 1, 2, 3.
-pub const MAIN_LANES_P: [f64; 3] = [0.20, 0.45, 0.35];
+pub const MAIN_LANES_P: [f64; 3] = [0.15, 0.45, 0.40];
 /// Lanes per direction on the crossing (or side) road: probabilities of 1, 2, 3.
-pub const CROSS_LANES_P: [f64; 3] = [0.40, 0.40, 0.20];
+pub const CROSS_LANES_P: [f64; 3] = [0.30, 0.45, 0.25];
 /// Half length of straight / curved roads (the road spans -L..L around the scene centre), m.
 pub const ROAD_HALF_LENGTH: f64 = 160.0;
 /// Curved roads: length of one constant-curvature section, m.
@@ -135,9 +135,9 @@ pub const TARGET_W_TURN: f64 = 6.0;
 /// Target choice weight of a vehicle that changes lanes during the window.
 pub const TARGET_W_LANE_CHANGE: f64 = 3.0;
 /// Lanes are cut to the square of this half side around the target at t = 19, aligned with its heading, m.
-pub const MAP_HALF: f64 = 60.0;
+pub const MAP_HALF: f64 = 64.0;
 /// Agents are observed (frames 0..19) inside the square of this half side (same frame), m.
-pub const SENSOR_HALF: f64 = 58.0;
+pub const SENSOR_HALF: f64 = 62.0;
 /// Maximum length of one lane instance (longer lane pieces are cut into equal parts), m.
 pub const SEGMENT_MAX: f64 = 20.0;
 /// Point spacing of lane instances, m.

@@ -373,9 +373,10 @@ pub fn simulate(net: &Network, rng: &mut Rng) -> Traffic {
             let d = driver(rng, limit);
             let mut v = route(net, rng, id, st, &d, lane.entry);
             v.v = d.v0 * rng.uni(0.5, 1.0);
-            v.s = 0.0;
             v.track = vehicles.len();
-            vehicles.push(v);
+            if !v.pieces.is_empty() {
+                vehicles.push(v);
+            }
             st += d.length + d.jam + limit * d.headway + rng.exp(mean_extra);
         }
     }
@@ -429,6 +430,9 @@ pub fn simulate(net: &Network, rng: &mut Rng) -> Traffic {
                 continue;
             }
             let mut v = route(net, rng, lane, 0.0, &d, true);
+            if v.pieces.is_empty() {
+                continue;
+            }
             v.v = nearest.map_or(d.v0, |(_, vl)| vl.min(d.v0));
             v.track = vehicles.len();
             occ[lane].push((0.0, v.v, 0.5 * d.length, vehicles.len()));
