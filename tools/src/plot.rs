@@ -260,21 +260,24 @@ fn draw_inner(path: &Path, scene: &Scene, forecast: &SceneForecast) -> Result<()
     text(&root, 10, 4, &title, &BLACK, scale).map_err(de)?;
     let note = format!("view {:.0} m x {:.0} m, grid 10 m, +x = target heading, +y = its left", 2.0 * half, 2.0 * half);
     text(&root, 10, 24, &note, &BLACK, 1).map_err(de)?;
+    // Legend: a swatch and a label each; the target's modes as "modes" and one swatch per rank, best first.
     let mut x = 10;
-    let legend: Vec<(String, RGBColor)> = [
-        ("lane".to_string(), lane),
-        ("agents".to_string(), history),
-        ("target".to_string(), BLACK),
-        ("truth".to_string(), truth),
-    ]
-    .into_iter()
-    .chain((0..k).map(|r| (format!("mode {}", r + 1), mode_colour(r, k))))
-    .chain((forecast.agents.len() > 1).then(|| ("others".to_string(), other)))
-    .collect();
+    let base = [("lane", lane), ("agents", history), ("target", BLACK), ("truth", truth)];
+    let mut legend: Vec<(String, RGBColor)> = base.iter().map(|(l, c)| (l.to_string(), *c)).collect();
+    if k > 0 {
+        legend.push(("modes:".to_string(), WHITE));
+        legend.extend((0..k).map(|r| ((r + 1).to_string(), mode_colour(r, k))));
+    }
+    if forecast.agents.len() > 1 {
+        legend.push(("others".to_string(), other));
+    }
     for (label, col) in legend {
-        root.draw(&Rectangle::new([(x, 40), (x + 14, 46)], col.filled())).map_err(de)?;
-        text(&root, x + 18, 39, &label, &BLACK, 1).map_err(de)?;
-        x += 18 + 8 * label.len() as i32 + 12;
+        if col != WHITE {
+            root.draw(&Rectangle::new([(x, 40), (x + 14, 46)], col.filled())).map_err(de)?;
+            x += 18;
+        }
+        text(&root, x, 39, &label, &BLACK, 1).map_err(de)?;
+        x += 8 * label.len() as i32 + 12;
     }
     root.present().map_err(de)?;
     Ok(())
