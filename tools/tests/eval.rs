@@ -405,3 +405,19 @@ fn model_faults_are_one_line_errors() {
     let e = one_line_error(&run(&["predict", "--model", bad.to_str().unwrap(), "--scene", d]));
     assert!(e.starts_with(&format!("error: {}: ", bad.display())), "{e}");
 }
+
+#[test]
+fn a_scene_the_engine_cannot_take_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut ds = hand_dataset();
+    // Scene 1 (id 11): a lane of 9000 points does not fit the scene buffer (8192 points).
+    ds.scenes[1].instances[1].points = (0..9000).map(|k| pt(k as f64 * 0.01, -1.0, 0)).collect();
+    let p = dir.path().join("big.tpcnd");
+    dataset::write(&p, &ds).unwrap();
+    let model = random_model(dir.path(), 5);
+    let e = one_line_error(&run(&["eval", "--model", model.to_str().unwrap(), "--data", p.to_str().unwrap()]));
+    assert!(e.starts_with(&format!("error: {}: scene 1 (id 11): instance 1 ", p.display())), "{e}");
+    // The baseline needs no engine and evaluates the same file.
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", p.to_str().unwrap(), "--json"]));
+    assert_eq!(v["scenes"], 4);
+}
