@@ -421,3 +421,39 @@ fn a_scene_the_engine_cannot_take_is_an_error_naming_it() {
     let v = json(&run(&["eval", "--baseline", "cv", "--data", p.to_str().unwrap(), "--json"]));
     assert_eq!(v["scenes"], 4);
 }
+
+#[test]
+fn predict_reads_an_av2_scenario_folder_like_its_imported_dataset() {
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures");
+    let id = "0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca";
+    let folder = fx.join("av2").join(id);
+    let file = fx.join(format!("av2_{id}.tpcnd"));
+    let a = json(&run(&["predict", "--baseline", "cv", "--scene", folder.to_str().unwrap(), "--json"]));
+    let b = json(&run(&["predict", "--baseline", "cv", "--scene", file.to_str().unwrap(), "--json"]));
+    assert_eq!(a["scene_name"], id);
+    assert_eq!(a["agents"], b["agents"], "the folder and its import give the same forecasts");
+    // The AV2 focal track has its 30 future frames: the metrics of this one scene can be computed.
+    let t = &a["agents"][0];
+    assert_eq!(t["kind"], "target");
+    assert_eq!(t["ground_truth"].as_array().map(Vec::len), Some(30));
+    let m = metrics_from_predictions(std::slice::from_ref(&a));
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", file.to_str().unwrap(), "--json"]));
+    assert_metrics_eq(&v, m);
+}
+
+#[test]
+fn a_split_without_files_is_an_error() {
+    let dir = tempfile::tempdir().unwrap();
+    for f in std::fs::read_dir(fixture_dir()).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, dir.path().join(f.file_name().unwrap())).unwrap();
+    }
+    // 3 files: fewer than the 500 of a validation split, so all are validation and none is training.
+    let d = dir.path().to_str().unwrap();
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", d, "--split", "val", "--json"]));
+    assert_eq!((v["scenes"].as_u64(), v["split"].as_str()), (Some(3), Some("val")));
+    let o = run(&["eval", "--baseline", "cv", "--data", d, "--split", "train"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert_eq!(e.trim_end().lines().last(), Some(format!("error: {d}: no scene to evaluate").as_str()), "{e}");
+}
