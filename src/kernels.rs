@@ -164,31 +164,44 @@ impl Kernel for Scalar {
     }
 }
 
-fn matvec_f32(w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]) {
-    for (o, row) in out.iter_mut().zip(w.row_bytes()) {
-        let mut acc = 0.0f32;
-        let mut cols = row.chunks_exact(4);
-        for part in parts {
-            for (x, c) in part.iter().zip(cols.by_ref()) {
-                let wv = c.first_chunk::<4>().map_or(0.0, |b| f32::from_le_bytes(*b));
-                acc += wv * x;
+/// Lanes of independent partial sums (lets the compiler vectorise; the summation order is fixed: lane `l` sums the
+/// inputs `l, l + LANES, ...` of each part, then the lanes are added in order).
+const LANES: usize = 8;
+
+#[inline(always)]
+fn dot<const S: usize>(row: &[u8], parts: &[&[f32]], decode: impl Fn(&[u8; S]) -> f32) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let mut rest = row;
+    for part in parts {
+        let (mine, tail) = rest.split_at_checked(part.len() * S).unwrap_or((rest, &[]));
+        rest = tail;
+        let mut xs = part.chunks_exact(LANES);
+        let mut ws = mine.chunks_exact(LANES * S);
+        for (x, w) in xs.by_ref().zip(ws.by_ref()) {
+            for ((a, xv), wc) in acc.iter_mut().zip(x).zip(w.chunks_exact(S)) {
+                if let Some(b) = wc.first_chunk::<S>() {
+                    *a += decode(b) * xv;
+                }
             }
         }
-        *o += acc;
+        for ((a, xv), wc) in acc.iter_mut().zip(xs.remainder()).zip(ws.remainder().chunks_exact(S)) {
+            if let Some(b) = wc.first_chunk::<S>() {
+                *a += decode(b) * xv;
+            }
+        }
+    }
+    acc.iter().sum()
+}
+
+fn matvec_f32(w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]) {
+    for (o, row) in out.iter_mut().zip(w.row_bytes()) {
+        *o += dot::<4>(row, parts, |b| f32::from_le_bytes(*b));
     }
 }
 
 fn matvec_f16(w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]) {
     for (o, row) in out.iter_mut().zip(w.row_bytes()) {
-        let mut acc = 0.0f32;
-        let mut cols = row.chunks_exact(2);
-        for part in parts {
-            for (x, c) in part.iter().zip(cols.by_ref()) {
-                let wv = c.first_chunk::<2>().map_or(0.0, |b| half::f16::from_le_bytes(*b).to_f32());
-                acc += wv * x;
-            }
-        }
-        *o += acc;
+        *o += dot::<2>(row, parts, |b| half::f16::from_le_bytes(*b).to_f32());
     }
 }
 

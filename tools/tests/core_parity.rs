@@ -83,7 +83,9 @@ fn to_kind(k: dataset::Kind) -> Kind {
 /// Errors per quantity name, over all scenes of one golden file.
 type Report = BTreeMap<String, Err2>;
 
-fn replay(golden_path: &Path, precision: Precision) -> Option<Report> {
+/// The report and the scenes whose preprocessing differs from the golden file (a stale golden file, written
+/// before its fixture changed, shows up here too: `tools/reference/golden.py` regenerates it).
+fn replay(golden_path: &Path, precision: Precision) -> Option<(Report, Vec<String>)> {
     let gbytes = std::fs::read(golden_path).unwrap();
     let g = Golden(SafeTensors::deserialize(&gbytes).unwrap());
     let (_, meta) = SafeTensors::read_metadata(&gbytes).unwrap();
@@ -99,6 +101,7 @@ fn replay(golden_path: &Path, precision: Precision) -> Option<Report> {
     let mut engine = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
     let mut scene = SCENE.lock().unwrap_or_else(|e| e.into_inner());
     let mut datasets: HashMap<String, dataset::Dataset> = HashMap::new();
+    let (mut failures, mut compared) = (Vec::new(), 0usize);
     for (n, sc) in scenes.iter().enumerate() {
         let fixture = sc["fixture"].as_str().unwrap().to_string();
         let index = sc["index"].as_u64().unwrap() as usize;
@@ -121,22 +124,33 @@ fn replay(golden_path: &Path, precision: Precision) -> Option<Report> {
         let frame = p.frame;
         let ctx = format!("{} scene {n} ({fixture}#{index})", golden_path.display());
 
-        // preprocessing: exact
+        // preprocessing: exact; a mismatch is recorded and the scene's other values are not compared
         let (pos, ins, kt) = engine.points();
         let (gs, gpos) = g.f32(&format!("s{n}.positions"));
-        assert_eq!(gs[0], pos.len(), "{ctx}: points after the crop");
-        assert_eq!(pos.iter().flatten().copied().collect::<Vec<f32>>(), gpos, "{ctx}: positions");
         let gins = g.int(&format!("s{n}.instance"));
-        assert_eq!(ins.iter().map(|&v| v as i64).collect::<Vec<_>>(), gins, "{ctx}: instance");
         let gkt = g.int(&format!("s{n}.key_frame"));
-        assert_eq!(kt.iter().map(|&v| v as i64).collect::<Vec<_>>(), gkt, "{ctx}: key frame");
-        assert_eq!(g.f64(&format!("s{n}.origin")), frame.origin, "{ctx}: origin");
-        assert_eq!(g.f64(&format!("s{n}.rotation")), [frame.c, frame.s], "{ctx}: rotation");
-        assert_eq!(g.int(&format!("s{n}.n_cropped")), [counters.points_cropped as i64], "{ctx}: n_cropped");
         let gai = g.int(&format!("s{n}.agent_instance"));
-        assert_eq!(agents.iter().map(|a| a.index as i64).collect::<Vec<_>>(), gai, "{ctx}: forecast agents");
         let (_, ganchor) = g.f32(&format!("s{n}.anchor"));
-        assert_eq!(agents.iter().flat_map(|a| a.anchor).collect::<Vec<_>>(), ganchor, "{ctx}: anchors");
+        let checks = [
+            ("points after the crop", gs[0] == pos.len(), format!("{} vs golden {}", pos.len(), gs[0])),
+            ("positions", pos.iter().flatten().copied().collect::<Vec<f32>>() == gpos, String::new()),
+            ("instance", ins.iter().map(|&v| v as i64).collect::<Vec<_>>() == gins, String::new()),
+            ("key frame", kt.iter().map(|&v| v as i64).collect::<Vec<_>>() == gkt, String::new()),
+            ("origin", g.f64(&format!("s{n}.origin")) == frame.origin, String::new()),
+            ("rotation", g.f64(&format!("s{n}.rotation")) == [frame.c, frame.s], String::new()),
+            (
+                "n_cropped",
+                g.int(&format!("s{n}.n_cropped")) == [counters.points_cropped as i64],
+                format!("{} vs golden {:?}", counters.points_cropped, g.int(&format!("s{n}.n_cropped"))),
+            ),
+            ("forecast agents", agents.iter().map(|a| a.index as i64).collect::<Vec<_>>() == gai, String::new()),
+            ("anchors", agents.iter().flat_map(|a| a.anchor).collect::<Vec<_>>() == ganchor, String::new()),
+        ];
+        if let Some((what, _, detail)) = checks.iter().find(|c| !c.1) {
+            failures.push(format!("{ctx}: {what} differ {detail}"));
+            continue;
+        }
+        compared += 1;
 
         let (_, gfeat) = g.f32(&format!("s{n}.features"));
         let e = rep.entry("features".into()).or_default();
@@ -182,7 +196,8 @@ fn replay(golden_path: &Path, precision: Precision) -> Option<Report> {
             }
         }
     }
-    Some(rep)
+    println!("{}: {compared} scenes compared", golden_path.display());
+    Some((rep, failures))
 }
 
 fn goldens() -> Vec<PathBuf> {
@@ -210,8 +225,9 @@ fn f32_weights_match_pytorch() {
     let files = goldens();
     assert!(!files.is_empty(), "no golden file under tests/golden");
     for f in files {
-        let rep = replay(&f, Precision::F32).unwrap();
+        let (rep, failures) = replay(&f, Precision::F32).unwrap();
         print(&format!("{} (f32 weights)", f.display()), &rep);
+        assert!(failures.is_empty(), "preprocessing differs from the golden file:\n{}", failures.join("\n"));
         for (k, e) in &rep {
             let tol = if k.ends_with("(m)") { 1e-3 } else { 1e-4 };
             let v = if k.ends_with("(m)") { e.abs } else { e.rel };
@@ -223,11 +239,42 @@ fn f32_weights_match_pytorch() {
 #[test]
 fn f16_weights_error_is_bounded() {
     for f in goldens() {
-        let rep = replay(&f, Precision::F16).unwrap();
+        let (rep, _) = replay(&f, Precision::F16).unwrap();
         print(&format!("{} (f16 weights, against the f32 PyTorch values)", f.display()), &rep);
         // f16 keeps 11 significant bits: relative weight error <= 2^-12; measured errors are reported above
         let w = rep["traj_world (m)"].abs;
         assert!(w < 0.25, "{}: f16 trajectories {w} m from f32", f.display());
         assert!(rep["block3.temporal"].rel < 0.05, "{}: {:?}", f.display(), rep["block3.temporal"]);
     }
+}
+
+/// Release-build timing on synthetic scenes with maps (`cargo test --release -p tpcn-tools --test core_parity --
+/// --ignored --nocapture`): points per scene and milliseconds per forecast.
+#[test]
+#[ignore]
+fn predict_timing() {
+    let wbytes = std::fs::read(repo().join("models/av1-agents.safetensors")).unwrap();
+    let blob = tpcn_tools::convert::convert_bytes(&wbytes, Precision::F32).unwrap();
+    let model = Model::from_bytes(&blob).unwrap();
+    let mut engine = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut scene = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut pts, mut secs, mut n) = (0usize, 0.0f64, 0usize);
+    for i in 0..20u64 {
+        let src = tpcn_tools::synth::scene(1, i).unwrap();
+        scene.clear();
+        for inst in &src.instances {
+            let p: Vec<Point> = inst.points.iter().map(|p| Point::new(p.x, p.y, p.frame)).collect();
+            scene.add(to_kind(inst.kind), inst.track, &p).unwrap();
+        }
+        let t0 = std::time::Instant::now();
+        let p = engine.predict(&model, &scene).unwrap();
+        secs += t0.elapsed().as_secs_f64();
+        pts += p.counters.points_used;
+        n += 1;
+    }
+    println!(
+        "{n} synthetic scenes: {:.0} points on average, {:.2} ms per forecast",
+        pts as f64 / n as f64,
+        secs * 1e3 / n as f64
+    );
 }
