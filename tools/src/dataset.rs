@@ -103,12 +103,12 @@ pub struct Dataset {
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// I/O failure.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// File.
         path: String,
-        /// Cause.
-        source: std::io::Error,
+        /// Cause (not chained as `source`: the message already shows it).
+        cause: std::io::Error,
     },
     /// Not a safetensors file.
     #[error("{path}: not a safetensors file: {msg}")]
@@ -296,9 +296,9 @@ fn canonical_header(bytes: Vec<u8>) -> Result<Vec<u8>, DatasetError> {
 pub fn write(path: &Path, ds: &Dataset) -> Result<(), DatasetError> {
     let bytes = to_bytes(ds).map_err(|e| relabel(e, path))?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|source| DatasetError::Io { path: dir.display().to_string(), source })?;
+        std::fs::create_dir_all(dir).map_err(|cause| DatasetError::Io { path: dir.display().to_string(), cause })?;
     }
-    std::fs::write(path, bytes).map_err(|source| DatasetError::Io { path: path.display().to_string(), source })
+    std::fs::write(path, bytes).map_err(|cause| DatasetError::Io { path: path.display().to_string(), cause })
 }
 
 fn relabel(e: DatasetError, path: &Path) -> DatasetError {
@@ -309,13 +309,13 @@ fn relabel(e: DatasetError, path: &Path) -> DatasetError {
         }
         DatasetError::Container { msg, .. } => DatasetError::Container { path: p, msg },
         DatasetError::Tensor { tensor, msg, .. } => DatasetError::Tensor { path: p, tensor, msg },
-        DatasetError::Io { source, .. } => DatasetError::Io { path: p, source },
+        DatasetError::Io { cause, .. } => DatasetError::Io { path: p, cause },
     }
 }
 
 /// Read and validate a dataset file.
 pub fn read(path: &Path) -> Result<Dataset, DatasetError> {
-    let bytes = std::fs::read(path).map_err(|source| DatasetError::Io { path: path.display().to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|cause| DatasetError::Io { path: path.display().to_string(), cause })?;
     from_bytes(&bytes).map_err(|e| relabel(e, path))
 }
 
