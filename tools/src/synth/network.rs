@@ -1,7 +1,7 @@
 //! Road networks: straight and curved multi-lane roads, T and 4-way intersections with turn pockets, signals and
 //! stop signs. Every lane is a dense centerline polyline ([`REF_STEP`] spacing) with its successors.
 
-use super::geom::{add, dir, norm, right, scale, sub, unit, Polyline, V2};
+use super::geom::{add, dir, dot, norm, right, scale, sub, unit, Polyline, V2};
 use super::params as P;
 use super::rng::Rng;
 
@@ -502,11 +502,75 @@ fn conflicts(net: &mut Network, first: usize) {
             let merge = net.lanes[ids[a]].next.first().map(|x| x.0) == net.lanes[ids[b]].next.first().map(|x| x.0);
             let (ba, bb) = (bbox[a], bbox[b]);
             let overlap = ba[0] - d <= bb[2] && bb[0] - d <= ba[2] && ba[1] - d <= bb[3] && bb[1] - d <= ba[3];
-            let cross = overlap
-                && pts[a].iter().any(|p| pts[b].iter().any(|q| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) < d * d));
+            let cross = overlap && pts[a].iter().any(|p| pts[b].iter().any(|q| dot(sub(*p, *q), sub(*p, *q)) < d * d));
             if merge || cross {
                 net.lanes[ids[a]].conflicts.push(ids[b]);
                 net.lanes[ids[b]].conflicts.push(ids[a]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signal_phases() {
+        // Group 0 green 10 s, yellow 3, all red 1.5; group 1 green from 14.5 s for 20 s, yellow to 37.5; cycle 39 s.
+        let s = Signal { green: [10.0, 20.0], offset: 0.0 };
+        let at = |t: f64| (s.light(0, t), s.light(1, t));
+        assert_eq!(at(5.0), (Light::Green, Light::Red));
+        assert_eq!(at(11.0), (Light::Yellow, Light::Red));
+        assert_eq!(at(14.0), (Light::Red, Light::Red));
+        assert_eq!(at(14.6), (Light::Red, Light::Green));
+        assert_eq!(at(35.0), (Light::Red, Light::Yellow));
+        assert_eq!(at(38.0), (Light::Red, Light::Red));
+        assert_eq!(at(39.5), (Light::Green, Light::Red));
+        let shifted = Signal { green: [10.0, 20.0], offset: 5.0 };
+        assert_eq!(shifted.light(0, 6.0), Light::Yellow);
+    }
+
+    #[test]
+    fn movements_from_arm_angles() {
+        let d = core::f64::consts::PI / 180.0;
+        // Arriving from the east arm (driving west): the north arm is a right turn, the south arm a left turn.
+        assert_eq!(turn_of(0.0, 90.0 * d), Movement::Right);
+        assert_eq!(turn_of(0.0, 270.0 * d), Movement::Left);
+        assert_eq!(turn_of(0.0, 180.0 * d), Movement::Straight);
+        assert_eq!(turn_of(10.0 * d, 175.0 * d), Movement::Straight);
+    }
+
+    #[test]
+    fn four_way_lanes_connect_and_conflict() {
+        // Find a 4-way network among the first seeds and check its structure.
+        let net = (0..200)
+            .map(|i| generate(&mut Rng::for_scene(77, i)))
+            .find(|n| n.kind == RoadType::FourWay)
+            .expect("a 4-way network in 200 draws");
+        let connectors: Vec<usize> = (0..net.lanes.len()).filter(|&i| net.lanes[i].cw.is_none()).collect();
+        assert!(!connectors.is_empty());
+        for &c in &connectors {
+            let l = &net.lanes[c];
+            // A connector starts at the end of its incoming lane and ends at the start of its outgoing lane.
+            let from = net.lanes.iter().find(|x| x.next.iter().any(|&(n, _)| n == c)).expect("has a predecessor");
+            let to = &net.lanes[l.next[0].0];
+            let gap_in = norm(sub(l.line.pts[0], from.line.pts[from.line.pts.len() - 1]));
+            let gap_out = norm(sub(l.line.pts[l.line.pts.len() - 1], to.line.pts[0]));
+            assert!(gap_in < 1e-9 && gap_out < 0.26, "gaps {gap_in} {gap_out}");
+            assert!(l.conflicts.iter().all(|&o| net.lanes[o].conflicts.contains(&c)), "asymmetric conflicts");
+            assert!(!l.conflicts.contains(&c));
+        }
+        // Every arm has a straight movement, so some straight connectors cross each other.
+        let straight: Vec<usize> =
+            connectors.iter().copied().filter(|&c| net.lanes[c].movement == Movement::Straight).collect();
+        assert!(straight.iter().any(|&a| straight.iter().any(|&b| net.lanes[a].conflicts.contains(&b))));
+        // Adjacent lanes of a carriageway are one lane width apart.
+        for cw in &net.cws {
+            for w in cw.slots.windows(2) {
+                let (a, b) = (&net.lanes[w[0]], &net.lanes[w[1]]);
+                let d = norm(sub(a.line.pts[a.line.pts.len() - 1], b.line.pts[b.line.pts.len() - 1]));
+                assert!((d - net.width).abs() < 1e-6, "lanes {d} m apart, width {}", net.width);
             }
         }
     }

@@ -31,7 +31,7 @@ fn choose_target(traffic: &Traffic, rng: &mut Rng) -> Option<usize> {
         if dh > core::f64::consts::PI {
             dh = 2.0 * core::f64::consts::PI - dh;
         }
-        let w = if dh > 30f64.to_radians() {
+        let w = if dh > 30.0 * core::f64::consts::PI / 180.0 {
             P::TARGET_W_TURN
         } else if t.lane_change[10..].iter().any(|&b| b) {
             P::TARGET_W_LANE_CHANGE

@@ -80,7 +80,7 @@ pub const IDM_B: (f64, f64) = (1.5, 2.5);
 pub const IDM_T: (f64, f64) = (0.9, 1.8);
 /// IDM jam distance s0, m.
 pub const IDM_S0: (f64, f64) = (1.5, 3.0);
-/// IDM acceleration exponent delta.
+/// IDM acceleration exponent delta (the code computes `(v / v0)^4` as two squarings).
 pub const IDM_DELTA: i32 = 4;
 /// Hardest braking, m/s^2.
 pub const MAX_DECEL: f64 = 8.0;

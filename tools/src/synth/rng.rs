@@ -68,3 +68,46 @@ impl Rng {
         -mean * libm::log(1.0 - self.unit())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moments_of_the_draws() {
+        let mut r = Rng::for_scene(9, 0);
+        let n = 40_000;
+        let (mut s1, mut s2, mut e1) = (0.0, 0.0, 0.0);
+        for _ in 0..n {
+            let z = r.normal();
+            s1 += z;
+            s2 += z * z;
+            e1 += r.exp(2.5);
+        }
+        let (mean, var) = (s1 / n as f64, s2 / n as f64 - (s1 / n as f64).powi(2));
+        // Standard errors: 0.005 (mean), 0.007 (variance), 0.0125 (exponential mean).
+        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.04, "normal mean {mean} var {var}");
+        assert!((e1 / n as f64 - 2.5).abs() < 0.06, "exp mean {}", e1 / n as f64);
+        let mut hits = [0usize; 3];
+        for _ in 0..30_000 {
+            hits[r.weighted(&[1.0, 0.0, 3.0])] += 1;
+            let k = r.int(2, 4);
+            assert!((2..=4).contains(&k));
+        }
+        assert_eq!(hits[1], 0);
+        assert!((hits[2] as f64 / 30_000.0 - 0.75).abs() < 0.02, "{hits:?}");
+        assert_eq!(r.int(5, 5), 5);
+        assert_eq!(r.weighted(&[]), 0);
+    }
+
+    #[test]
+    fn streams_differ_by_scene_and_seed_and_repeat() {
+        let draw = |seed, i| {
+            let mut r = Rng::for_scene(seed, i);
+            (0..4).map(|_| r.unit()).collect::<Vec<_>>()
+        };
+        assert_eq!(draw(1, 3), draw(1, 3));
+        assert_ne!(draw(1, 3), draw(1, 4));
+        assert_ne!(draw(1, 3), draw(2, 3));
+    }
+}

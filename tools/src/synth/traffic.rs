@@ -337,9 +337,13 @@ fn stop_demand(net: &Network, v: &Vehicle, t: f64) -> Option<f64> {
     must.then_some(dist)
 }
 
+const _: () = assert!(P::IDM_DELTA == 4, "idm() hard-codes delta = 4");
+
 /// IDM acceleration towards desired speed `v0` behind a leader at `gap` moving at `vl`.
 fn idm(d: &Driver, v: f64, v0: f64, leader: Option<(f64, f64)>) -> f64 {
-    let free = 1.0 - (v / v0).powi(P::IDM_DELTA);
+    // delta = 4 (P::IDM_DELTA) as two squarings: no `powi`, whose expansion is not specified.
+    let r2 = (v / v0) * (v / v0);
+    let free = 1.0 - r2 * r2;
     let inter = leader.map_or(0.0, |(gap, vl)| {
         let s_star = d.jam + (v * d.headway + v * (v - vl) / (2.0 * (d.a * d.b).sqrt())).max(0.0);
         let r = s_star / gap.max(0.1);
@@ -618,5 +622,88 @@ fn static_agents(net: &Network, rng: &mut Rng, traffic: &mut Traffic) {
             })
             .collect();
         traffic.tracks.push(Track { id: 200_000 + k as i64, pose, lane_change: vec![false; FRAMES], driven: false });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::network::{Carriageway, Lane, RoadType, Signal, Stop};
+
+    fn test_driver() -> Driver {
+        Driver { v0: 12.0, a: 1.5, b: 2.0, headway: 1.2, jam: 2.0, length: 4.5 }
+    }
+
+    #[test]
+    fn idm_equilibria() {
+        let d = test_driver();
+        assert_eq!(idm(&d, 12.0, 12.0, None), 0.0);
+        assert_eq!(idm(&d, 0.0, 12.0, None), 1.5);
+        // Standing at the jam distance behind a standing leader: no acceleration.
+        assert_eq!(idm(&d, 0.0, 12.0, Some((2.0, 0.0))), 0.0);
+        // v = 6 behind a leader at 6 m/s, gap 20 m: s* = 2 + 7.2 = 9.2; a (1 - 1/16 - (9.2/20)^2).
+        let want = 1.5 * (1.0 - 1.0 / 16.0 - 0.46 * 0.46);
+        assert!((idm(&d, 6.0, 12.0, Some((20.0, 6.0))) - want).abs() < 1e-12);
+    }
+
+    /// One straight 300 m lane with a stop line at 150 m that is red from t = 3 s on.
+    fn red_light_road() -> Network {
+        let refl: Vec<V2> = (0..601).map(|k| [k as f64 * REF_STEP, 0.0]).collect();
+        let line = Polyline::new(refl.clone());
+        Network {
+            kind: RoadType::Straight,
+            lanes: vec![Lane {
+                line,
+                cw: Some((0, 0, 0)),
+                next: Vec::new(),
+                stop: Some(Stop { station: 150.0, control: Control::Signal(0, 0) }),
+                cap: f64::INFINITY,
+                entry: true,
+                movement: Movement::Follow,
+                conflicts: Vec::new(),
+            }],
+            cws: vec![Carriageway { refl, slots: vec![0], stop_k: Some(300), edge: 1.75 }],
+            signals: vec![Signal { green: [0.0, 1000.0], offset: 0.0 }],
+            width: 3.5,
+            sidewalks: Vec::new(),
+            parking: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn vehicles_queue_at_a_red_light_without_collisions() {
+        let net = red_light_road();
+        let mut queued = 0;
+        for seed in 0..8 {
+            let traffic = simulate(&net, &mut Rng::for_scene(seed, 0));
+            let cars: Vec<&Track> = traffic.tracks.iter().filter(|t| t.driven).collect();
+            assert!(cars.len() >= 2, "seed {seed}: {} vehicles", cars.len());
+            for t in &cars {
+                // A vehicle before the line at frame 0 (red since t = 3 s, frame 0 at t >= 8 s) never crosses it:
+                // its centre stays at least half a car (2 m) behind the line.
+                if let Some((p, _)) = t.pose[0] {
+                    if p[0] < 148.0 {
+                        for (f, q) in t.pose.iter().enumerate() {
+                            let x = q.map_or(0.0, |q| q.0[0]);
+                            assert!(x <= 148.0 + 1e-9, "seed {seed} track {} frame {f} at x = {x}", t.id);
+                        }
+                    }
+                }
+                if let (Some((a, _)), Some((b, _))) = (t.pose[FRAMES - 11], t.pose[FRAMES - 1]) {
+                    if b[0] < 150.0 && b[0] - a[0] < 0.01 {
+                        queued += 1;
+                    }
+                }
+            }
+            // Car following keeps centres at least a car length (>= 4 m) apart on the single lane.
+            for f in 0..FRAMES {
+                let mut xs: Vec<f64> = cars.iter().filter_map(|t| t.pose[f].map(|p| p.0[0])).collect();
+                xs.sort_by(f64::total_cmp);
+                for w in xs.windows(2) {
+                    assert!(w[1] - w[0] >= 4.0, "seed {seed} frame {f}: centres {} m apart", w[1] - w[0]);
+                }
+            }
+        }
+        assert!(queued >= 8, "only {queued} vehicles stand in the queue over 8 seeds");
     }
 }
