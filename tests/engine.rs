@@ -516,18 +516,42 @@ fn engine_is_reusable_and_f16_is_close() {
 #[test]
 fn default_capacity_engine_in_static_memory() {
     static ENGINE: std::sync::Mutex<Engine> = std::sync::Mutex::new(Engine::new());
+    static SCENE: std::sync::Mutex<Scene> = std::sync::Mutex::new(Scene::new());
     let cfg = Config::default();
     let w = random_weights(&cfg, 3, 1.0);
     let bytes = blob_of(&cfg, &w, Precision::F32);
-    let model = Model::from_bytes(&bytes).unwrap();
-    let mut scene: Box<Scene> = Box::default();
-    build(&random_scene(5), &mut scene);
-    let mut e = ENGINE.lock().unwrap();
-    let p = e.predict(&model, &scene).unwrap();
-    assert_eq!(p.agents[0].track, 7);
-    assert_eq!(p.agents[0].modes, 6);
-    assert!(p.agents[0].disp().windows(2).all(|d| d[0] <= d[1]));
-    println!("Engine (defaults) = {} bytes", <Engine>::MEMORY_BYTES);
+    assert_eq!(bytes.len(), 1_112_768);
+    assert_eq!(blob::encoded_len(&cfg, Precision::F16), 564_416);
+    // the whole forecast (blob validation, scene building, predict) runs on a 48 KiB thread stack, debug build: the
+    // engine's memory is all in the static
+    let t = std::thread::Builder::new()
+        .stack_size(48 << 10)
+        .spawn(move || {
+            let model = Model::from_bytes(&bytes).unwrap();
+            let mut scene = SCENE.lock().unwrap();
+            build(&random_scene(5), &mut scene);
+            let mut e = ENGINE.lock().unwrap();
+            let p = e.predict(&model, &scene).unwrap();
+            assert_eq!(p.agents[0].track, 7);
+            assert_eq!(p.agents[0].modes, 6);
+            assert!(p.agents[0].disp().windows(2).all(|d| d[0] <= d[1]));
+        })
+        .unwrap();
+    t.join().unwrap();
+    // docs/ENGINE.md, "Memory": 12 W (P + V) + 49 P + 20 V + 24 I + 4384 A + 16 W + 8 H, plus < 64 bytes
+    let formula = |p: usize, v: usize, i: usize, a: usize, w: usize, h: usize| {
+        12 * w * (p + v) + 49 * p + 20 * v + 24 * i + 4384 * a + 16 * w + 8 * h
+    };
+    for (size, f) in [
+        (<Engine>::MEMORY_BYTES, formula(8192, 8192, 1024, 256, 64, 128)),
+        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 6_868_992),
+        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 3_435_520),
+        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, formula(4096, 4096, 512, 64, 64, 128)),
+    ] {
+        assert!(size >= f && size < f + 64, "{size} vs {f}");
+    }
+    assert_eq!(<Engine>::MEMORY_BYTES, 14_297_128);
+    println!("Engine (defaults) = {} bytes; Scene = {} bytes", <Engine>::MEMORY_BYTES, std::mem::size_of::<Scene>());
 }
 
 #[test]
