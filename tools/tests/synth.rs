@@ -265,3 +265,31 @@ fn fixture_is_small_and_regenerates_identically() {
     let ds = dataset::read(&fixture()).unwrap();
     assert_eq!(ds.scenes.len(), 4);
 }
+
+#[test]
+fn thread_count_does_not_change_the_bytes() {
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap();
+    let a = one.install(|| dataset::to_bytes(&gen(21, 5)).unwrap());
+    let b = three.install(|| dataset::to_bytes(&gen(21, 5)).unwrap());
+    assert!(a == b, "1 and 3 threads give different files");
+}
+
+#[test]
+fn summary_counts_and_unwritable_output() {
+    let ds = gen(9, 3);
+    let (inst, pts, fut) = synth::counts(&ds);
+    let all: Vec<&Instance> = ds.scenes.iter().flat_map(|s| &s.instances).collect();
+    assert_eq!(inst[0], 3);
+    assert_eq!(inst[1] + inst[2] + 3, all.len());
+    assert_eq!(pts[2], all.iter().filter(|i| i.kind == Kind::Lane).map(|i| i.points.len()).sum::<usize>());
+    assert_eq!(pts.iter().sum::<usize>(), all.iter().map(|i| i.points.len()).sum::<usize>());
+    assert_eq!(fut, all.iter().map(|i| i.future.len()).sum::<usize>());
+    // An output path below a regular file cannot be created: the error names the path.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("plain");
+    std::fs::write(&file, b"x").unwrap();
+    let out = file.join("s.tpcnd");
+    let err = synth::run(synth::Args { scenes: 1, seed: 0, out }).unwrap_err().to_string();
+    assert!(err.contains("plain"), "{err}");
+}
