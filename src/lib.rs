@@ -11,7 +11,7 @@
 //! Use: [`Model::from_bytes`] once (validates everything), build a [`Scene`], call [`Engine::predict`].
 #![no_std]
 #![deny(missing_docs)]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
 #[cfg(any(test, feature = "std"))]
 extern crate std;
@@ -21,6 +21,8 @@ pub mod blob;
 pub mod config;
 pub mod engine;
 pub mod error;
+#[allow(unsafe_code)] // the C ABI: raw pointers from C, every unsafe block has a `// SAFETY:` comment
+pub mod ffi;
 pub mod head;
 pub mod kernels;
 pub mod observer;

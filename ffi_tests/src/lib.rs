@@ -1,0 +1,1 @@
+//! Helpers of the C ABI tests (see tests/c_api.rs).
