@@ -1622,7 +1622,10 @@ mod tests {
         assert_eq!(s(1, x.as_ptr(), f.as_ptr(), usize::MAX), TpcnStatus::LengthMismatch);
     }
 
-    fn arrays(insts: &[Inst]) -> (Vec<u8>, Vec<i64>, Vec<u32>, Vec<f64>, Vec<f64>, Vec<i32>) {
+    /// kinds, tracks, lengths, x, y, frames
+    type Arrays = (Vec<u8>, Vec<i64>, Vec<u32>, Vec<f64>, Vec<f64>, Vec<i32>);
+
+    fn arrays(insts: &[Inst]) -> Arrays {
         let mut a = (vec![], vec![], vec![], vec![], vec![], vec![]);
         for (k, t, pts) in insts {
             a.0.push(*k as u8);
@@ -1637,7 +1640,7 @@ mod tests {
         a
     }
 
-    fn set(e: *mut TpcnEngine, a: &(Vec<u8>, Vec<i64>, Vec<u32>, Vec<f64>, Vec<f64>, Vec<i32>)) -> TpcnStatus {
+    fn set(e: *mut TpcnEngine, a: &Arrays) -> TpcnStatus {
         let s = TpcnSceneArrays {
             n_instances: a.0.len(),
             kinds: a.0.as_ptr(),
