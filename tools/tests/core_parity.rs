@@ -200,8 +200,9 @@ fn replay(golden_path: &Path, precision: Precision) -> Option<(Report, Vec<Strin
     Some((rep, failures))
 }
 
+/// The golden files: `tests/golden/*.safetensors`, or those in `$TPCN_GOLDEN_DIR` (to check freshly generated ones).
 fn goldens() -> Vec<PathBuf> {
-    let dir = repo().join("tests/golden");
+    let dir = std::env::var_os("TPCN_GOLDEN_DIR").map_or_else(|| repo().join("tests/golden"), PathBuf::from);
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
         .map(|d| {
             d.filter_map(|e| e.ok().map(|e| e.path()))
