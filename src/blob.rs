@@ -330,6 +330,11 @@ pub struct HeadWeights<'a> {
     pub disp: Layer<'a>,
 }
 
+impl BlockWeights<'_> {
+    /// No weights (every layer empty).
+    pub const EMPTY: BlockWeights<'static> = EMPTY_BLOCK;
+}
+
 const EMPTY_BLOCK: BlockWeights<'static> = BlockWeights {
     point: Layer::EMPTY,
     proj: Layer::EMPTY,

@@ -80,3 +80,70 @@ pub fn run<K: Kernel, O: Observer, const W: usize>(
         }
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+mod tests {
+    use super::*;
+    use crate::kernels::{DType, Layer, Matrix, Scalar, Vector};
+    use crate::observer::NoObserver;
+    use crate::scene::Kind;
+
+    fn le(v: &[f32]) -> std::vec::Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// C = 1, Cm = 1, one interval t = 2, `mil.0` the identity: `O = [G ; S]` where `G` is the mean of `S` over
+    /// the key `(ins, floor(kt / 2))`, and `out` picks one column of `[Q ; O]`.
+    fn run_with(out_w: [f32; 4]) -> [f32; 7] {
+        let (one, zero) = (le(&[1.0]), le(&[0.0]));
+        let ow = le(&out_w);
+        let mil = Layer {
+            weight: Matrix::new(DType::F32, 1, 1, &one).unwrap(),
+            bias: Vector::new(DType::F32, 1, &zero).unwrap(),
+        };
+        let out = Layer {
+            weight: Matrix::new(DType::F32, 1, 4, &ow).unwrap(),
+            bias: Vector::new(DType::F32, 1, &zero).unwrap(),
+        };
+        let mut w = BlockWeights::EMPTY;
+        w.mil[0] = mil;
+        w.out = out;
+        // instance 0: kt 0, 1, 2, 3, 5 with S = 1..5; instance 1 (a lane): kt 0, 0 with S = 10, 20
+        let s: [[f32; 4]; 7] = [1.0, 2.0, 3.0, 4.0, 5.0, 10.0, 20.0].map(|v| [v, 0.0, 0.0, 0.0]);
+        let ins = [0, 0, 0, 0, 0, 1, 1];
+        let kt = [0, 1, 2, 3, 5, 0, 0];
+        let inst = [
+            Instance { start: 0, len: 5, kind: Kind::Agent, source: 0, track: 0 },
+            Instance { start: 5, len: 2, kind: Kind::Lane, source: 1, track: 0 },
+        ];
+        let mut o = [[0.0f32; 4]; 7];
+        let mut f = [[0.0f32; 4]; 7];
+        let mut tmp = [[0.0f32; 4]; 4];
+        run(
+            &Scalar,
+            &w,
+            0,
+            1,
+            1,
+            &[2],
+            7,
+            Buffers { s: &s, o: &mut o, out: &mut f, ins: &ins, kt: &kt, inst: &inst, tmp: &mut tmp },
+            &mut NoObserver,
+        );
+        f.map(|r| r[0])
+    }
+
+    #[test]
+    fn mil_keys_and_instance_pooling() {
+        // F = G: groups {kt 0, 1} -> 1.5, {2, 3} -> 3.5, {5} -> 5; the lane is one group -> 15
+        assert_eq!(run_with([0.0, 0.0, 1.0, 0.0]), [1.5, 1.5, 3.5, 3.5, 5.0, 15.0, 15.0]);
+        // F = Ft (= S)
+        assert_eq!(run_with([0.0, 0.0, 0.0, 1.0]), [1.0, 2.0, 3.0, 4.0, 5.0, 10.0, 20.0]);
+        // F = Q[ins][0] = max of G over the instance
+        assert_eq!(run_with([1.0, 0.0, 0.0, 0.0]), [5.0, 5.0, 5.0, 5.0, 5.0, 15.0, 15.0]);
+        // F = Q[ins][1] = max of Ft; with weight -1 the ReLU clips to 0
+        assert_eq!(run_with([0.0, 1.0, 0.0, 0.0]), [5.0, 5.0, 5.0, 5.0, 5.0, 20.0, 20.0]);
+        assert_eq!(run_with([0.0, -1.0, 0.0, 0.0]), [0.0; 7]);
+    }
+}
