@@ -326,10 +326,16 @@ def ball_query(P: torch.Tensor, batch: torch.Tensor, r: float, ns: int) -> torch
     d2 = ex * ex + ey * ey
     m = d2 <= r2
     i, j, d2 = i[m], j[m], d2[m]
-    # lexicographic (i, d2, x_j, y_j, j) by stable sorts from the least significant key
-    perm = torch.argsort(j, stable=True)
-    for k in (P[j, 1], P[j, 0], d2, i):
-        perm = perm[torch.argsort(k[perm], stable=True)]
+    # lexicographic (i, d2, x_j, y_j, j): rank the points once by (x, y, index) (stable sorts, IEEE order, so
+    # -0.0 == +0.0), then two stable sorts of the pairs: by that rank, then by (i, d2) packed into one int64
+    # (d2 >= 0, so its f32 bit pattern orders like its value)
+    prank_order = torch.argsort(P[:, 1], stable=True)
+    prank_order = prank_order[torch.argsort(P[prank_order, 0], stable=True)]
+    prank = torch.empty_like(prank_order)
+    prank[prank_order] = torch.arange(n, device=dev)
+    perm = torch.argsort(prank[j], stable=True)
+    d2bits = d2.view(torch.int32).long()
+    perm = perm[torch.argsort((i * (1 << 31) + d2bits)[perm], stable=True)]
     i, j = i[perm], j[perm]
     counts = torch.bincount(i, minlength=n)
     first = torch.cumsum(counts, 0) - counts
@@ -463,17 +469,15 @@ class Block(nn.Module):
 
     def point_branch(self, f, P, nbr):
         n, ns = nbr.shape
-        valid = nbr >= 0
-        ii = torch.arange(n, device=P.device)[:, None].expand(n, ns)[valid]
-        jj = nbr[valid]
-        off = _div(P[jj] - P[ii], self.radius)
+        # empty slots repeat the point itself (always a neighbour): the max is unchanged
+        own = torch.arange(n, device=P.device)[:, None].expand(n, ns)
+        jj = torch.where(nbr >= 0, nbr, own)
+        off = _div(P[jj] - P[:, None, :], self.radius)  # [n, ns, 2]: (ex / r, ey / r)
         w = self.point.weight
         # Wp [off ; F_j] + bp, with the feature part computed once per point (same value, other summation order)
         pre = f @ w[:, 2:].t()
         h = torch.relu(off @ w[:, :2].t() + pre[jj] + self.point.bias)
-        dense = h.new_zeros(n, ns, h.shape[1])  # ReLU outputs are >= 0 and every point has itself: 0 is neutral
-        dense[valid] = h
-        return dense.max(1).values
+        return h.max(1).values
 
     def forward(self, f, x, geo):
         nbr, inv, keys, e = geo
@@ -511,6 +515,20 @@ class TPCN(nn.Module):
         c = cfg["width"]
         self.blocks = nn.ModuleList([Block(8 if b == 0 else c, cfg, b) for b in range(4)])
         self.head = Head(cfg)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """He (Kaiming) initialisation of every layer followed by a ReLU, zero biases; PyTorch's default (which shrinks
+        the activations by about 2.4x per ReLU layer) leaves the ~40 layers between input and head with a vanishing
+        signal. The output layers (head.traj, head.disp) keep PyTorch's default small init."""
+        for name, mod in self.named_modules():
+            if isinstance(mod, nn.Linear) and name not in ("head.traj", "head.disp"):
+                nn.init.kaiming_normal_(mod.weight, nonlinearity="relu")
+                nn.init.zeros_(mod.bias)
+            elif isinstance(mod, SubmConv):
+                # about 3 of the 9 neighbours are active on lane-like data
+                nn.init.normal_(mod.weight, 0.0, math.sqrt(2.0 / (3 * mod.weight.shape[2])))
+                nn.init.zeros_(mod.bias)
 
     def geometry(self, x: dict):
         """Per-block neighbour lists and voxelisations (depend on positions only)."""
@@ -549,6 +567,19 @@ def postprocess(traj: np.ndarray, disp: np.ndarray, inp: SceneInput):
     local = (tr + inp.anchor[:, None, None, :]).astype(np.float32)
     world = to_world(local, inp.origin, inp.rotation)
     return d, local, world, order
+
+
+def fast_malloc() -> None:
+    """Keep freed memory in the process (glibc): the large per-batch tensors otherwise cost a page fault per 4 KB
+    on every allocation, which dominated CPU training time. No effect where glibc's mallopt is unavailable."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 25)  # M_MMAP_THRESHOLD (32 MiB, the 64-bit maximum)
+        libc.mallopt(-1, (1 << 31) - 1)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
 
 
 def load_weights(path: str, device="cpu") -> TPCN:

@@ -278,6 +278,10 @@ def test_ball_query_selection_rule():
     b2 = torch.cat([batch, batch + 1])
     nb2 = M.ball_query(P2, b2, 0.25, 8)
     assert nb2[8].tolist() == [8, 14, 10, 12, 11, 9, -1, -1]
+    # -0.0 and +0.0 compare equal: the tie between (-0, 0.1) and (+0, -0.1) goes to y
+    P3 = torch.tensor([[0.0, 0.0], [-0.0, 0.1], [0.0, -0.1]], dtype=torch.float32)
+    assert str(P3[1, 0].item()) == "-0.0"
+    assert M.ball_query(P3, torch.zeros(3, dtype=torch.long), 0.2, 3)[0].tolist() == [0, 2, 1]
 
 
 def test_ball_query_matches_brute_force():

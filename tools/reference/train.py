@@ -7,7 +7,8 @@ k); agent loss ``L_reg + 1.0 * L_disp``. The batch loss is the weighted mean ove
 ``--target-weight`` (default 4) for the target and 1 for every other agent.
 
 Optimiser: Adam, lr ``--lr`` (1e-3) multiplied by ``--gamma`` (0.1) at each of the ``--milestones`` (fractions of
-the whole run, counted in steps). Augmentation (data.augment) unless ``--no-augment``.
+the whole run: steps out of ``--epochs``, or wall time out of ``--minutes`` if that is reached first), the head's
+output layers at ``--head-lr-mult`` times that. Augmentation (data.augment) unless ``--no-augment``.
 
 Example::
 
@@ -101,7 +102,8 @@ def parse_args(argv=None):
     p.add_argument("--head-lr-mult", type=float, default=1.0,
                    help="lr multiplier of head.traj and head.disp (their outputs are metres, up to ~60)")
     p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--max-minutes", type=float, default=0.0, help="stop (and checkpoint) after this wall time")
+    p.add_argument("--minutes", type=float, default=0.0,
+                   help="wall-time budget: the run ends (and the lr milestones fall) at the earlier of --epochs and this")
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
     p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     p.add_argument("--seed", type=int, default=0)
@@ -151,6 +153,7 @@ def save_checkpoint(path, model, opt, cfg, state, args):
 def main(argv=None):
     a = parse_args(argv)
     torch.set_num_threads(a.threads)
+    M.fast_malloc()
     if a.device == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: no CUDA device")
     os.makedirs(a.out, exist_ok=True)
@@ -179,7 +182,15 @@ def main(argv=None):
 
     steps_per_epoch = (n_scenes + a.batch - 1) // a.batch
     total_steps = int(round(a.epochs * steps_per_epoch))
-    miles = [float(m) * total_steps for m in a.milestones.split(",") if m]
+    miles = [float(m) for m in a.milestones.split(",") if m]
+
+    def progress() -> float:
+        # fraction of the run done: by steps, or by wall time where --minutes is given (whichever is further)
+        p = state["step"] / max(total_steps, 1)
+        if a.minutes > 0:
+            p = max(p, (time.time() - t_start) / (60.0 * a.minutes))
+        return p
+
     n_params = sum(p.numel() for p in model.parameters())
     print(f"config {json.dumps(cfg)}\nparameters {n_params}, {n_scenes} scenes, {total_steps} steps", flush=True)
     log = open(os.path.join(a.out, "log.jsonl"), "a")
@@ -189,13 +200,12 @@ def main(argv=None):
     model.train()
     pbar = tqdm(total=total_steps, initial=state["step"], dynamic_ncols=True, mininterval=5.0)
     run_loss = None
-    stop = False
-    while state["step"] < total_steps and not stop:
+    while progress() < 1.0:
         ep = state["epoch"]
         rng_order = np.random.default_rng([a.seed, ep])
         order = rng_order.permutation(n_scenes)
         # augmentation is seeded per (seed, epoch, scene): a resumed run continues exactly at state["pos"]
-        while state["pos"] < n_scenes and state["step"] < total_steps:
+        while state["pos"] < n_scenes and progress() < 1.0:
             idx = order[state["pos"] : state["pos"] + a.batch]
             samples = []
             for i in idx:
@@ -204,7 +214,7 @@ def main(argv=None):
                     sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]))
                 samples.append(D.make_sample(sc, cfg["crop"]))
             x, gt, mask, tgt = batch_tensors(samples, a.device)
-            lr = a.lr * a.gamma ** sum(1 for m in miles if state["step"] >= m)
+            lr = a.lr * a.gamma ** sum(1 for m in miles if progress() >= m)
             for g in opt.param_groups:
                 g["lr"] = lr * g["mult"]
             traj, disp = model(x)
@@ -239,9 +249,6 @@ def main(argv=None):
                 state["wall_s"] = time.time() - t_start
                 save_checkpoint(ckpt, model, opt, cfg, state, a)
                 t_ckpt = time.time()
-            if a.max_minutes and time.time() - t_start > 60 * a.max_minutes:
-                stop = True
-                break
         if state["pos"] >= n_scenes:
             state["epoch"] += 1
             state["pos"] = 0
