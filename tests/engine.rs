@@ -724,3 +724,26 @@ fn tensor_names_and_shapes_follow_model_md() {
     assert_eq!(get("head.traj.bias"), [360]);
     assert_eq!(get("head.disp.weight"), [6, 128]);
 }
+
+#[test]
+fn one_point_scene() {
+    // the smallest valid scene: a target seen once. Per block 1 neighbour (itself) and 1 voxel; its forecast
+    // starts from its own position: world = o + rotation(anchor + traj) with anchor 0 and the identity rotation
+    let cfg = small_config();
+    let w = random_weights(&cfg, 2, 1.0);
+    let bytes = blob_of(&cfg, &w, Precision::F32);
+    let model = Model::from_bytes(&bytes).unwrap();
+    let mut scene: Box<Scene<1024, 64>> = Box::default();
+    scene.add(Kind::Target, 1, &[Point::new(3.0, 4.0, 19)]).unwrap();
+    let mut e: Box<SmallEngine> = Box::default();
+    let p = e.predict(&model, &scene).unwrap();
+    assert_eq!(p.counters.voxels, [1; 4]);
+    assert_eq!(p.counters.neighbours, [1; 4]);
+    assert_eq!((p.counters.points_used, p.counters.points_cropped, p.counters.instances), (1, 0, 1));
+    let t = p.agents[0];
+    assert_eq!(t.anchor, [0.0, 0.0]);
+    assert_eq!((p.frame.origin, p.frame.c, p.frame.s), ([3.0, 4.0], 1.0, 0.0));
+    for (l, w) in t.local().iter().flatten().zip(t.world().iter().flatten()) {
+        assert_eq!(*w, [3.0 + l[0] as f64, 4.0 + l[1] as f64]);
+    }
+}
