@@ -1,0 +1,365 @@
+/*
+ * C11 test of the tpcn C API, linked against the real static library (-ltpcn -lm).
+ *
+ * usage: test_api MODEL.tpcn SCENES.txt WIDE.tpcn OUT_VIEWS.txt OUT_COPIES.txt
+ *
+ * - engine A: static storage, model read from MODEL.tpcn, scenes given with tpcn_scene_set (even scenes) or
+ *   tpcn_scene_add (odd scenes), results printed from the zero-copy views to OUT_VIEWS;
+ * - engine B: aligned_alloc storage, the model embedded at compile time (model_blob.h), results printed from
+ *   tpcn_result_copy to OUT_COPIES; A and B predict alternately (independent engines, one blob each);
+ * - every status the API can return is provoked and checked.
+ * The Rust test (ffi_tests/tests/c_api.rs) compares both outputs with the Rust API's, bit for bit.
+ */
+#include <math.h>
+#include <stdalign.h>
+
+#include "common.h"
+#include "model_blob.h"
+
+static alignas(TPCN_ENGINE_ALIGN) unsigned char engine_a_mem[TPCN_ENGINE_SIZE];
+
+/* CRC-32 (IEEE, as zlib) of the blob from byte 20, stored at byte 16: lets the test make blobs whose checksum is
+ * right and whose content is not. */
+static uint32_t crc32(const unsigned char *p, size_t n) {
+    uint32_t c = 0xFFFFFFFFu;
+    size_t i;
+    int k;
+    for (i = 0; i < n; i++) {
+        c ^= p[i];
+        for (k = 0; k < 8; k++) c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+    }
+    return ~c;
+}
+
+static void put_u32(unsigned char *p, uint32_t v) {
+    p[0] = (unsigned char)v;
+    p[1] = (unsigned char)(v >> 8);
+    p[2] = (unsigned char)(v >> 16);
+    p[3] = (unsigned char)(v >> 24);
+}
+
+static void fix_crc(unsigned char *blob, size_t len) {
+    put_u32(blob + 16, crc32(blob + 20, len - 20));
+}
+
+static tpcn_status init_status(void *mem, size_t mem_len, const void *model, size_t len) {
+    tpcn_engine *e = (tpcn_engine *)&e; /* anything but NULL: a failed init must write NULL */
+    tpcn_status s = tpcn_engine_init(mem, mem_len, model, len, &e);
+    if (s != TPCN_STATUS_OK && e != NULL) {
+        fprintf(stderr, "failed init left a handle\n");
+        g_failed++;
+    }
+    return s;
+}
+
+static void test_versions(void) {
+    CHECK(tpcn_abi_version() == TPCN_ABI_VERSION);
+    CHECK(tpcn_blob_format_version() == TPCN_BLOB_FORMAT_VERSION);
+    CHECK(tpcn_engine_size() == TPCN_ENGINE_SIZE);
+    CHECK(tpcn_engine_align() == TPCN_ENGINE_ALIGN);
+    CHECK(tpcn_version() != NULL && strlen(tpcn_version()) >= 5);
+    CHECK(strcmp(tpcn_status_str(TPCN_STATUS_OK), "ok") == 0);
+    CHECK(strcmp(tpcn_status_str(-7), "unknown status") == 0);
+    CHECK(strcmp(tpcn_status_str(TPCN_STATUS_SCENE_NO_TARGET), "scene has no target") == 0);
+}
+
+static void test_init_errors(const unsigned char *model, size_t len, const char *wide_path) {
+    unsigned char *bad = (unsigned char *)malloc(len);
+    unsigned char *mem = engine_a_mem;
+    size_t wide_len = 0;
+    unsigned char *wide = read_file(wide_path, &wide_len);
+    tpcn_error_info info;
+    tpcn_engine *e = NULL;
+    CHECK(bad != NULL && wide != NULL);
+    if (!bad || !wide) return;
+
+    CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, model, len, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(init_status(NULL, TPCN_ENGINE_SIZE, model, len), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, NULL, len), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(init_status(mem + 8, TPCN_ENGINE_SIZE - 8, model, len), TPCN_STATUS_MISALIGNED);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE - 1, model, len), TPCN_STATUS_MEMORY_TOO_SMALL);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, mem + 1000, len), TPCN_STATUS_OVERLAP);
+
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, model, 100), TPCN_STATUS_MODEL_TOO_SHORT);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, model, len - 1), TPCN_STATUS_MODEL_LENGTH);
+    memcpy(bad, model, len);
+    bad[0] ^= 0xFF;
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_BAD_MAGIC);
+    memcpy(bad, model, len);
+    put_u32(bad + 8, 99);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_VERSION);
+    /* a corrupted weight: one bit flipped near the end */
+    memcpy(bad, model, len);
+    bad[len - 77] ^= 0x04;
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_CHECKSUM);
+    CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_CHECKSUM);
+    CHECK(info.status == TPCN_STATUS_MODEL_CHECKSUM && info.limit >= 0 && info.value >= 0 && info.limit != info.value);
+    CHECK(strstr(info.message, "checksum") != NULL);
+    /* well-formed checksums over wrong content */
+    memcpy(bad, model, len);
+    put_u32(bad + 40, 0); /* config width 0 */
+    fix_crc(bad, len);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_CONFIG);
+    CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_CONFIG);
+    CHECK(strstr(info.message, "width") != NULL);
+    memcpy(bad, model, len);
+    put_u32(bad + 24, 100000); /* tensor count */
+    fix_crc(bad, len);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_TABLE);
+    memcpy(bad, model, len);
+    bad[160 + 2] = 7; /* dtype code of the first tensor */
+    fix_crc(bad, len);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_TENSOR_DTYPE);
+    CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_TENSOR_DTYPE);
+    CHECK(info.value == 7 && info.tensor == (int64_t)(bad[160] | (bad[161] << 8)));
+    memcpy(bad, model, len);
+    bad[160 + 4] ^= 1; /* first dimension of the first tensor */
+    fix_crc(bad, len);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_TENSOR_SHAPE);
+    /* a model wider than the engine */
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, wide, wide_len), TPCN_STATUS_CAPACITY_WIDTH);
+    CHECK_STATUS(tpcn_model_check(wide, wide_len, &info), TPCN_STATUS_CAPACITY_WIDTH);
+    CHECK(info.limit == 64 && info.value == 80);
+    CHECK_STATUS(tpcn_model_check(model, len, NULL), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_model_check(model, len, &info), TPCN_STATUS_OK);
+    CHECK(info.status == TPCN_STATUS_OK);
+    (void)e;
+    free(bad);
+    free(wide);
+}
+
+static void test_scene_errors(tpcn_engine *e) {
+    double x[8] = {0, 1, 2, 3, 4, 5, 6, 7}, y[8] = {0};
+    int32_t f[8] = {12, 13, 14, 15, 16, 17, 18, 19};
+    int32_t bad_order[3] = {3, 5, 4}, dup[2] = {3, 3}, out_of_range[2] = {0, 20}, lane1[2] = {0, 1};
+    double nan_x[2] = {0.0, NAN};
+    tpcn_error_info info;
+    size_t n = 99, i;
+    tpcn_agent_view v;
+    tpcn_scene_arrays a;
+    uint8_t kinds[2] = {TPCN_KIND_TARGET, 9};
+    int64_t tracks[2] = {1, 2};
+    uint32_t lengths[2] = {8, 1};
+    double *lane_x;
+    int32_t *lane_f;
+
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_SCENE_NO_TARGET);
+    CHECK_STATUS(tpcn_result_count(e, &n), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, f, 0, NULL), TPCN_STATUS_SCENE_EMPTY_INSTANCE);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, nan_x, y, f, 2, NULL), TPCN_STATUS_SCENE_NON_FINITE);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.status == TPCN_STATUS_SCENE_NON_FINITE && info.instance == 0 && info.point == 1);
+    CHECK(strcmp(info.message, "scene: instance 0 point 1: coordinate not finite") == 0);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, out_of_range, 2, NULL),
+                 TPCN_STATUS_SCENE_FRAME_OUT_OF_RANGE);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.point == 1 && info.frame == 20);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 1, x, y, lane1, 2, NULL), TPCN_STATUS_SCENE_FRAME_OUT_OF_RANGE);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, bad_order, 3, NULL),
+                 TPCN_STATUS_SCENE_FRAME_OUT_OF_ORDER);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, dup, 2, NULL), TPCN_STATUS_SCENE_FRAME_DUPLICATED);
+    CHECK_STATUS(tpcn_scene_add(e, 3, 1, x, y, f, 8, NULL), TPCN_STATUS_INVALID_KIND);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, NULL, y, f, 8, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 1, (const double *)((const char *)x + 1), y, f, 4, NULL),
+                 TPCN_STATUS_MISALIGNED);
+    CHECK_STATUS(tpcn_scene_count(e, &n, NULL), TPCN_STATUS_OK);
+    CHECK(n == 0); /* every failed add left the scene unchanged */
+
+    /* target not observed now, then a second target */
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_TARGET, 7, x, y, f, 7, NULL), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_SCENE_TARGET_NOT_OBSERVED_NOW);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_TARGET, 8, x, y, f, 8, NULL), TPCN_STATUS_SCENE_TWO_TARGETS);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.instance == 1 && info.value == 0);
+
+    /* capacities of the scene: 1024 instances, 8192 points */
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+    for (i = 0; i < TPCN_SCENE_MAX_INSTANCES; i++) {
+        double lx = (double)i;
+        int32_t lf = 0;
+        tpcn_status s = tpcn_scene_add(e, TPCN_KIND_LANE, (int64_t)i, &lx, y, &lf, 1, NULL);
+        if (s != TPCN_STATUS_OK) {
+            CHECK_STATUS(s, TPCN_STATUS_OK);
+            break;
+        }
+    }
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 1, x, y, lane1, 1, NULL), TPCN_STATUS_SCENE_TOO_MANY_INSTANCES);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.instance == TPCN_SCENE_MAX_INSTANCES && info.limit == TPCN_SCENE_MAX_INSTANCES);
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+    lane_x = (double *)calloc(TPCN_SCENE_MAX_POINTS + 1, sizeof(double));
+    lane_f = (int32_t *)calloc(TPCN_SCENE_MAX_POINTS + 1, sizeof(int32_t));
+    CHECK(lane_x && lane_f);
+    if (lane_x && lane_f) {
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 1, lane_x, lane_x, lane_f, TPCN_SCENE_MAX_POINTS + 1, NULL),
+                     TPCN_STATUS_SCENE_TOO_MANY_POINTS);
+        CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+        CHECK(info.point == TPCN_SCENE_MAX_POINTS && info.limit == TPCN_SCENE_MAX_POINTS);
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 1, lane_x, lane_x, lane_f, TPCN_SCENE_MAX_POINTS, NULL),
+                     TPCN_STATUS_OK);
+    }
+    free(lane_x);
+    free(lane_f);
+
+    /* flat arrays: an unknown kind, lengths that do not add up, NULL */
+    a.n_instances = 2;
+    a.kinds = kinds;
+    a.tracks = tracks;
+    a.lengths = lengths;
+    a.n_points = 8;
+    a.x = x;
+    a.y = y;
+    a.frames = f;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_LENGTH_MISMATCH); /* lengths 8 + 1, n_points 8 */
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.limit == 8 && info.value == 9);
+    lengths[1] = 0;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_INVALID_KIND);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.instance == 1 && info.value == 9);
+    kinds[1] = TPCN_KIND_AGENT;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_SCENE_EMPTY_INSTANCE);
+    CHECK_STATUS(tpcn_scene_count(e, &n, NULL), TPCN_STATUS_OK);
+    CHECK(n == 0); /* a failed set leaves the scene empty */
+    a.n_instances = 1;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_set(e, NULL), TPCN_STATUS_NULL_POINTER);
+    a.x = NULL;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_NULL_POINTER);
+
+    /* a single-target scene predicts; then index out of range */
+    a.x = x;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_result_count(e, &n), TPCN_STATUS_OK);
+    CHECK(n == 1);
+    CHECK_STATUS(tpcn_result_agent(e, 1, &v), TPCN_STATUS_INDEX_OUT_OF_RANGE);
+    CHECK_STATUS(tpcn_result_agent(e, 0, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_agent(e, 0, &v), TPCN_STATUS_OK);
+    CHECK(v.track == 1 && v.modes >= 1 && v.modes <= TPCN_MAX_MODES && v.horizon == TPCN_HORIZON);
+    CHECK(isfinite(v.world[0]) && isfinite(v.world[v.modes * v.horizon * 2 - 1]));
+
+    /* more forecast agents than the engine holds: 300 agents around the target */
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_TARGET, 7, x, y, f, 8, NULL), TPCN_STATUS_OK);
+    for (i = 0; i < 300; i++) {
+        double ax[2] = {7.0 + (double)(i % 20), 7.0 + (double)(i % 20) + 0.5};
+        double ay[2] = {1.0 + (double)(i / 20), 1.0 + (double)(i / 20)};
+        int32_t af[2] = {18, 19};
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 100 + (int64_t)i, ax, ay, af, 2, NULL), TPCN_STATUS_OK);
+    }
+    CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_CAPACITY_AGENTS);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.limit == TPCN_MAX_AGENTS && info.value == 301);
+    CHECK_STATUS(tpcn_result_agent(e, 0, &v), TPCN_STATUS_NO_RESULT);
+}
+
+static void test_handles(const unsigned char *model, size_t len) {
+    unsigned char *mem = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
+    tpcn_engine *e = NULL;
+    tpcn_counters c;
+    size_t n;
+    CHECK(mem != NULL);
+    if (!mem) return;
+    memset(mem, 0, TPCN_ENGINE_SIZE);
+    /* never initialised */
+    CHECK_STATUS(tpcn_predict((tpcn_engine *)mem), TPCN_STATUS_NOT_INITIALIZED);
+    CHECK_STATUS(tpcn_scene_clear(NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_count((tpcn_engine *)(mem + 4), &n), TPCN_STATUS_MISALIGNED);
+    CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, model, len, &e), TPCN_STATUS_OK);
+    CHECK((void *)e == (void *)mem);
+    CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_engine_last_error(e, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_NOT_INITIALIZED);
+    CHECK_STATUS(tpcn_scene_count(e, &n, &n), TPCN_STATUS_NOT_INITIALIZED);
+    free(mem);
+}
+
+/* Prints the last prediction of `e` from the views (copies = 0) or from tpcn_result_copy (copies = 1), and
+ * checks that both agree. */
+static void print_result(FILE *out, tpcn_engine *e, int64_t id, int copies) {
+    size_t n = 0, i;
+    tpcn_counters c;
+    static tpcn_forecast fc;
+    CHECK_STATUS(tpcn_result_count(e, &n), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_OK);
+    CHECK(c.agents == n);
+    print_counters(out, id, n, &c);
+    for (i = 0; i < n; i++) {
+        tpcn_agent_view v;
+        CHECK_STATUS(tpcn_result_agent(e, i, &v), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_result_copy(e, i, &fc), TPCN_STATUS_OK);
+        CHECK(fc.track == v.track && fc.modes == v.modes && fc.instance == v.instance);
+        CHECK(memcmp(fc.disp, v.disp, v.modes * sizeof(float)) == 0);
+        CHECK(memcmp(&fc.world[0][0][0], v.world, (size_t)v.modes * TPCN_HORIZON * 2 * sizeof(double)) == 0);
+        if (copies)
+            print_agent(out, fc.track, fc.instance, fc.modes, fc.disp, &fc.world[0][0][0]);
+        else
+            print_agent(out, v.track, v.instance, v.modes, v.disp, v.world);
+    }
+}
+
+int main(int argc, char **argv) {
+    size_t len = 0, i;
+    unsigned char *model;
+    unsigned char *mem_b;
+    tpcn_engine *a = NULL, *b = NULL;
+    test_scenes scenes;
+    FILE *out_views, *out_copies;
+    if (argc != 6) {
+        fprintf(stderr, "usage: %s MODEL.tpcn SCENES.txt WIDE.tpcn OUT_VIEWS.txt OUT_COPIES.txt\n", argv[0]);
+        return 2;
+    }
+    model = read_file(argv[1], &len);
+    if (!model || read_scenes(argv[2], &scenes) != 0) {
+        fprintf(stderr, "cannot read %s or %s\n", argv[1], argv[2]);
+        return 2;
+    }
+    out_views = fopen(argv[4], "w");
+    out_copies = fopen(argv[5], "w");
+    mem_b = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
+    if (!out_views || !out_copies || !mem_b) return 2;
+
+    test_versions();
+    test_init_errors(model, len, argv[3]);
+    test_handles(model, len);
+
+    CHECK(len == (size_t)tpcn_test_model_len && memcmp(model, tpcn_test_model, len) == 0);
+    CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_engine_init(mem_b, TPCN_ENGINE_SIZE, tpcn_test_model, tpcn_test_model_len, &b), TPCN_STATUS_OK);
+    if (!a || !b) return 1;
+    for (i = 0; i < scenes.n; i++) {
+        const test_scene *sc = &scenes.scenes[i];
+        tpcn_scene_arrays arrays = scene_arrays(sc);
+        size_t ni = 0, np = 0;
+        if (i % 2 == 0)
+            CHECK_STATUS(tpcn_scene_set(a, &arrays), TPCN_STATUS_OK);
+        else
+            CHECK_STATUS(add_scene(a, sc), TPCN_STATUS_OK);
+        CHECK_STATUS(add_scene(b, sc), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_scene_count(a, &ni, &np), TPCN_STATUS_OK);
+        CHECK(ni == sc->n_instances && np == sc->n_points);
+        CHECK_STATUS(tpcn_predict(a), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_predict(b), TPCN_STATUS_OK);
+        print_result(out_views, a, sc->id, 0);
+        print_result(out_copies, b, sc->id, 1);
+    }
+    /* the error tests reuse engine A after the fixture scenes; it still predicts afterwards */
+    test_scene_errors(a);
+    {
+        tpcn_scene_arrays arrays = scene_arrays(&scenes.scenes[0]);
+        CHECK_STATUS(tpcn_scene_set(a, &arrays), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_predict(a), TPCN_STATUS_OK);
+    }
+    CHECK_STATUS(tpcn_engine_deinit(a), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_engine_deinit(b), TPCN_STATUS_OK);
+    fclose(out_views);
+    fclose(out_copies);
+    free(mem_b);
+    free(model);
+    free_scenes(&scenes);
+    printf("c_api: %d passed, %d failed\n", g_passed, g_failed);
+    return g_failed == 0 ? 0 : 1;
+}

@@ -1,0 +1,152 @@
+//! The C ABI from C and C++: compiles `ffi_tests/c/test_api.c` (C11), `ffi_tests/cpp/test_api.cpp` (C++17, through
+//! `include/tpcn.hpp`) and `ffi_tests/examples/planner.cpp` against `target/release/libtpcn.a` with the documented
+//! link line, runs them on the committed fixture scenes, and compares what they print with the Rust API's
+//! predictions for the same scenes and blob, bit for bit. Also checks that `include/tpcn.h` compiles as C99 and as
+//! C++ with `-Wall -Wextra -Werror -pedantic`.
+
+use std::ffi::OsStr;
+use std::path::Path;
+use std::process::Command;
+
+use tpcn_ffi_tests::*;
+
+fn compare(what: &str, got: &str, want: &str) {
+    let (g, w): (Vec<&str>, Vec<&str>) = (got.lines().collect(), want.lines().collect());
+    for (i, (a, b)) in g.iter().zip(&w).enumerate() {
+        assert_eq!(a, b, "{what}: line {} differs from the Rust API", i + 1);
+    }
+    assert_eq!(g.len(), w.len(), "{what}: {} lines, the Rust API gives {}", g.len(), w.len());
+}
+
+fn os(p: &Path) -> &OsStr {
+    p.as_os_str()
+}
+
+#[test]
+fn c_and_cpp_programs_match_the_rust_api() {
+    let root = root();
+    let work = work_dir("c_api");
+    let model = model_blob();
+    std::fs::write(work.join("model.tpcn"), &model).unwrap();
+    std::fs::write(work.join("model_blob.h"), embed_header("tpcn_test_model", &model)).unwrap();
+    std::fs::write(work.join("wide.tpcn"), wide_model_blob()).unwrap();
+    let scenes = fixture_scenes();
+    assert!(scenes.len() >= 3, "AV1, AV2 and synthetic scenes");
+    std::fs::write(work.join("scenes.txt"), scene_dump(&scenes)).unwrap();
+    let want = expected_output(&model, &scenes);
+    assert_eq!(want.lines().filter(|l| l.starts_with("scene ")).count(), scenes.len());
+
+    let c_dir = root.join("ffi_tests/c");
+    let c_bin = work.join("test_api_c");
+    compile("c", &[c_dir.join("test_api.c")], &[&work, &c_dir], &c_bin);
+    let (views, copies) = (work.join("c_views.txt"), work.join("c_copies.txt"));
+    let out = run_program(
+        &c_bin,
+        &[
+            os(&work.join("model.tpcn")),
+            os(&work.join("scenes.txt")),
+            os(&work.join("wide.tpcn")),
+            os(&views),
+            os(&copies),
+        ],
+    );
+    println!("{out}");
+    assert!(out.contains(" failed") && out.trim_end().ends_with(", 0 failed"), "{out}");
+    compare("C, zero-copy views", &std::fs::read_to_string(&views).unwrap(), &want);
+    compare("C, copies (embedded blob, second engine)", &std::fs::read_to_string(&copies).unwrap(), &want);
+
+    let cpp_bin = work.join("test_api_cpp");
+    compile("c++", &[root.join("ffi_tests/cpp/test_api.cpp")], &[&c_dir], &cpp_bin);
+    let cpp_out = work.join("cpp.txt");
+    let out = run_program(&cpp_bin, &[os(&work.join("model.tpcn")), os(&work.join("scenes.txt")), os(&cpp_out)]);
+    println!("{out}");
+    assert!(out.trim_end().ends_with(", 0 failed"), "{out}");
+    compare("C++ wrapper", &std::fs::read_to_string(&cpp_out).unwrap(), &want);
+}
+
+/// The header alone, as C99 and as C++11/C++17, every warning an error; the wrapper as C++17.
+#[test]
+fn headers_compile_cleanly() {
+    let root = root();
+    let work = work_dir("headers");
+    let src = work.join("use.c");
+    std::fs::write(
+        &src,
+        "#include \"tpcn.h\"\n\
+         int tpcn_header_check(void);\n\
+         int tpcn_header_check(void) { tpcn_status s = TPCN_STATUS_OK; return (int)s + (int)TPCN_ENGINE_SIZE; }\n",
+    )
+    .unwrap();
+    let hpp = work.join("use.cpp");
+    std::fs::write(&hpp, "#include \"tpcn.hpp\"\nint tpcn_wrapper_check();\nint tpcn_wrapper_check() { return tpcn::engine().valid(); }\n")
+        .unwrap();
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let cxx = std::env::var("CXX").unwrap_or_else(|_| "c++".into());
+    let strict = ["-Wall", "-Wextra", "-Werror", "-pedantic", "-c"];
+    let cases: [(&str, &[&str], &Path); 5] = [
+        (&cc, &["-std=c99"], &src),
+        (&cc, &["-std=c11"], &src),
+        (&cxx, &["-x", "c++", "-std=c++11"], &src),
+        (&cxx, &["-x", "c++", "-std=c++17"], &src),
+        (&cxx, &["-std=c++17", "-fno-exceptions"], &hpp),
+    ];
+    for (i, (compiler, std, file)) in cases.iter().enumerate() {
+        let obj = work.join(format!("use{i}.o"));
+        run(Command::new(compiler)
+            .args(*std)
+            .args(strict)
+            .arg("-I")
+            .arg(root.join("include"))
+            .arg(file)
+            .arg("-o")
+            .arg(obj));
+    }
+}
+
+/// The example planner replays an AV1 log: one step per frame from 19 on, and the first step's forecast is the
+/// Rust API's for the imported scene of the same file (`tests/fixtures/av1_val.tpcnd`, scene 3463).
+#[test]
+fn planner_example_replays_an_av1_log() {
+    let root = root();
+    let work = work_dir("planner");
+    let model = model_blob();
+    std::fs::write(work.join("model.tpcn"), &model).unwrap();
+    let bin = work.join("planner");
+    compile("c++", &[root.join("ffi_tests/examples/planner.cpp")], &[], &bin);
+    let log = root.join("tests/fixtures/av1/3463.csv");
+    let out = run_program(&bin, &[os(&work.join("model.tpcn")), os(&log)]);
+    let steps: Vec<&str> = out.lines().filter(|l| l.starts_with("step ")).collect();
+    assert_eq!(steps.len(), 50 - 19, "{out}");
+    assert!(out.lines().last().unwrap_or("").starts_with("summary steps=31 "), "{out}");
+    let field = |line: &str, key: &str| -> Vec<String> {
+        let at = line.find(key).unwrap_or_else(|| panic!("{key} in {line}")) + key.len();
+        line[at..].split_whitespace().map(String::from).collect()
+    };
+    // the Rust API on the imported scene
+    let scenes = fixture_scenes();
+    let scene = scenes.iter().find(|s| s.id == 3463).expect("scene 3463 in av1_val.tpcnd");
+    let mut sc: Box<tpcn::Scene> = Box::default();
+    for (k, t, p) in &scene.instances {
+        sc.add(*k, *t, p).unwrap();
+    }
+    let m = tpcn::Model::from_bytes(&model).unwrap();
+    let want = {
+        static ENGINE: std::sync::Mutex<tpcn::Engine> = std::sync::Mutex::new(tpcn::Engine::new());
+        let mut e = ENGINE.lock().unwrap();
+        let p = e.predict(&m, &sc).unwrap();
+        (p.agents.len(), p.agents[0].track, p.agents[0].world[0][29], p.agents[0].disp[0])
+    };
+    let first = steps[0];
+    assert!(first.starts_with("step 19 t=1.9"), "{first}");
+    let end = field(first, "best_end=");
+    let (x, y): (f64, f64) = (end[0].parse().unwrap(), end[1].parse().unwrap());
+    assert_eq!((x.to_bits(), y.to_bits()), (want.2[0].to_bits(), want.2[1].to_bits()), "{first}");
+    assert_eq!(field(first, "agents=")[0], want.0.to_string());
+    assert_eq!(field(first, "target=")[0], want.1.to_string());
+    assert_eq!(field(first, "disp=")[0], format!("{:.4}", want.3));
+    for s in &steps {
+        let us: f64 = field(s, "latency_us=")[0].parse().unwrap();
+        assert!(us > 0.0 && us.is_finite(), "{s}");
+    }
+    println!("{}", out.lines().last().unwrap_or(""));
+}
