@@ -242,10 +242,15 @@ fn f16_weights_error_is_bounded() {
     for f in goldens() {
         let (rep, _) = replay(&f, Precision::F16).unwrap();
         print(&format!("{} (f16 weights, against the f32 PyTorch values)", f.display()), &rep);
-        // f16 keeps 11 significant bits: relative weight error <= 2^-12; measured errors are reported above
+        // f16 keeps 11 significant bits (relative weight error <= 2^-12); measured (briefly trained weights): every
+        // block within 5e-4 relative, trajectories within 1e-2 m of the f32 reference
+        for (k, e) in &rep {
+            if k.starts_with("block") {
+                assert!(e.rel < 5e-3, "{}: f16 {k}: {e:?}", f.display());
+            }
+        }
         let w = rep["traj_world (m)"].abs;
-        assert!(w < 0.25, "{}: f16 trajectories {w} m from f32", f.display());
-        assert!(rep["block3.temporal"].rel < 0.05, "{}: {:?}", f.display(), rep["block3.temporal"]);
+        assert!(w < 0.05, "{}: f16 trajectories {w} m from f32", f.display());
     }
 }
 
