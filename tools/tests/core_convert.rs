@@ -93,3 +93,32 @@ fn config_json_is_checked() {
     bad.horizon = 20;
     assert!(format!("{:#}", bad.to_config().unwrap_err()).contains("horizon"));
 }
+
+#[test]
+fn cli_converts_a_file_and_names_a_bad_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = Config::default();
+    let st = to_safetensors(&cfg, &random_weights(&cfg, 3)).unwrap();
+    let w = dir.path().join("w.safetensors");
+    std::fs::write(&w, &st).unwrap();
+    let out = dir.path().join("m.tpcn");
+    let exe = env!("CARGO_BIN_EXE_tpcn-tools");
+    let r = std::process::Command::new(exe)
+        .args(["convert", "--weights", w.to_str().unwrap(), "--out", out.to_str().unwrap(), "--precision", "f16"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let blob = std::fs::read(&out).unwrap();
+    assert_eq!(blob.len(), tpcn::blob::encoded_len(&cfg, Precision::F16));
+    assert!(Model::from_bytes(&blob).is_ok());
+    // a file that is not safetensors: the error names the file
+    let bad = dir.path().join("bad.safetensors");
+    std::fs::write(&bad, b"not a tensor file").unwrap();
+    let r = std::process::Command::new(exe)
+        .args(["convert", "--weights", bad.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("bad.safetensors") && err.contains("not a safetensors file"), "{err}");
+}
