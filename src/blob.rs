@@ -1,11 +1,11 @@
 //! The model blob (docs/FORMAT.md): parse and validate once in [`Model::from_bytes`], then read weights in place.
 //!
-//! Also the allocation-free writer ([`write`]) that `tpcn-tools convert` and the tests use, and CRC-32.
+//! Also the allocation-free writer ([`write()`]) that `tpcn-tools convert` and the tests use, and CRC-32.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use core::fmt;
 
-use crate::config::{Config, ConfigError, BLOCKS, HORIZON, MAX_INTERVALS};
+use crate::config::{Config, ConfigError, BLOCKS, MAX_INTERVALS};
 use crate::kernels::{DType, Layer, Matrix, Vector};
 
 /// First 8 bytes of every blob.
@@ -25,7 +25,7 @@ pub const CRC_OFFSET: usize = 16;
 /// First byte covered by the checksum.
 pub const CRC_START: usize = 20;
 
-/// Dtype codes of the tensor table.
+/// Dtype codes of the tensor table (docs/FORMAT.md).
 const DT_F32: u8 = 0;
 const DT_F16: u8 = 1;
 const DT_I8: u8 = 2;
@@ -482,6 +482,8 @@ impl<'a> Model<'a> {
             let dtype = match code {
                 DT_F32 => DType::F32,
                 DT_F16 => DType::F16,
+                // int8 with per-channel scales: reserved for the next format version
+                DT_I8 => return Err(err(TensorFault::DType(DT_I8))),
                 other => return Err(err(TensorFault::DType(other))),
             };
             let dims = [word(4), word(8), word(12)];
@@ -571,13 +573,13 @@ pub enum Precision {
     F16,
 }
 
-/// Where [`write`] gets each tensor's f32 values (row-major, MODEL.md section 6 shapes).
+/// Where [`write()`] gets each tensor's f32 values (row-major, MODEL.md section 6 shapes).
 pub trait TensorSource {
     /// The values of `id`, or `None` if missing.
     fn tensor(&self, id: TensorId) -> Option<&[f32]>;
 }
 
-/// Why [`write`] failed.
+/// Why [`write()`] failed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum WriteError {
     /// The config is invalid.
@@ -627,7 +629,7 @@ fn dtype_of(id: TensorId, p: Precision) -> DType {
     }
 }
 
-/// Bytes of the blob [`write`] produces for `cfg` (0 for an invalid config).
+/// Bytes of the blob [`write()`] produces for `cfg` (0 for an invalid config).
 pub fn encoded_len(cfg: &Config, precision: Precision) -> usize {
     if cfg.validate().is_err() {
         return 0;
@@ -721,7 +723,5 @@ pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &m
     }
     let crc = crc32(out.get(CRC_START..).unwrap_or(&[]));
     put(out, CRC_OFFSET, &crc.to_le_bytes());
-    let _ = DT_I8;
-    let _ = HORIZON;
     Ok(total)
 }
