@@ -747,3 +747,64 @@ fn one_point_scene() {
         assert_eq!(*w, [3.0 + l[0] as f64, 4.0 + l[1] as f64]);
     }
 }
+
+#[test]
+fn observer_sees_every_activation_once_per_row() {
+    #[derive(Default)]
+    struct Shapes(HashMap<tpcn::Tap, (std::collections::BTreeSet<usize>, std::collections::BTreeSet<usize>)>);
+    impl tpcn::Observer for Shapes {
+        fn row(&mut self, tap: tpcn::Tap, index: usize, values: &[f32]) {
+            let e = self.0.entry(tap).or_default();
+            assert!(e.0.insert(index), "{tap:?} row {index} twice");
+            e.1.insert(values.len());
+            assert!(values.iter().all(|v| v.is_finite()), "{tap:?}");
+        }
+    }
+    let cfg = small_config();
+    let w = random_weights(&cfg, 4, 1.0);
+    let bytes = blob_of(&cfg, &w, Precision::F32);
+    let model = Model::from_bytes(&bytes).unwrap();
+    let mut scene: Box<Scene<1024, 64>> = Box::default();
+    build(&random_scene(8), &mut scene);
+    let mut e: Box<SmallEngine> = Box::default();
+    let mut obs = Shapes::default();
+    let p = e.predict_observed(&model, &scene, &mut obs).unwrap();
+    let c = p.counters;
+    let (n, na, k) = (c.points_used, c.agents, cfg.modes);
+    let (cc, cb, cm, h) = (cfg.width, cfg.bottleneck, cfg.temporal, cfg.head);
+    use tpcn::Tap::*;
+    let mut want: Vec<(tpcn::Tap, usize, usize)> = vec![
+        (Input, n, 8),
+        (HeadMean, na, cc),
+        (HeadHidden1, na, h),
+        (HeadHidden2, na, h),
+        (HeadDisp, na, k),
+        (HeadTraj, na * k, 60),
+    ];
+    for b in 0..4u8 {
+        let v = c.voxels[b as usize];
+        let cin = if b == 0 { 8 } else { cc };
+        want.extend([
+            (PointBranch(b), n, cc),
+            (VoxelMean(b), v, cin),
+            (VoxelProj(b), v, cc),
+            (VoxelDown(b), v, cb),
+            (VoxelConv(b), v, cb),
+            (VoxelOut(b), v, cc),
+            (VoxelToPoint(b), n, cc),
+            (Spatial(b), n, cc),
+            (Pool(b), c.instances, 2 * cm),
+            (Temporal(b), n, cc),
+        ]);
+        for j in 0..cfg.n_intervals as u8 {
+            want.push((Mil(b, j), n, cm));
+        }
+    }
+    assert_eq!(obs.0.len(), want.len());
+    for (tap, rows, width) in want {
+        let (idx, widths) = &obs.0[&tap];
+        assert_eq!(idx.len(), rows, "{tap:?}");
+        assert_eq!(idx.iter().next_back().copied(), Some(rows - 1), "{tap:?}");
+        assert_eq!(widths.iter().copied().collect::<Vec<_>>(), [width], "{tap:?}");
+    }
+}
