@@ -8,7 +8,40 @@
 //! scene -> preprocess -> per block: ball_query + voxel_hash + scatter -> spatial -> temporal -> head -> output
 //! ```
 //!
-//! Use: [`Model::from_bytes`] once (validates everything), build a [`Scene`], call [`Engine::predict`].
+//! Use: [`Model::from_bytes`] once (validates everything), build a [`Scene`], call [`Engine::predict`]:
+//!
+//! ```
+//! use std::sync::Mutex;
+//! use tpcn::blob::{self, Precision, TensorSource};
+//! use tpcn::{Config, Engine, Kind, Model, Point, Scene, TensorId};
+//!
+//! // A blob, normally from `tpcn-tools convert`; here every weight is 0.01.
+//! struct Constant(Vec<f32>);
+//! impl TensorSource for Constant {
+//!     fn tensor(&self, id: TensorId) -> Option<&[f32]> {
+//!         let n = id.shape(&Config::default())?.numel();
+//!         self.0.get(..n)
+//!     }
+//! }
+//! let cfg = Config::default();
+//! let mut bytes = vec![0u8; blob::encoded_len(&cfg, Precision::F32)];
+//! blob::write(&cfg, Precision::F32, &Constant(vec![0.01; 360 * 128]), &mut bytes).unwrap();
+//! let model = Model::from_bytes(&bytes).unwrap();
+//!
+//! // Engine and scene are large: static memory (all zeros, `.bss`), never the stack.
+//! static ENGINE: Mutex<Engine> = Mutex::new(Engine::new());
+//! static SCENE: Mutex<Scene> = Mutex::new(Scene::new());
+//! let (mut engine, mut scene) = (ENGINE.lock().unwrap(), SCENE.lock().unwrap());
+//! let target: Vec<Point> = (0..20).map(|t| Point::new(100.0 + t as f64, 50.0, t)).collect();
+//! scene.add(Kind::Target, 42, &target).unwrap();
+//! scene.add(Kind::Lane, 7, &[Point::new(90.0, 48.0, 0), Point::new(130.0, 48.0, 0)]).unwrap();
+//!
+//! let p = engine.predict(&model, &scene).unwrap();
+//! let t = p.target().unwrap();
+//! assert_eq!((t.track, t.modes), (42, 6));
+//! let _endpoint_of_best_mode: [f64; 2] = t.world[0][29]; // world coordinates, modes sorted by `disp`
+//! assert_eq!(p.counters.points_used, 22);
+//! ```
 #![no_std]
 #![deny(missing_docs)]
 #![deny(unsafe_code)]
