@@ -522,7 +522,7 @@ fn default_capacity_engine_in_static_memory() {
     let bytes = blob_of(&cfg, &w, Precision::F32);
     assert_eq!(bytes.len(), 1_112_768);
     assert_eq!(blob::encoded_len(&cfg, Precision::F16), 564_416);
-    // the whole forecast (blob validation, scene building, predict) runs on a 48 KiB thread stack, debug build: the
+    // the whole forecast (blob validation, scene building, predict) runs on a 48 KiB thread stack (test build): the
     // engine's memory is all in the static
     let t = std::thread::Builder::new()
         .stack_size(48 << 10)
