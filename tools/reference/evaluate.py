@@ -86,10 +86,13 @@ def plot_scene(sc, world, gt, disp, path):
     import matplotlib.pyplot as plt
 
     ti = sc.target()
-    txy, _ = sc.observed_of(ti)
+    txy, tfr = sc.observed_of(ti)
+    o = txy[tfr == 19][0]  # plot in world axes shifted to the target's t = 19 position
+    txy, gt, world = txy - o, gt - o, world - o
     fig, ax = plt.subplots(figsize=(4.2, 4.2), dpi=80)
     for i in range(len(sc.kind)):
         xy, _ = sc.observed_of(i)
+        xy = xy - o
         if sc.kind[i] == M.KIND_LANE:
             ax.plot(xy[:, 0], xy[:, 1], color="0.8", lw=0.8, zorder=1)
         elif i != ti:
@@ -105,7 +108,9 @@ def plot_scene(sc, world, gt, disp, path):
     ax.set_xlim(c[0] - half, c[0] + half)
     ax.set_ylim(c[1] - half, c[1] + half)
     ax.set_aspect("equal")
-    ax.set_title(f"scene id {sc.id}, best disp {disp[0]:.2f} m", fontsize=8)
+    ax.set_title(f"scene id {sc.id}: 6 modes (thick: lowest disp, {disp[0]:.2f} m)", fontsize=8)
+    ax.set_xlabel("world x - target x at t=19 (m)", fontsize=7)
+    ax.set_ylabel("world y - target y at t=19 (m)", fontsize=7)
     ax.tick_params(labelsize=6)
     ax.legend(fontsize=6, loc="best")
     fig.tight_layout()
