@@ -596,6 +596,29 @@ fn capacities_are_errors() {
         e.predict(&model, &scene).err(),
         Some(tpcn::Error::Capacity { resource: tpcn::Resource::Nsample, capacity: 4, needed: 6 })
     );
+    // head too wide
+    let mut e: Box<Engine<1024, 64, 1024, 16, 16, 32, 8>> = Box::default();
+    assert_eq!(
+        e.predict(&model, &scene).err(),
+        Some(tpcn::Error::Capacity { resource: tpcn::Resource::HeadWidth, capacity: 8, needed: 24 })
+    );
+    // too few instances survive
+    let mut e: Box<Engine<1024, 2, 1024, 16, 16, 32, 32>> = Box::default();
+    assert_eq!(
+        e.predict(&model, &scene).err(),
+        Some(tpcn::Error::Capacity { resource: tpcn::Resource::Instances, capacity: 2, needed: 3 })
+    );
+    // a failed call leaves nothing behind: after failing on the large scene, an engine forecasts a small one
+    // exactly as a fresh engine does
+    let mut used: Box<Engine<16, 64, 1024, 16, 16, 32, 32>> = Box::default();
+    assert!(used.predict(&model, &scene).is_err());
+    let mut small: Box<Scene<1024, 64>> = Box::default();
+    let t: Vec<Point> = (10..20).map(|f| Point::new(f as f64, 0.5 * f as f64, f)).collect();
+    small.add(Kind::Target, 1, &t).unwrap();
+    small.add(Kind::Agent, 2, &t[..4]).unwrap();
+    let after = used.predict(&model, &small).unwrap().agents.to_vec();
+    let mut fresh: Box<Engine<16, 64, 1024, 16, 16, 32, 32>> = Box::default();
+    assert_eq!(after, fresh.predict(&model, &small).unwrap().agents.to_vec());
     // invalid scene
     scene.clear();
     let mut e: Box<SmallEngine> = Box::default();
