@@ -68,11 +68,13 @@ const _: () = {
     assert!(TPCN_HISTORY == HISTORY);
     assert!(TPCN_MAX_AGENTS == DEFAULT_AGENTS);
     assert!(TPCN_ENGINE_ALIGN == align_of::<State>());
-    // If this fails, the engine's memory changed: set TPCN_ENGINE_SIZE above to size_of::<State>() for this pointer
-    // width (the unit test `engine_size_matches_the_header` prints it), bump TPCN_ABI_VERSION and regenerate
-    // include/tpcn.h (`TPCN_BLESS=1 cargo test -p tpcn-ffi-tests --test header`).
-    assert!(TPCN_ENGINE_SIZE == size_of::<State>(), "TPCN_ENGINE_SIZE is stale: see the comment above");
 };
+
+// TPCN_ENGINE_SIZE is exact. If the engine's memory changes, this line fails to compile with "expected an array with
+// a size of <TPCN_ENGINE_SIZE>, found one with a size of <the new size>": set TPCN_ENGINE_SIZE above for this
+// pointer width to the new size (64-bit: this host; 32-bit: `cargo build -p tpcn --target thumbv7em-none-eabihf`),
+// bump TPCN_ABI_VERSION and regenerate include/tpcn.h (`TPCN_BLESS=1 cargo test -p tpcn-ffi-tests --test header`).
+const _: [(); TPCN_ENGINE_SIZE] = [(); size_of::<State>()];
 
 // ---------------------------------------------------------------------------------------------------------------
 // Status

@@ -1,16 +1,20 @@
 /*
  * C11 test of the tpcn C API, linked against the real static library (-ltpcn -lm).
  *
- * usage: test_api MODEL.tpcn SCENES.txt WIDE.tpcn OUT_VIEWS.txt OUT_COPIES.txt
+ * usage: test_api MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt
+ *
+ * CAPACITY_DIR holds width.tpcn, nsample.tpcn and head.tpcn: models that exceed one engine capacity each.
  *
  * - engine A: static storage, model read from MODEL.tpcn, scenes given with tpcn_scene_set (even scenes) or
  *   tpcn_scene_add (odd scenes), results printed from the zero-copy views to OUT_VIEWS;
+ *   then all scenes again in reverse order (OUT_VIEWS has both passes);
  * - engine B: aligned_alloc storage, the model embedded at compile time (model_blob.h), results printed from
- *   tpcn_result_copy to OUT_COPIES; A and B predict alternately (independent engines, one blob each);
+ *   tpcn_result_copy to OUT_COPIES, in a second thread while A runs (independent engines, no shared state);
  * - every status the API can return is provoked and checked.
  * The Rust test (ffi_tests/tests/c_api.rs) compares both outputs with the Rust API's, bit for bit.
  */
 #include <math.h>
+#include <pthread.h>
 #include <stdalign.h>
 
 #include "common.h"
@@ -63,15 +67,12 @@ static void test_versions(void) {
     CHECK(strcmp(tpcn_status_str(TPCN_STATUS_SCENE_NO_TARGET), "scene has no target") == 0);
 }
 
-static void test_init_errors(const unsigned char *model, size_t len, const char *wide_path) {
+static void test_init_errors(const unsigned char *model, size_t len, const char *capacity_dir) {
     unsigned char *bad = (unsigned char *)malloc(len);
     unsigned char *mem = engine_a_mem;
-    size_t wide_len = 0;
-    unsigned char *wide = read_file(wide_path, &wide_len);
     tpcn_error_info info;
-    tpcn_engine *e = NULL;
-    CHECK(bad != NULL && wide != NULL);
-    if (!bad || !wide) return;
+    CHECK(bad != NULL);
+    if (!bad) return;
 
     CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, model, len, NULL), TPCN_STATUS_NULL_POINTER);
     CHECK_STATUS(init_status(NULL, TPCN_ENGINE_SIZE, model, len), TPCN_STATUS_NULL_POINTER);
@@ -116,16 +117,64 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
     bad[160 + 4] ^= 1; /* first dimension of the first tensor */
     fix_crc(bad, len);
     CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_TENSOR_SHAPE);
-    /* a model wider than the engine */
-    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, wide, wide_len), TPCN_STATUS_CAPACITY_WIDTH);
-    CHECK_STATUS(tpcn_model_check(wide, wide_len, &info), TPCN_STATUS_CAPACITY_WIDTH);
-    CHECK(info.limit == 64 && info.value == 80);
+    {
+        /* one fault per tensor-table field (entry: id u16, dtype u8, rank u8, dims 3 x u32, offset, length,
+         * 2 reserved u32), each with a correct checksum */
+        unsigned char *e0 = bad + 160, *e1 = bad + 160 + 32;
+        uint32_t off0 = (uint32_t)e0[16] | (uint32_t)e0[17] << 8 | (uint32_t)e0[18] << 16 | (uint32_t)e0[19] << 24;
+        uint32_t len0 = (uint32_t)e0[20] | (uint32_t)e0[21] << 8 | (uint32_t)e0[22] << 16 | (uint32_t)e0[23] << 24;
+        uint32_t count = (uint32_t)bad[24] | (uint32_t)bad[25] << 8;
+        const unsigned char nan_bits[4] = {0x00, 0x00, 0xC0, 0x7F};
+        int fault;
+        for (fault = 0; fault < 8; fault++) {
+            static const tpcn_status want[8] = {
+                TPCN_STATUS_MODEL_TENSOR_UNKNOWN,    TPCN_STATUS_MODEL_TENSOR_DUPLICATE,
+                TPCN_STATUS_MODEL_TENSOR_MISSING,    TPCN_STATUS_MODEL_TENSOR_MISALIGNED,
+                TPCN_STATUS_MODEL_TENSOR_OUT_OF_BOUNDS, TPCN_STATUS_MODEL_TENSOR_LENGTH,
+                TPCN_STATUS_MODEL_TENSOR_RESERVED,   TPCN_STATUS_MODEL_TENSOR_NON_FINITE,
+            };
+            memcpy(bad, model, len);
+            switch (fault) {
+            case 0: e0[0] = 250; e0[1] = 0; break;                 /* id 250: no such tensor */
+            case 1: e1[0] = e0[0]; e1[1] = e0[1]; break;           /* entry 1 repeats entry 0's id */
+            case 2: put_u32(bad + 24, count - 1); break;           /* the last entry dropped */
+            case 3: put_u32(e0 + 16, off0 + 4); break;             /* offset not 64-aligned */
+            case 4: put_u32(e0 + 16, (uint32_t)len); break;        /* data past the end */
+            case 5: put_u32(e0 + 20, len0 - 4); break;             /* one element short */
+            case 6: put_u32(e0 + 24, 1); break;                    /* reserved field set */
+            default: memcpy(bad + off0, nan_bits, 4); break;       /* a NaN weight */
+            }
+            fix_crc(bad, len);
+            CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), want[fault]);
+            CHECK_STATUS(tpcn_model_check(bad, len, &info), want[fault]);
+            CHECK(info.tensor >= 0 && strstr(info.message, "blob tensor") != NULL);
+        }
+    }
+    /* models that do not fit the engine's capacities */
+    {
+        static const char *names[3] = {"width.tpcn", "nsample.tpcn", "head.tpcn"};
+        static const tpcn_status want[3] = {TPCN_STATUS_CAPACITY_WIDTH, TPCN_STATUS_CAPACITY_NSAMPLE,
+                                            TPCN_STATUS_CAPACITY_HEAD_WIDTH};
+        static const int64_t limit[3] = {64, 32, 128}, value[3] = {80, 40, 200};
+        int k;
+        for (k = 0; k < 3; k++) {
+            char path[4096];
+            size_t n = 0;
+            unsigned char *blob;
+            snprintf(path, sizeof path, "%s/%s", capacity_dir, names[k]);
+            blob = read_file(path, &n);
+            CHECK(blob != NULL);
+            if (!blob) continue;
+            CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, blob, n), want[k]);
+            CHECK_STATUS(tpcn_model_check(blob, n, &info), want[k]);
+            CHECK(info.limit == limit[k] && info.value == value[k]);
+            free(blob);
+        }
+    }
     CHECK_STATUS(tpcn_model_check(model, len, NULL), TPCN_STATUS_OK);
     CHECK_STATUS(tpcn_model_check(model, len, &info), TPCN_STATUS_OK);
     CHECK(info.status == TPCN_STATUS_OK);
-    (void)e;
     free(bad);
-    free(wide);
 }
 
 static void test_scene_errors(tpcn_engine *e) {
@@ -301,15 +350,53 @@ static void print_result(FILE *out, tpcn_engine *e, int64_t id, int copies) {
     }
 }
 
+/* Engine B's pass, run in its own thread: counts its own checks (the CHECK counters are not shared). */
+struct worker {
+    tpcn_engine *e;
+    const test_scenes *scenes;
+    FILE *out;
+    int checks, failures;
+};
+
+static void *run_worker(void *arg) {
+    struct worker *w = (struct worker *)arg;
+    static tpcn_forecast fc;
+    size_t i, k, n;
+    for (i = 0; i < w->scenes->n; i++) {
+        const test_scene *sc = &w->scenes->scenes[i];
+        tpcn_counters c;
+        int ok = add_scene(w->e, sc) == TPCN_STATUS_OK && tpcn_predict(w->e) == TPCN_STATUS_OK &&
+                 tpcn_result_count(w->e, &n) == TPCN_STATUS_OK && tpcn_result_counters(w->e, &c) == TPCN_STATUS_OK;
+        w->checks++;
+        if (!ok) {
+            w->failures++;
+            fprintf(stderr, "engine B, scene %zu: failed\n", i);
+            continue;
+        }
+        print_counters(w->out, sc->id, n, &c);
+        for (k = 0; k < n; k++) {
+            w->checks++;
+            if (tpcn_result_copy(w->e, k, &fc) != TPCN_STATUS_OK) {
+                w->failures++;
+                continue;
+            }
+            print_agent(w->out, fc.track, fc.instance, fc.modes, fc.disp, &fc.world[0][0][0]);
+        }
+    }
+    return NULL;
+}
+
 int main(int argc, char **argv) {
     size_t len = 0, i;
     unsigned char *model;
     unsigned char *mem_b;
     tpcn_engine *a = NULL, *b = NULL;
     test_scenes scenes;
+    pthread_t thread;
+    struct worker worker;
     FILE *out_views, *out_copies;
     if (argc != 6) {
-        fprintf(stderr, "usage: %s MODEL.tpcn SCENES.txt WIDE.tpcn OUT_VIEWS.txt OUT_COPIES.txt\n", argv[0]);
+        fprintf(stderr, "usage: %s MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt\n", argv[0]);
         return 2;
     }
     model = read_file(argv[1], &len);
@@ -330,22 +417,29 @@ int main(int argc, char **argv) {
     CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);
     CHECK_STATUS(tpcn_engine_init(mem_b, TPCN_ENGINE_SIZE, tpcn_test_model, tpcn_test_model_len, &b), TPCN_STATUS_OK);
     if (!a || !b) return 1;
-    for (i = 0; i < scenes.n; i++) {
-        const test_scene *sc = &scenes.scenes[i];
+    /* engine B in a second thread (its own memory, the embedded blob), concurrently with engine A here */
+    worker.e = b;
+    worker.scenes = &scenes;
+    worker.out = out_copies;
+    worker.checks = worker.failures = 0;
+    CHECK(pthread_create(&thread, NULL, run_worker, &worker) == 0);
+    /* engine A: every scene, then every scene again in reverse order (one engine, reused) */
+    for (i = 0; i < 2 * scenes.n; i++) {
+        const test_scene *sc = &scenes.scenes[i < scenes.n ? i : 2 * scenes.n - 1 - i];
         tpcn_scene_arrays arrays = scene_arrays(sc);
         size_t ni = 0, np = 0;
         if (i % 2 == 0)
             CHECK_STATUS(tpcn_scene_set(a, &arrays), TPCN_STATUS_OK);
         else
             CHECK_STATUS(add_scene(a, sc), TPCN_STATUS_OK);
-        CHECK_STATUS(add_scene(b, sc), TPCN_STATUS_OK);
         CHECK_STATUS(tpcn_scene_count(a, &ni, &np), TPCN_STATUS_OK);
         CHECK(ni == sc->n_instances && np == sc->n_points);
         CHECK_STATUS(tpcn_predict(a), TPCN_STATUS_OK);
-        CHECK_STATUS(tpcn_predict(b), TPCN_STATUS_OK);
         print_result(out_views, a, sc->id, 0);
-        print_result(out_copies, b, sc->id, 1);
     }
+    CHECK(pthread_join(thread, NULL) == 0);
+    g_passed += worker.checks;
+    g_failed += worker.failures;
     /* the error tests reuse engine A after the fixture scenes; it still predicts afterwards */
     test_scene_errors(a);
     {

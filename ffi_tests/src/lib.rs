@@ -94,11 +94,21 @@ pub fn model_blob() -> Vec<u8> {
     }
 }
 
-/// A blob whose model is wider than the engine's row capacity (`TPCN_STATUS_CAPACITY_WIDTH` at init).
-pub fn wide_model_blob() -> Vec<u8> {
-    let cfg = tpcn::Config { width: 80, ..tpcn::Config::default() };
-    let w = tpcn_tools::convert::random_weights(&cfg, 3);
-    tpcn_tools::convert::to_blob(&cfg, &w, Precision::F32).unwrap_or_else(|e| panic!("wide blob: {e:#}"))
+/// Blobs whose models exceed one engine capacity each, by file name: `width.tpcn` (C = 80 > 64), `nsample.tpcn`
+/// (40 > 32), `head.tpcn` (H = 200 > 128): `TPCN_STATUS_CAPACITY_WIDTH`, `_NSAMPLE`, `_HEAD_WIDTH` at init.
+pub fn capacity_blobs() -> Vec<(&'static str, Vec<u8>)> {
+    let d = tpcn::Config::default();
+    let cfgs = [
+        ("width.tpcn", tpcn::Config { width: 80, ..d }),
+        ("nsample.tpcn", tpcn::Config { nsample: 40, ..d }),
+        ("head.tpcn", tpcn::Config { head: 200, ..d }),
+    ];
+    cfgs.iter()
+        .map(|(name, cfg)| {
+            let w = tpcn_tools::convert::random_weights(cfg, 3);
+            (*name, tpcn_tools::convert::to_blob(cfg, &w, Precision::F32).unwrap_or_else(|e| panic!("{name}: {e:#}")))
+        })
+        .collect()
 }
 
 /// A C header embedding `bytes` as `static const unsigned char <name>[]` and `<name>_len` (what `xxd -i` writes).
@@ -170,6 +180,11 @@ pub fn scene_dump(scenes: &[FlatScene]) -> String {
 /// `ffi_tests/c/scenes.h`): per scene a `scene` line with the counters, per agent an `agent` line with every
 /// displacement and world coordinate as IEEE bits.
 pub fn expected_output(model: &[u8], scenes: &[FlatScene]) -> String {
+    expected_output_of(model, &scenes.iter().collect::<Vec<_>>())
+}
+
+/// As [`expected_output`], for scenes in any order.
+pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
     static ENGINE: std::sync::Mutex<Engine> = std::sync::Mutex::new(Engine::new());
     static SCENE: std::sync::Mutex<Scene> = std::sync::Mutex::new(Scene::new());
     let model = Model::from_bytes(model).unwrap_or_else(|e| panic!("model: {e}"));

@@ -29,7 +29,11 @@ fn c_and_cpp_programs_match_the_rust_api() {
     let model = model_blob();
     std::fs::write(work.join("model.tpcn"), &model).unwrap();
     std::fs::write(work.join("model_blob.h"), embed_header("tpcn_test_model", &model)).unwrap();
-    std::fs::write(work.join("wide.tpcn"), wide_model_blob()).unwrap();
+    let capacity = work.join("capacity");
+    std::fs::create_dir_all(&capacity).unwrap();
+    for (name, bytes) in capacity_blobs() {
+        std::fs::write(capacity.join(name), bytes).unwrap();
+    }
     let scenes = fixture_scenes();
     assert!(scenes.len() >= 3, "AV1, AV2 and synthetic scenes");
     std::fs::write(work.join("scenes.txt"), scene_dump(&scenes)).unwrap();
@@ -42,17 +46,14 @@ fn c_and_cpp_programs_match_the_rust_api() {
     let (views, copies) = (work.join("c_views.txt"), work.join("c_copies.txt"));
     let out = run_program(
         &c_bin,
-        &[
-            os(&work.join("model.tpcn")),
-            os(&work.join("scenes.txt")),
-            os(&work.join("wide.tpcn")),
-            os(&views),
-            os(&copies),
-        ],
+        &[os(&work.join("model.tpcn")), os(&work.join("scenes.txt")), os(&capacity), os(&views), os(&copies)],
     );
     println!("{out}");
     assert!(out.contains(" failed") && out.trim_end().ends_with(", 0 failed"), "{out}");
-    compare("C, zero-copy views", &std::fs::read_to_string(&views).unwrap(), &want);
+    // engine A predicted every scene, then every scene again in reverse order
+    let reversed: Vec<&FlatScene> = scenes.iter().rev().collect();
+    let want_twice = want.clone() + &expected_output_of(&model, &reversed);
+    compare("C, zero-copy views, two passes", &std::fs::read_to_string(&views).unwrap(), &want_twice);
     compare("C, copies (embedded blob, second engine)", &std::fs::read_to_string(&copies).unwrap(), &want);
 
     let cpp_bin = work.join("test_api_cpp");

@@ -1,0 +1,539 @@
+//! What the bare-metal firmware and the hosted checker share (docs/EMBEDDED.md): the scene dump reader, the
+//! capacity-filling scene, the output hash and report, and the stack probe.
+//!
+//! Both programs call [`run`] with their engine and scene (static memory), the model blob and the scene dump, and
+//! print the same report, so a target's output is compared with the host's by text: identical `scene`, `target`
+//! and `total` lines mean bit-identical outputs, and the `val` lines (every output as f32/f64 bit patterns) let
+//! `compare.py` apply a tolerance where they are not.
+#![no_std]
+#![deny(missing_docs)]
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
+
+use core::fmt::{self, Write};
+
+use tpcn::config::HORIZON;
+use tpcn::{Engine, Kind, Model, Point, Prediction, Scene};
+
+pub mod probe;
+
+/// The capacities of a build: `Engine<P, I, V, A, NS, W, H>` and `Scene<SP, SI>`.
+pub mod caps {
+    /// Microcontroller configuration (feature `small`): fits 1 MiB of RAM with the scene and stack.
+    #[cfg(feature = "small")]
+    mod values {
+        pub const NAME: &str = "small";
+        pub const P: usize = 512;
+        pub const I: usize = 64;
+        pub const V: usize = 512;
+        pub const A: usize = 16;
+        pub const SP: usize = 1024;
+        pub const SI: usize = 128;
+    }
+    /// The Argoverse defaults of the core (docs/ENGINE.md).
+    #[cfg(not(feature = "small"))]
+    mod values {
+        pub const NAME: &str = "default";
+        pub const P: usize = tpcn::engine::DEFAULT_POINTS;
+        pub const I: usize = tpcn::engine::DEFAULT_INSTANCES;
+        pub const V: usize = tpcn::engine::DEFAULT_VOXELS;
+        pub const A: usize = tpcn::engine::DEFAULT_AGENTS;
+        pub const SP: usize = tpcn::engine::DEFAULT_POINTS;
+        pub const SI: usize = tpcn::engine::DEFAULT_INSTANCES;
+    }
+    /// Configuration name printed in the report (`default` or `small`).
+    pub const NAME: &str = values::NAME;
+    /// Points after the crop.
+    pub const P: usize = values::P;
+    /// Instances after the crop.
+    pub const I: usize = values::I;
+    /// Voxels per block.
+    pub const V: usize = values::V;
+    /// Forecast agents.
+    pub const A: usize = values::A;
+    /// nsample.
+    pub const NS: usize = tpcn::engine::DEFAULT_NSAMPLE;
+    /// Row width.
+    pub const W: usize = tpcn::engine::DEFAULT_WIDTH;
+    /// Head width.
+    pub const H: usize = tpcn::engine::DEFAULT_HEAD;
+    /// Scene points (before the crop).
+    pub const SP: usize = values::SP;
+    /// Scene instances (before the crop).
+    pub const SI: usize = values::SI;
+}
+
+/// The engine of this build.
+pub type FwEngine = Engine<{ caps::P }, { caps::I }, { caps::V }, { caps::A }, { caps::NS }, { caps::W }, { caps::H }>;
+/// The scene of this build.
+pub type FwScene = Scene<{ caps::SP }, { caps::SI }>;
+
+/// Magic of the scene dump (docs/EMBEDDED.md, "Scene dump").
+pub const DUMP_MAGIC: [u8; 8] = *b"TPCNSCN1";
+/// Bytes of one point in the dump: f64 x, f64 y, i32 frame.
+pub const DUMP_POINT: usize = 20;
+/// Most points of one instance in a dump (the reader's scratch buffer).
+pub const MAX_INSTANCE_POINTS: usize = 512;
+
+/// A fault of the scene dump or of a scene in it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DumpError {
+    /// Wrong magic.
+    Magic,
+    /// The dump ends inside scene `scene`.
+    Truncated {
+        /// Scene index.
+        scene: usize,
+    },
+    /// Bytes after the last scene.
+    Trailing,
+    /// An instance kind byte that is not 0, 1 or 2.
+    Kind {
+        /// Scene index.
+        scene: usize,
+        /// Instance index.
+        instance: usize,
+        /// The byte.
+        kind: u8,
+    },
+    /// An instance with more than [`MAX_INSTANCE_POINTS`] points.
+    LongInstance {
+        /// Scene index.
+        scene: usize,
+        /// Instance index.
+        instance: usize,
+    },
+    /// The core rejected an instance.
+    Scene {
+        /// Scene index.
+        scene: usize,
+        /// The core's error.
+        error: tpcn::SceneError,
+    },
+}
+
+impl fmt::Display for DumpError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DumpError::Magic => write!(f, "scene dump: bad magic"),
+            DumpError::Truncated { scene } => write!(f, "scene dump: truncated in scene {scene}"),
+            DumpError::Trailing => write!(f, "scene dump: bytes after the last scene"),
+            DumpError::Kind { scene, instance, kind } => {
+                write!(f, "scene dump: scene {scene} instance {instance}: kind {kind}")
+            }
+            DumpError::LongInstance { scene, instance } => {
+                write!(f, "scene dump: scene {scene} instance {instance}: over {MAX_INSTANCE_POINTS} points")
+            }
+            DumpError::Scene { scene, error } => write!(f, "scene dump: scene {scene}: {error}"),
+        }
+    }
+}
+
+/// Little-endian reader over a byte slice; every read is bounds-checked.
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
+        let s = self.bytes.get(self.at..self.at.checked_add(N)?)?;
+        self.at += N;
+        s.try_into().ok()
+    }
+    fn u8(&mut self) -> Option<u8> {
+        self.take::<1>().map(|b| b[0])
+    }
+    fn u32(&mut self) -> Option<u32> {
+        self.take().map(u32::from_le_bytes)
+    }
+    fn i32(&mut self) -> Option<i32> {
+        self.take().map(i32::from_le_bytes)
+    }
+    fn i64(&mut self) -> Option<i64> {
+        self.take().map(i64::from_le_bytes)
+    }
+    fn f64(&mut self) -> Option<f64> {
+        self.take().map(f64::from_le_bytes)
+    }
+}
+
+/// The scenes of a dump, read one at a time into a caller's [`Scene`].
+pub struct Dump<'a> {
+    r: Reader<'a>,
+    count: usize,
+    next: usize,
+}
+
+impl<'a> Dump<'a> {
+    /// Checks the header; the scenes are read by [`Dump::next_into`].
+    pub fn new(bytes: &'a [u8]) -> Result<Dump<'a>, DumpError> {
+        let mut r = Reader { bytes, at: 0 };
+        if r.take::<8>() != Some(DUMP_MAGIC) {
+            return Err(DumpError::Magic);
+        }
+        let count = r.u32().ok_or(DumpError::Truncated { scene: 0 })? as usize;
+        Ok(Dump { r, count, next: 0 })
+    }
+
+    /// Number of scenes.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// No scene.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// Reads the next scene into `scene` (cleared first), using `buf` for one instance's points; `Ok(None)` after
+    /// the last one (and an error if bytes follow it).
+    pub fn next_into<const SP: usize, const SI: usize>(
+        &mut self,
+        scene: &mut Scene<SP, SI>,
+        buf: &mut [Point; MAX_INSTANCE_POINTS],
+    ) -> Result<Option<usize>, DumpError> {
+        let s = self.next;
+        if s >= self.count {
+            return if self.r.at == self.r.bytes.len() { Ok(None) } else { Err(DumpError::Trailing) };
+        }
+        let trunc = DumpError::Truncated { scene: s };
+        scene.clear();
+        let n_inst = self.r.u32().ok_or(trunc)? as usize;
+        for instance in 0..n_inst {
+            let kind_byte = self.r.u8().ok_or(trunc)?;
+            let kind = match kind_byte {
+                0 => Kind::Target,
+                1 => Kind::Agent,
+                2 => Kind::Lane,
+                kind => return Err(DumpError::Kind { scene: s, instance, kind }),
+            };
+            let track = self.r.i64().ok_or(trunc)?;
+            let n = self.r.u32().ok_or(trunc)? as usize;
+            let pts = buf.get_mut(..n).ok_or(DumpError::LongInstance { scene: s, instance })?;
+            for p in pts.iter_mut() {
+                let (x, y, frame) = (self.r.f64(), self.r.f64(), self.r.i32());
+                *p = Point::new(x.ok_or(trunc)?, y.ok_or(trunc)?, frame.ok_or(trunc)?);
+            }
+            scene.add(kind, track, pts).map_err(|error| DumpError::Scene { scene: s, error })?;
+        }
+        self.next += 1;
+        Ok(Some(s))
+    }
+}
+
+/// Fills `scene` to exactly `points` points and `instances` instances, `agents` of them forecast (the target and
+/// `agents - 1` others, 20 frames each; the rest lanes): every point inside the crop on a square grid, so the forecast uses every capacity of an engine with `P = V = points`, `I = instances`,
+/// `A = agents`, given a `spacing` above the model's largest voxel size (every point has its own voxel). The points
+/// are filled in row-major grid order from a fixed world offset; the target moves along +x.
+///
+/// Needs `points >= 20 * agents + (instances - agents)` and `instances >= agents >= 1`; returns the scene's
+/// error otherwise (or if the scene is smaller).
+pub fn fill_capacity<const SP: usize, const SI: usize>(
+    scene: &mut Scene<SP, SI>,
+    buf: &mut [Point; MAX_INSTANCE_POINTS],
+    points: usize,
+    instances: usize,
+    agents: usize,
+    spacing: f64,
+) -> Result<(), tpcn::SceneError> {
+    scene.clear();
+    let side = isqrt(points) + 1;
+    let cell = |k: usize| {
+        let (i, j) = ((k % side) as f64, (k / side) as f64);
+        (1000.0 + i * spacing, -500.0 + j * spacing)
+    };
+    let lanes = instances.saturating_sub(agents).max(1);
+    let lane_points = points.saturating_sub(20 * agents);
+    let mut k = 0;
+    for a in 0..instances {
+        let (kind, n) = if a < agents {
+            (if a == 0 { Kind::Target } else { Kind::Agent }, 20)
+        } else {
+            let l = a - agents;
+            // lane l gets an even share of the remaining points; the first ones take the remainder
+            (Kind::Lane, lane_points / lanes + usize::from(l < lane_points % lanes))
+        };
+        let n = n.min(MAX_INSTANCE_POINTS);
+        for (f, p) in buf.iter_mut().take(n).enumerate() {
+            let (x, y) = cell(k);
+            k += 1;
+            *p = Point::new(x, y, if kind == Kind::Lane { 0 } else { f as i32 });
+        }
+        scene.add(kind, a as i64, buf.get(..n).unwrap_or(&[]))?;
+    }
+    Ok(())
+}
+
+fn isqrt(n: usize) -> usize {
+    let mut r = 0;
+    while (r + 1) * (r + 1) <= n {
+        r += 1;
+    }
+    r
+}
+
+/// FNV-1a, 64 bits.
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv(pub u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv {
+    /// Feeds bytes.
+    pub fn bytes(&mut self, b: &[u8]) {
+        for &x in b {
+            self.0 ^= u64::from(x);
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    /// Feeds a u64, little-endian.
+    pub fn u64(&mut self, v: u64) {
+        self.bytes(&v.to_le_bytes());
+    }
+}
+
+/// The hash of one forecast (docs/EMBEDDED.md, "Output hash"): FNV-1a 64 over, little-endian, the counters (points
+/// used, cropped, instances, agents, voxels and neighbours per block, each as u64), then per agent its track
+/// (i64), instance (u64), modes (u64) and, per used mode, `disp` (f32 bits), `order` (u8), the local trajectory
+/// (f32 bits, `[t][xy]`) and the world trajectory (f64 bits).
+pub fn hash_prediction(p: &Prediction<'_>) -> u64 {
+    let mut h = Fnv::default();
+    let c = &p.counters;
+    for v in [c.points_used, c.points_cropped, c.instances, c.agents] {
+        h.u64(v as u64);
+    }
+    for v in c.voxels.iter().chain(c.neighbours.iter()) {
+        h.u64(*v as u64);
+    }
+    for a in p.agents {
+        h.u64(a.track as u64);
+        h.u64(u64::from(a.instance));
+        h.u64(a.modes as u64);
+        for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
+            h.bytes(&a.disp.get(m).copied().unwrap_or(0.0).to_le_bytes());
+            h.bytes(&[a.order.get(m).copied().unwrap_or(0)]);
+            for xy in a.local.get(m).iter().flat_map(|t| t.iter()) {
+                h.bytes(&xy[0].to_le_bytes());
+                h.bytes(&xy[1].to_le_bytes());
+            }
+            for xy in a.world.get(m).iter().flat_map(|t| t.iter()) {
+                h.bytes(&xy[0].to_le_bytes());
+                h.bytes(&xy[1].to_le_bytes());
+            }
+        }
+    }
+    h.0
+}
+
+/// Writes the report lines of one forecast: a `scene` line (counters and hash), a `target` line (a few values),
+/// and one `val` line per agent and mode (disp, then the local trajectory, f32 bit patterns in hex).
+pub fn report<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Result<u64, fmt::Error> {
+    let c = &p.counters;
+    let h = hash_prediction(p);
+    let v = c.voxels;
+    writeln!(
+        out,
+        "scene {scene} points {} cropped {} instances {} agents {} voxels {},{},{},{} hash {h:016x}",
+        c.points_used, c.points_cropped, c.instances, c.agents, v[0], v[1], v[2], v[3]
+    )?;
+    if let Some(t) = p.target() {
+        let end = t.world.first().and_then(|m| m.get(HORIZON - 1)).copied().unwrap_or([0.0; 2]);
+        writeln!(
+            out,
+            "target {scene} track {} disp0 {:.6} end0 {:.4} {:.4}",
+            t.track,
+            t.disp.first().copied().unwrap_or(0.0),
+            end[0],
+            end[1]
+        )?;
+    }
+    for (ai, a) in p.agents.iter().enumerate() {
+        for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
+            write!(out, "val {scene} {ai} {m} {:08x}", a.disp.get(m).copied().unwrap_or(0.0).to_bits())?;
+            for xy in a.local.get(m).iter().flat_map(|t| t.iter()) {
+                write!(out, " {:08x} {:08x}", xy[0].to_bits(), xy[1].to_bits())?;
+            }
+            writeln!(out)?;
+        }
+    }
+    Ok(h)
+}
+
+/// What [`run`] measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Summary {
+    /// Scenes forecast.
+    pub ok: usize,
+    /// Scenes this configuration rejects (a capacity).
+    pub rejected: usize,
+    /// Largest stack use of one `predict` over all scenes, bytes (0 where the probe cannot measure).
+    pub stack_peak: usize,
+}
+
+/// A failure of [`run`]: the report could not be written, the model or dump is bad, or the capacity scene failed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RunError {
+    /// Writing the report failed.
+    Fmt,
+    /// `Model::from_bytes` rejected the blob.
+    Model(tpcn::ModelError),
+    /// The model does not fit the engine.
+    Engine(tpcn::Error),
+    /// The scene dump is bad.
+    Dump(DumpError),
+    /// The capacity scene could not be built.
+    FillScene(tpcn::SceneError),
+    /// The capacity scene's forecast failed.
+    Fill(tpcn::Error),
+    /// The capacity scene's forecast did not use every capacity.
+    FillCounters,
+}
+
+impl From<fmt::Error> for RunError {
+    fn from(_: fmt::Error) -> Self {
+        RunError::Fmt
+    }
+}
+
+impl fmt::Display for RunError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RunError::Fmt => write!(f, "report: write failed"),
+            RunError::Model(e) => write!(f, "model: {e}"),
+            RunError::Engine(e) => write!(f, "model does not fit the engine: {e}"),
+            RunError::Dump(e) => write!(f, "{e}"),
+            RunError::FillScene(e) => write!(f, "capacity scene: {e}"),
+            RunError::Fill(e) => write!(f, "capacity scene forecast: {e}"),
+            RunError::FillCounters => write!(f, "capacity scene: a capacity was not reached"),
+        }
+    }
+}
+
+/// Validates the model, forecasts every scene of the dump, then the capacity-filled scene ([`fill_capacity`]),
+/// writing the report; each `predict` runs inside `probe` (stack painting).
+pub fn run<Wr: Write, Pr: probe::Probe>(
+    out: &mut Wr,
+    probe: &mut Pr,
+    engine: &mut FwEngine,
+    scene: &mut FwScene,
+    buf: &mut [Point; MAX_INSTANCE_POINTS],
+    model_bytes: &[u8],
+    dump: &[u8],
+) -> Result<Summary, RunError> {
+    let model = Model::from_bytes(model_bytes).map_err(RunError::Model)?;
+    engine.check(&model).map_err(RunError::Engine)?;
+    writeln!(
+        out,
+        "config {} P {} I {} V {} A {} NS {} W {} H {} scene {} {} engine_bytes {} scene_bytes {} model_bytes {}",
+        caps::NAME,
+        caps::P,
+        caps::I,
+        caps::V,
+        caps::A,
+        caps::NS,
+        caps::W,
+        caps::H,
+        caps::SP,
+        caps::SI,
+        FwEngine::MEMORY_BYTES,
+        core::mem::size_of::<FwScene>(),
+        model_bytes.len()
+    )?;
+    let mut dump = Dump::new(dump).map_err(RunError::Dump)?;
+    let mut sum = Summary::default();
+    let mut total = Fnv::default();
+    while let Some(s) = dump.next_into(scene, buf).map_err(RunError::Dump)? {
+        let (e, sc, m) = (&mut *engine, &*scene, &model);
+        let (result, stack) = probe.measure(move || e.predict(m, sc));
+        match result {
+            Ok(p) => {
+                let h = report(out, s, &p)?;
+                total.u64(h);
+                sum.ok += 1;
+                sum.stack_peak = sum.stack_peak.max(stack);
+                writeln!(out, "stack {s} {stack}")?;
+            }
+            Err(e @ tpcn::Error::Capacity { .. }) => {
+                writeln!(out, "scene {s} rejected: {e}")?;
+                sum.rejected += 1;
+            }
+            Err(e) => return Err(RunError::Engine(e)),
+        }
+    }
+    writeln!(out, "total {} scenes {} rejected {} hash {:016x}", caps::NAME, sum.ok, sum.rejected, total.0)?;
+    let voxel = model.config().voxel_sizes.iter().fold(0.0f32, |a, &b| a.max(b));
+    let spacing = 1.25 * f64::from(voxel);
+    fill_capacity(scene, buf, caps::P, caps::I, caps::A, spacing).map_err(RunError::FillScene)?;
+    let (e, sc, m) = (&mut *engine, &*scene, &model);
+    let (result, stack) = probe.measure(move || e.predict(m, sc).map(|p| (p.counters, hash_prediction(&p))));
+    let (c, h) = result.map_err(RunError::Fill)?;
+    let full = c.points_used == caps::P
+        && c.instances == caps::I
+        && c.agents == caps::A
+        && c.voxels.iter().all(|&v| v == caps::V);
+    writeln!(
+        out,
+        "capacity points {} instances {} agents {} voxels {:?} neighbours {:?} hash {h:016x} stack {stack}",
+        c.points_used, c.instances, c.agents, c.voxels, c.neighbours
+    )?;
+    if !full {
+        return Err(RunError::FillCounters);
+    }
+    sum.stack_peak = sum.stack_peak.max(stack);
+    writeln!(out, "stack_peak {}", sum.stack_peak)?;
+    Ok(sum)
+}
+
+/// A `static` value handed out once as `&'static mut` (the firmware's and checker's engine, scene and buffers).
+pub struct Take<T> {
+    taken: core::sync::atomic::AtomicBool,
+    value: core::cell::UnsafeCell<T>,
+}
+
+// SAFETY: the value is reachable only through `take`, which hands out one `&mut` for the program's life; sending
+// that reference to another thread requires `T: Send`.
+unsafe impl<T: Send> Sync for Take<T> {}
+
+impl<T> Take<T> {
+    /// Wraps a value (`const`: for a `static`).
+    pub const fn new(value: T) -> Take<T> {
+        Take { taken: core::sync::atomic::AtomicBool::new(false), value: core::cell::UnsafeCell::new(value) }
+    }
+
+    /// The value, the first time; `None` after that.
+    pub fn take(&'static self) -> Option<&'static mut T> {
+        if self.taken.swap(true, core::sync::atomic::Ordering::AcqRel) {
+            None
+        } else {
+            // SAFETY: the swap above returns `false` exactly once, so this is the only reference ever made.
+            Some(unsafe { &mut *self.value.get() })
+        }
+    }
+}
+
+/// Everything a program needs besides the model and dump, in one `static` (all zeros: `.bss`).
+pub struct State {
+    /// The engine.
+    pub engine: FwEngine,
+    /// The scene.
+    pub scene: FwScene,
+    /// One instance's points while a scene is read.
+    pub buf: [Point; MAX_INSTANCE_POINTS],
+}
+
+impl State {
+    /// All zeros.
+    pub const fn new() -> State {
+        State { engine: Engine::new(), scene: Scene::new(), buf: [Point::new(0.0, 0.0, 0); MAX_INSTANCE_POINTS] }
+    }
+}
+
+impl Default for State {
+    fn default() -> Self {
+        Self::new()
+    }
+}
