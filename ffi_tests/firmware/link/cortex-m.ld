@@ -1,0 +1,21 @@
+/* Sections of the Cortex-M firmware (included by the machine's script, which defines FLASH, RAM, STACK_SIZE).
+ * RAM: the stack first (at the bottom of RAM: an overflow runs into unmapped memory and faults instead of
+ * overwriting the engine), then .data and .bss (the engine, scene and buffers). */
+ENTRY(tpcn_reset)
+EXTERN(__vectors)
+
+SECTIONS
+{
+  .vector_table ORIGIN(FLASH) : { KEEP(*(.vector_table)) } > FLASH
+  .text : { *(.text .text.*) } > FLASH
+  .rodata : ALIGN(4) { *(.rodata .rodata.*) } > FLASH
+  .model : ALIGN(64) { KEEP(*(.model)) } > FLASH
+  .ARM.exidx : { *(.ARM.exidx .ARM.exidx.*) } > FLASH
+
+  .stack (NOLOAD) : ALIGN(8) { __stack_bottom = .; . += STACK_SIZE; __stack_top = .; } > RAM
+  .data : ALIGN(4) { __sdata = .; *(.data .data.*); . = ALIGN(4); __edata = .; } > RAM AT > FLASH
+  __sidata = LOADADDR(.data);
+  .bss (NOLOAD) : ALIGN(4) { __sbss = .; *(.bss .bss.* COMMON); . = ALIGN(4); __ebss = .; } > RAM
+
+  /DISCARD/ : { *(.ARM.extab .ARM.extab.*) }
+}
