@@ -1,0 +1,315 @@
+//! Integer arithmetic of the int8 path (docs/QUANTIZATION.md): requantization by a fixed-point multiplier and
+//! shift with TFLite Micro's rounding (gemmlowp `SaturatingRoundingDoublingHighMul` then `RoundingDivideByPOT`),
+//! saturation, the rounding division of scatter-means, and the quantization of geometry values.
+//!
+//! Every function here is total: no input panics, overflows wrap nowhere (all intermediate products are i64 or
+//! saturated explicitly).
+#![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
+
+pub mod engine;
+pub mod net;
+
+/// Scale of the geometry inputs (ball-query offsets `e / r` and in-voxel offsets, both in `[-1, 1]`): a value `v`
+/// is stored as `round(v * GEO_ONE)`, saturated to `-GEO_ONE..=GEO_ONE`.
+pub const GEO_ONE: i32 = 127;
+
+/// `SaturatingRoundingDoublingHighMul(a, b)`: `2 a b / 2^32` rounded to nearest (gemmlowp, bit-exact: the nudge
+/// `2^30` or `1 - 2^30` then a division truncating toward zero), so ties round toward `+inf` (`0.5 -> 1`,
+/// `-0.5 -> 0`, `-1.5 -> -1`). The one overflowing case, `a = b = i32::MIN`, saturates to `i32::MAX`.
+#[inline]
+pub fn srdhm(a: i32, b: i32) -> i32 {
+    if a == i32::MIN && b == i32::MIN {
+        return i32::MAX;
+    }
+    let ab = a as i64 * b as i64;
+    let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
+    // |ab + nudge| < 2^62, and (ab + nudge) / 2^31 fits i32 for every pair except the one above
+    ((ab + nudge) / (1i64 << 31)) as i32
+}
+
+/// `RoundingDivideByPOT(x, exponent)`: `x / 2^exponent` rounded to nearest, ties away from zero (gemmlowp).
+/// `exponent` is clamped to `0..=31`.
+#[inline]
+pub fn rdbpot(x: i32, exponent: i32) -> i32 {
+    let e = exponent.clamp(0, 31) as u32;
+    let mask: i64 = (1i64 << e) - 1;
+    let remainder = x as i64 & mask;
+    let threshold = (mask >> 1) + i64::from(x < 0);
+    let q = (x as i64) >> e;
+    (q + i64::from(remainder > threshold)) as i32
+}
+
+/// `x * 2^left` saturated to i32 (`left` clamped to `0..=31`).
+#[inline]
+fn shl_sat(x: i32, left: i32) -> i32 {
+    let v = (x as i64) << left.clamp(0, 31);
+    v.clamp(i32::MIN as i64, i32::MAX as i64) as i32
+}
+
+/// TFLite's `MultiplyByQuantizedMultiplier(x, mult, shift)`: `x * mult * 2^(shift - 31)` rounded as
+/// [`srdhm`] then [`rdbpot`]. `shift > 0` is a (saturating) left shift of `x` before the multiplication, `shift < 0`
+/// a rounding right shift after it. `shift` is clamped to `-31..=31`.
+#[inline]
+pub fn requantize(x: i32, mult: i32, shift: i32) -> i32 {
+    let shift = shift.clamp(-31, 31);
+    let (left, right) = if shift > 0 { (shift, 0) } else { (0, -shift) };
+    rdbpot(srdhm(shl_sat(x, left), mult), right)
+}
+
+/// Saturates to the int8 range `-128..=127`.
+#[inline]
+pub fn sat_i8(x: i32) -> i8 {
+    x.clamp(i8::MIN as i32, i8::MAX as i32) as i8
+}
+
+/// ReLU and saturation in one: `clamp(x, 0, 127)` (zero point 0, so ReLU is a clamp at 0).
+#[inline]
+pub fn relu_i8(x: i32) -> i8 {
+    x.clamp(0, i8::MAX as i32) as i8
+}
+
+/// The quantized multiplier of a positive real factor `m`: `(mult, shift)` with `mult` in `[2^30, 2^31)` and
+/// `m ~= mult * 2^(shift - 31)` (TFLite's `QuantizeMultiplier`). Factors below `2^-32` (and non-positive or
+/// non-finite ones) give `(0, 0)`, which requantizes everything to 0; factors of `2^31` or more saturate to the
+/// largest representable one. Only the converter calls this (f64 is never used at inference).
+pub fn quantize_multiplier(m: f64) -> (i32, i32) {
+    if !(m.is_finite() && m > 0.0) {
+        return (0, 0);
+    }
+    let (frac, mut exp) = libm::frexp(m); // m = frac * 2^exp, frac in [0.5, 1)
+    let mut q = libm::round(frac * (1u64 << 31) as f64) as i64;
+    if q == 1i64 << 31 {
+        q /= 2;
+        exp += 1;
+    }
+    if exp < -31 {
+        return (0, 0);
+    }
+    if exp > 31 {
+        return (i32::MAX, 31);
+    }
+    (q as i32, exp)
+}
+
+/// `sum / n` rounded to nearest, ties away from zero (`n = 0` gives 0). The mean of a scatter group.
+#[inline]
+pub fn div_round(sum: i32, n: u32) -> i32 {
+    if n == 0 {
+        return 0;
+    }
+    let (s, n) = (sum as i64, n as i64);
+    let q = (s.abs() + n / 2) / n;
+    (if s < 0 { -q } else { q }) as i32
+}
+
+/// `round(v / scale)` (ties away from zero) saturated to int8: the quantization of a float activation at the
+/// network's input. Non-finite values give 0 (NaN) or saturate (infinities).
+#[inline]
+pub fn quantize(v: f32, inv_scale: f32) -> i8 {
+    let r = libm::roundf(v * inv_scale);
+    if r.is_nan() {
+        0
+    } else {
+        r.clamp(i8::MIN as f32, i8::MAX as f32) as i8
+    }
+}
+
+/// A geometry value in `[-1, 1]` as an integer at scale `1 / GEO_ONE` (ties away from zero, saturated).
+#[inline]
+pub fn quantize_geo(v: f32) -> i32 {
+    let r = libm::roundf(v * GEO_ONE as f32);
+    if r.is_nan() {
+        0
+    } else {
+        r.clamp(-GEO_ONE as f32, GEO_ONE as f32) as i32
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+mod tests {
+    use super::*;
+
+    /// The exact rational result of `x * mult * 2^(shift-31)` rounded half away from zero, by a second method
+    /// (i128 arithmetic, one rounding), for cases where the two-step rounding cannot differ from it.
+    fn exact(x: i32, mult: i32, shift: i32) -> i64 {
+        let num = x as i128 * mult as i128;
+        let den_exp = 31 - shift;
+        if den_exp <= 0 {
+            return (num << (-den_exp)) as i64;
+        }
+        let den = 1i128 << den_exp;
+        let q = (num.abs() + den / 2) / den;
+        (if num < 0 { -q } else { q }) as i64
+    }
+
+    #[test]
+    fn srdhm_hand_cases() {
+        // 2 * a * b / 2^31 = a * b / 2^30
+        assert_eq!(srdhm(1 << 30, 1 << 30), 1 << 29);
+        assert_eq!(srdhm(1 << 30, 3), 2); // 2ab / 2^32 = 1.5 -> 2
+        // -1.5: (-3 * 2^30 + 1 - 2^30) / 2^31 = (-2^32 + 1) / 2^31 = -1.99.. truncated toward zero -> -1
+        assert_eq!(srdhm(-(1 << 30), 3), -1);
+    }
+
+    #[test]
+    fn srdhm_ties_both_signs() {
+        // a * b = 3 * 2^29 -> (3 * 2^29 + 2^30) / 2^31 = 5 * 2^29 / 2^31 = 1.25 -> 1; value 2ab/2^32 = 0.75 -> 1
+        assert_eq!(srdhm(3, 1 << 29), 1);
+        // exact tie: 2ab / 2^32 = 0.5 -> 1; negative tie -0.5: (-2^30 + 1 - 2^30) / 2^31 = -0.99.. -> 0
+        assert_eq!(srdhm(1, 1 << 30), 1);
+        assert_eq!(srdhm(-1, 1 << 30), 0);
+        // 1.5 -> 2, -1.5 -> -1, -2.5 -> -2 (ties toward +inf)
+        assert_eq!(srdhm(3, 1 << 30), 2);
+        assert_eq!(srdhm(-3, 1 << 30), -1);
+        assert_eq!(srdhm(-5, 1 << 30), -2);
+        assert_eq!(srdhm(-7, 1 << 30), -3); // -3.5 is a tie: (-7 * 2^30 + 1 - 2^30) / 2^31 = -3.99.. -> -3
+        // non-ties round to nearest: -1.75 -> -2, -1.25 -> -1
+        assert_eq!(srdhm(-7, 1 << 29), -2);
+        assert_eq!(srdhm(-5, 1 << 29), -1);
+        // just below a tie: 0.4999... -> 0 for both signs
+        assert_eq!(srdhm(1, (1 << 30) - 1), 0);
+        assert_eq!(srdhm(-1, (1 << 30) - 1), 0);
+    }
+
+    #[test]
+    fn srdhm_int32_min() {
+        assert_eq!(srdhm(i32::MIN, i32::MIN), i32::MAX);
+        // MIN * MAX: 2ab / 2^32 = -(2^31 - 1) exactly... -2^31 * (2^31-1) / 2^31 = -(2^31 - 1)
+        assert_eq!(srdhm(i32::MIN, i32::MAX), -i32::MAX);
+        assert_eq!(srdhm(i32::MAX, i32::MAX), i32::MAX - 1); // (2^31-1)^2 / 2^31 = 2^31 - 2 + 2^-31
+        assert_eq!(srdhm(i32::MIN, 1 << 30), -(1 << 30));
+        assert_eq!(srdhm(i32::MIN, 1), -1); // -2^31 / 2^31 = -1 exactly
+        assert_eq!(srdhm(i32::MIN, -1), 1);
+    }
+
+    #[test]
+    fn rdbpot_ties_and_range() {
+        assert_eq!(rdbpot(5, 1), 3); // 2.5 -> 3
+        assert_eq!(rdbpot(-5, 1), -3); // -2.5 -> -3
+        assert_eq!(rdbpot(7, 2), 2); // 1.75 -> 2
+        assert_eq!(rdbpot(-7, 2), -2);
+        assert_eq!(rdbpot(6, 2), 2); // 1.5 -> 2
+        assert_eq!(rdbpot(-6, 2), -2); // -1.5 -> -2
+        assert_eq!(rdbpot(5, 2), 1); // 1.25 -> 1
+        assert_eq!(rdbpot(-5, 2), -1);
+        assert_eq!(rdbpot(123, 0), 123);
+        // the full exponent range against an independent i64 rounding
+        for e in 0..=31 {
+            for x in [i32::MIN, i32::MIN + 1, -(1 << 30) - 1, -3, -1, 0, 1, 2, 3, 1 << 30, i32::MAX - 1, i32::MAX] {
+                let d = 1i64 << e;
+                let q = ((x as i64).abs() + d / 2) / d;
+                let want = if x < 0 { -q } else { q };
+                assert_eq!(rdbpot(x, e) as i64, want, "x {x} e {e}");
+            }
+        }
+        assert_eq!(rdbpot(i32::MIN, 31), -1); // -1 exactly
+        assert_eq!(rdbpot(i32::MAX, 31), 1); // 0.99999 -> 1
+        assert_eq!(rdbpot(1 << 30, 31), 1); // tie 0.5 -> 1
+        assert_eq!(rdbpot(-(1 << 30), 31), -1); // tie -0.5 -> -1
+        assert_eq!(rdbpot(9, 40), rdbpot(9, 31)); // clamped
+    }
+
+    #[test]
+    fn requantize_matches_single_rounding_where_exact() {
+        // mult = 2^30 (0.5): the high-mul is exact for even x, so one rounding happens
+        let m = 1 << 30;
+        for shift in -31..=0 {
+            for x in [-1_000_000i32, -4096, -2, 0, 2, 64, 4096, 1_000_000, i32::MAX - 1] {
+                if x % 2 == 0 {
+                    assert_eq!(requantize(x, m, shift) as i64, exact(x, m, shift), "x {x} shift {shift}");
+                }
+            }
+        }
+        // left shifts: x * 2^s * 0.5
+        assert_eq!(requantize(3, m, 4), 24);
+        assert_eq!(requantize(-3, m, 4), -24);
+        // saturation of the left shift
+        assert_eq!(requantize(i32::MAX, m, 1), i32::MAX / 2 + 1); // (2^31-1)*2 saturates to 2^31-1, * 0.5 -> 2^30
+        assert_eq!(requantize(i32::MIN, m, 1), i32::MIN / 2);
+    }
+
+    #[test]
+    fn requantize_double_rounding_documented() {
+        // 0.75 * 2^-1 = 0.375 of x = 1: high-mul gives round(0.75) = 1, then 1/2 = 0.5 -> 1 (the single-rounding
+        // result would be 0). This is TFLite's documented behaviour and the reason the golden values are
+        // reproducible only with this exact rule.
+        let m = 3 << 29; // 0.75
+        assert_eq!(srdhm(1, m), 1);
+        assert_eq!(requantize(1, m, -1), 1);
+        // -0.75 -> -1 (not a tie), then -1 / 2 = -0.5 -> -1 (RoundingDivideByPOT: ties away from zero)
+        assert_eq!(requantize(-1, m, -1), -1);
+        // typical layer: acc 1000, factor 0.01 = mult * 2^(shift - 31)
+        let (mult, shift) = quantize_multiplier(0.01);
+        assert_eq!(requantize(1000, mult, shift), 10);
+        assert_eq!(requantize(-1000, mult, shift), -10);
+        assert_eq!(requantize(1050, mult, shift), 11); // 10.5 -> 11
+        assert_eq!(requantize(-1050, mult, shift), -11);
+        assert_eq!(requantize(i32::MIN, mult, shift), -21_474_836); // -2^31 * 0.01 = -21474836.48
+        assert_eq!(requantize(i32::MAX, mult, shift), 21_474_836);
+    }
+
+    #[test]
+    fn quantize_multiplier_cases() {
+        assert_eq!(quantize_multiplier(0.5), (1 << 30, 0));
+        assert_eq!(quantize_multiplier(1.0), (1 << 30, 1));
+        assert_eq!(quantize_multiplier(0.25), (1 << 30, -1));
+        assert_eq!(quantize_multiplier(0.75), (3 << 29, 0));
+        // rounds up to 2^31: renormalised
+        assert_eq!(quantize_multiplier(1.0 - 1e-12), (1 << 30, 1));
+        assert_eq!(quantize_multiplier(0.0), (0, 0));
+        assert_eq!(quantize_multiplier(-1.0), (0, 0));
+        assert_eq!(quantize_multiplier(f64::NAN), (0, 0));
+        assert_eq!(quantize_multiplier(1e-12), (0, 0)); // < 2^-32
+        assert_eq!(quantize_multiplier(1e12), (i32::MAX, 31));
+        let (m, s) = quantize_multiplier(0.01);
+        let back = m as f64 * 2f64.powi(s - 31);
+        assert!((back - 0.01).abs() < 1e-11, "{back}");
+        assert!((1 << 30..=i32::MAX).contains(&m));
+    }
+
+    #[test]
+    fn saturation_and_relu() {
+        assert_eq!(sat_i8(128), 127);
+        assert_eq!(sat_i8(127), 127);
+        assert_eq!(sat_i8(-128), -128);
+        assert_eq!(sat_i8(-129), -128);
+        assert_eq!(sat_i8(i32::MIN), -128);
+        assert_eq!(sat_i8(i32::MAX), 127);
+        assert_eq!(relu_i8(-1), 0);
+        assert_eq!(relu_i8(i32::MIN), 0);
+        assert_eq!(relu_i8(55), 55);
+        assert_eq!(relu_i8(1000), 127);
+    }
+
+    #[test]
+    fn rounding_division() {
+        assert_eq!(div_round(7, 2), 4); // 3.5 -> 4
+        assert_eq!(div_round(-7, 2), -4); // -3.5 -> -4
+        assert_eq!(div_round(5, 3), 2); // 1.67
+        assert_eq!(div_round(-5, 3), -2);
+        assert_eq!(div_round(4, 3), 1); // 1.33
+        assert_eq!(div_round(-4, 3), -1);
+        assert_eq!(div_round(9, 0), 0);
+        assert_eq!(div_round(i32::MIN, 1), i32::MIN);
+        assert_eq!(div_round(i32::MIN, 2), -(1 << 30));
+        assert_eq!(div_round(-127 * 5, 5), -127);
+    }
+
+    #[test]
+    fn float_quantization() {
+        assert_eq!(quantize(0.5, 1.0), 1); // tie away from zero
+        assert_eq!(quantize(-0.5, 1.0), -1);
+        assert_eq!(quantize(1.49, 1.0), 1);
+        assert_eq!(quantize(1000.0, 1.0), 127);
+        assert_eq!(quantize(-1000.0, 1.0), -128);
+        assert_eq!(quantize(f32::NAN, 1.0), 0);
+        assert_eq!(quantize(f32::INFINITY, 1.0), 127);
+        assert_eq!(quantize_geo(1.0), 127);
+        assert_eq!(quantize_geo(-1.0), -127);
+        assert_eq!(quantize_geo(-2.0), -127);
+        assert_eq!(quantize_geo(0.5), 64); // 63.5 -> 64
+        assert_eq!(quantize_geo(-0.5), -64);
+        assert_eq!(quantize_geo(f32::NAN), 0);
+    }
+}
