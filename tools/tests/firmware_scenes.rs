@@ -10,6 +10,7 @@ use tpcn_tools::dataset::{self, Instance, Kind, Point, Scene};
 /// (fixture, scene index) of each dumped scene, in dump order.
 const SCENES: &[(&str, usize)] = &[
     ("tests/fixtures/av1_val.tpcnd", 0),
+    ("tests/fixtures/av1_val.tpcnd", 1),
     ("tests/fixtures/av2_0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca.tpcnd", 0),
     ("tests/fixtures/synth_small.tpcnd", 0),
 ];

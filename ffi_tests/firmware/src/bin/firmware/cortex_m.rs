@@ -126,6 +126,6 @@ pub fn stack_bottom() -> usize {
     extern "C" {
         static __stack_bottom: u8;
     }
-    // SAFETY: only the address of the linker-defined symbol is taken, never its value.
-    unsafe { core::ptr::addr_of!(__stack_bottom) as usize }
+    // Only the address of the linker-defined symbol is taken, never its value.
+    core::ptr::addr_of!(__stack_bottom) as usize
 }
