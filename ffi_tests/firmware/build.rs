@@ -16,9 +16,8 @@ fn main() {
     if std::env::var_os("CARGO_FEATURE_RT").is_none() {
         return;
     }
-    let model = std::env::var_os("TPCN_FW_MODEL")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| dir.join("../../models/default.tpcn"));
+    let model =
+        std::env::var_os("TPCN_FW_MODEL").map(PathBuf::from).unwrap_or_else(|| dir.join("../../models/default.tpcn"));
     let model = std::fs::canonicalize(&model).unwrap_or(model);
     println!("cargo::rerun-if-changed={}", model.display());
     println!("cargo::rustc-env=TPCN_FW_MODEL={}", model.display());

@@ -98,7 +98,8 @@ fn dump_is_the_fixture_scenes() {
     let decoded = decode(&committed);
     assert_eq!(decoded.len(), SCENES.len());
     for (s, (d, (f, i))) in scenes.iter().zip(decoded.iter().zip(SCENES)) {
-        let observed: Vec<Instance> = s.instances.iter().map(|x| Instance { future: Vec::new(), ..x.clone() }).collect();
+        let observed: Vec<Instance> =
+            s.instances.iter().map(|x| Instance { future: Vec::new(), ..x.clone() }).collect();
         assert_eq!(d, &observed, "{f} scene {i}");
         assert_eq!(d.iter().filter(|x| x.kind == Kind::Target).count(), 1, "{f} scene {i}: one target");
     }

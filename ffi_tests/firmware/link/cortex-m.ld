@@ -11,6 +11,7 @@ SECTIONS
   .text : { *(.text .text.*) } > FLASH
   .rodata : ALIGN(4) { *(.rodata .rodata.*) } > FLASH
   .model : ALIGN(64) { KEEP(*(.model)) } > FLASH
+  .scenes : ALIGN(8) { KEEP(*(.scenes)) } > FLASH
   .ARM.exidx : { *(.ARM.exidx .ARM.exidx.*) } > FLASH
 
   .stack (NOLOAD) : ALIGN(8) { __stack_bottom = .; . += STACK_SIZE; __stack_top = .; } > STACK

@@ -12,7 +12,7 @@
 use core::fmt::{self, Write};
 
 use tpcn::config::HORIZON;
-use tpcn::{Engine, Kind, Model, Point, Prediction, Scene};
+use tpcn::{Engine, Kind, Model, Point, Prediction, Scene, SceneError};
 
 pub mod probe;
 
@@ -102,13 +102,6 @@ pub enum DumpError {
         /// Instance index.
         instance: usize,
     },
-    /// The core rejected an instance.
-    Scene {
-        /// Scene index.
-        scene: usize,
-        /// The core's error.
-        error: tpcn::SceneError,
-    },
 }
 
 impl fmt::Display for DumpError {
@@ -123,7 +116,6 @@ impl fmt::Display for DumpError {
             DumpError::LongInstance { scene, instance } => {
                 write!(f, "scene dump: scene {scene} instance {instance}: over {MAX_INSTANCE_POINTS} points")
             }
-            DumpError::Scene { scene, error } => write!(f, "scene dump: scene {scene}: {error}"),
         }
     }
 }
@@ -185,19 +177,22 @@ impl<'a> Dump<'a> {
         self.count == 0
     }
 
-    /// Reads the next scene into `scene` (cleared first), using `buf` for one instance's points; `Ok(None)` after
-    /// the last one (and an error if bytes follow it).
+    /// Reads the next scene into `scene` (cleared first), using `buf` for one instance's points. `Ok(None)` after
+    /// the last scene (an error if bytes follow it); `Ok(Some((index, Err(e))))` when the core rejected an instance
+    /// (e.g. the scene's capacity): the rest of that scene is skipped and the next call reads the next one.
+    #[allow(clippy::type_complexity)]
     pub fn next_into<const SP: usize, const SI: usize>(
         &mut self,
         scene: &mut Scene<SP, SI>,
         buf: &mut [Point; MAX_INSTANCE_POINTS],
-    ) -> Result<Option<usize>, DumpError> {
+    ) -> Result<Option<(usize, Result<(), tpcn::SceneError>)>, DumpError> {
         let s = self.next;
         if s >= self.count {
             return if self.r.at == self.r.bytes.len() { Ok(None) } else { Err(DumpError::Trailing) };
         }
         let trunc = DumpError::Truncated { scene: s };
         scene.clear();
+        let mut status = Ok(());
         let n_inst = self.r.u32().ok_or(trunc)? as usize;
         for instance in 0..n_inst {
             let kind_byte = self.r.u8().ok_or(trunc)?;
@@ -214,10 +209,12 @@ impl<'a> Dump<'a> {
                 let (x, y, frame) = (self.r.f64(), self.r.f64(), self.r.i32());
                 *p = Point::new(x.ok_or(trunc)?, y.ok_or(trunc)?, frame.ok_or(trunc)?);
             }
-            scene.add(kind, track, pts).map_err(|error| DumpError::Scene { scene: s, error })?;
+            if status.is_ok() {
+                status = scene.add(kind, track, pts).map(|_| ());
+            }
         }
         self.next += 1;
-        Ok(Some(s))
+        Ok(Some((s, status)))
     }
 }
 
@@ -385,6 +382,8 @@ pub enum RunError {
     Engine(tpcn::Error),
     /// The scene dump is bad.
     Dump(DumpError),
+    /// Scene `.0` of the dump is invalid.
+    Scene(usize, SceneError),
     /// The capacity scene could not be built.
     FillScene(tpcn::SceneError),
     /// The capacity scene's forecast failed.
@@ -406,6 +405,7 @@ impl fmt::Display for RunError {
             RunError::Model(e) => write!(f, "model: {e}"),
             RunError::Engine(e) => write!(f, "model does not fit the engine: {e}"),
             RunError::Dump(e) => write!(f, "{e}"),
+            RunError::Scene(s, e) => write!(f, "scene {s}: {e}"),
             RunError::FillScene(e) => write!(f, "capacity scene: {e}"),
             RunError::Fill(e) => write!(f, "capacity scene forecast: {e}"),
             RunError::FillCounters => write!(f, "capacity scene: a capacity was not reached"),
@@ -446,7 +446,16 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
     let mut dump = Dump::new(dump).map_err(RunError::Dump)?;
     let mut sum = Summary::default();
     let mut total = Fnv::default();
-    while let Some(s) = dump.next_into(scene, buf).map_err(RunError::Dump)? {
+    while let Some((s, status)) = dump.next_into(scene, buf).map_err(RunError::Dump)? {
+        match status {
+            Err(e @ (SceneError::TooManyPoints { .. } | SceneError::TooManyInstances { .. })) => {
+                writeln!(out, "scene {s} rejected: scene capacity {} points {} instances: {e}", caps::SP, caps::SI)?;
+                sum.rejected += 1;
+                continue;
+            }
+            Err(e) => return Err(RunError::Scene(s, e)),
+            Ok(()) => {}
+        }
         let (e, sc, m) = (&mut *engine, &*scene, &model);
         let (result, stack) = probe.measure(move || e.predict(m, sc));
         match result {
@@ -505,6 +514,7 @@ impl<T> Take<T> {
     }
 
     /// The value, the first time; `None` after that.
+    #[allow(clippy::mut_from_ref)] // unique: the atomic flag hands the reference out once (a one-shot singleton)
     pub fn take(&'static self) -> Option<&'static mut T> {
         if self.taken.swap(true, core::sync::atomic::Ordering::AcqRel) {
             None

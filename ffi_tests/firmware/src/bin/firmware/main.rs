@@ -23,8 +23,10 @@ mod rt;
 #[link_section = ".model"]
 static MODEL: [u8; include_bytes!(env!("TPCN_FW_MODEL")).len()] = *include_bytes!(env!("TPCN_FW_MODEL"));
 
-/// The scene dump (docs/EMBEDDED.md, "Scene dump"); part of `.rodata`.
-static SCENES: &[u8] = include_bytes!("../../../scenes.bin");
+/// The scene dump (docs/EMBEDDED.md, "Scene dump"), in its own output section (`.scenes`): test data, not part of
+/// what an application would link.
+#[link_section = ".scenes"]
+static SCENES: [u8; include_bytes!("../../../scenes.bin").len()] = *include_bytes!("../../../scenes.bin");
 
 /// Engine, scene and point buffer: all zeros, so `.bss` (no flash).
 static STATE: Take<State> = Take::new(State::new());
@@ -72,7 +74,8 @@ extern "C" fn tpcn_main() -> ! {
     let ok = match STATE.take() {
         Some(st) => {
             let mut probe = Painter::new(rt::stack_bottom());
-            let r = tpcn_firmware::run(&mut out, &mut probe, &mut st.engine, &mut st.scene, &mut st.buf, &MODEL, SCENES);
+            let r =
+                tpcn_firmware::run(&mut out, &mut probe, &mut st.engine, &mut st.scene, &mut st.buf, &MODEL, &SCENES);
             match r {
                 Ok(sum) if !probe.exhausted => {
                     let _ = writeln!(out, "done ok {} rejected {} stack_peak {}", sum.ok, sum.rejected, sum.stack_peak);
