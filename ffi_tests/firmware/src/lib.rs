@@ -5,7 +5,7 @@
 //! print the same report, so a target's output is compared with the host's by text: identical `scene`, `target`
 //! and `total` lines mean bit-identical outputs, and the `val` lines (every output as f32/f64 bit patterns) let
 //! `compare.py` apply a tolerance where they are not.
-#![no_std]
+#![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
@@ -545,5 +545,165 @@ impl State {
 impl Default for State {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+mod tests {
+    use super::*;
+    use crate::probe::Probe;
+    use std::vec::Vec;
+
+    /// (kind, track, points (x, y, frame)) of one instance.
+    type Inst<'a> = (u8, i64, &'a [(f64, f64, i32)]);
+
+    /// Dump bytes written by hand (the format of docs/EMBEDDED.md), not by the reader's inverse.
+    fn dump(scenes: &[&[Inst<'_>]]) -> Vec<u8> {
+        let mut b = b"TPCNSCN1".to_vec();
+        b.extend((scenes.len() as u32).to_le_bytes());
+        for s in scenes {
+            b.extend((s.len() as u32).to_le_bytes());
+            for (kind, track, pts) in s.iter() {
+                b.push(*kind);
+                b.extend(track.to_le_bytes());
+                b.extend((pts.len() as u32).to_le_bytes());
+                for (x, y, f) in pts.iter() {
+                    b.extend(x.to_le_bytes());
+                    b.extend(y.to_le_bytes());
+                    b.extend(f.to_le_bytes());
+                }
+            }
+        }
+        b
+    }
+
+    fn buf() -> std::boxed::Box<[Point; MAX_INSTANCE_POINTS]> {
+        std::boxed::Box::new([Point::default(); MAX_INSTANCE_POINTS])
+    }
+
+    #[test]
+    fn reads_scenes_and_skips_one_over_capacity() {
+        let target: &[(f64, f64, i32)] = &[(1.5, -2.0, 18), (2.5, -2.0, 19)];
+        let lane: &[(f64, f64, i32)] = &[(0.0, 0.0, 0), (10.0, 0.25, 0), (20.0, 0.5, 0)];
+        let bytes = dump(&[&[(0, 7, target), (2, -3, lane)], &[(2, 1, lane), (0, 7, target)], &[(0, 9, target)]]);
+        let mut d = Dump::new(&bytes).unwrap();
+        assert_eq!(d.len(), 3);
+        // 4 points of capacity: scene 0 has 5, scene 1 too (lane first), scene 2 has 2
+        let mut scene: Scene<4, 2> = Scene::new();
+        let mut b = buf();
+        let (s, st) = d.next_into(&mut scene, &mut b).unwrap().unwrap();
+        assert_eq!(s, 0);
+        assert_eq!(st, Err(SceneError::TooManyPoints { instance: 1, point: 2, capacity: 4 }));
+        let (s, st) = d.next_into(&mut scene, &mut b).unwrap().unwrap();
+        assert_eq!((s, st), (1, Err(SceneError::TooManyPoints { instance: 1, point: 1, capacity: 4 })));
+        let (s, st) = d.next_into(&mut scene, &mut b).unwrap().unwrap();
+        assert_eq!((s, st), (2, Ok(())));
+        let inst = scene.instances()[0];
+        assert_eq!((inst.kind, inst.track, inst.len), (Kind::Target, 9, 2));
+        assert_eq!(scene.xy(&inst), &[[1.5, -2.0], [2.5, -2.0]]);
+        assert_eq!(scene.frames(&inst), &[18, 19]);
+        assert_eq!(d.next_into(&mut scene, &mut b).unwrap(), None);
+
+        let mut big: Scene<8, 4> = Scene::new();
+        let mut d = Dump::new(&bytes).unwrap();
+        assert_eq!(d.next_into(&mut big, &mut b).unwrap(), Some((0, Ok(()))));
+        assert_eq!((big.instance_count(), big.point_count()), (2, 5));
+        assert_eq!(big.xy(&big.instances()[1])[2], [20.0, 0.5]);
+        assert_eq!(big.instances()[1].track, -3);
+    }
+
+    #[test]
+    fn dump_faults_are_named() {
+        let one: &[(f64, f64, i32)] = &[(0.0, 0.0, 19)];
+        let good = dump(&[&[(0, 1, one)]]);
+        let mut scene: Scene<8, 4> = Scene::new();
+        let mut b = buf();
+        let mut bad = good.clone();
+        bad[0] = b'X';
+        assert!(matches!(Dump::new(&bad), Err(DumpError::Magic)));
+        let mut d = Dump::new(&good[..good.len() - 1]).unwrap();
+        assert_eq!(d.next_into(&mut scene, &mut b), Err(DumpError::Truncated { scene: 0 }));
+        let mut long = good.clone();
+        long.push(0);
+        let mut d = Dump::new(&long).unwrap();
+        assert_eq!(d.next_into(&mut scene, &mut b).unwrap(), Some((0, Ok(()))));
+        assert_eq!(d.next_into(&mut scene, &mut b), Err(DumpError::Trailing));
+        let mut kind = good.clone();
+        kind[16] = 3; // magic 8 + count 4 + instances 4: the kind byte
+        let mut d = Dump::new(&kind).unwrap();
+        assert_eq!(d.next_into(&mut scene, &mut b), Err(DumpError::Kind { scene: 0, instance: 0, kind: 3 }));
+        let mut n = good.clone();
+        n[25..29].copy_from_slice(&(MAX_INSTANCE_POINTS as u32 + 1).to_le_bytes());
+        let mut d = Dump::new(&n).unwrap();
+        assert_eq!(d.next_into(&mut scene, &mut b), Err(DumpError::LongInstance { scene: 0, instance: 0 }));
+    }
+
+    #[test]
+    fn capacity_scene_has_the_requested_counts() {
+        // 50 points, 5 instances, 2 agents: 2 x 20 agent points, 3 lanes share 10 points as 4, 3, 3
+        let mut scene: Scene<64, 8> = Scene::new();
+        let mut b = buf();
+        fill_capacity(&mut scene, &mut b, 50, 5, 2, 0.25).unwrap();
+        let lens: Vec<u32> = scene.instances().iter().map(|i| i.len).collect();
+        assert_eq!(lens, [20, 20, 4, 3, 3]);
+        let kinds: Vec<Kind> = scene.instances().iter().map(|i| i.kind).collect();
+        assert_eq!(kinds, [Kind::Target, Kind::Agent, Kind::Lane, Kind::Lane, Kind::Lane]);
+        assert_eq!(scene.validate(), Ok(0));
+        // isqrt(50) + 1 = 8 columns: point 9 is column 1 of row 1
+        let t = scene.instances()[0];
+        assert_eq!(scene.xy(&t)[9], [1000.25, -499.75]);
+        assert_eq!(scene.frames(&t)[19], 19);
+        // every point on its own grid cell
+        let mut all: Vec<[u64; 2]> = scene
+            .instances()
+            .iter()
+            .flat_map(|i| scene.xy(i).iter().map(|p| [p[0].to_bits(), p[1].to_bits()]))
+            .collect();
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(all.len(), 50);
+        // 70 points: lanes of 10 each end at 50, 60, 70; the last lane starts at 60 and only 4 of 64 are free
+        let e = fill_capacity(&mut scene, &mut b, 70, 5, 2, 0.25);
+        assert_eq!(e, Err(SceneError::TooManyPoints { instance: 4, point: 4, capacity: 64 }));
+    }
+
+    #[test]
+    fn fnv_matches_the_reference_vectors() {
+        // FNV-1a 64 test vectors (the published table): "" and "a", "foobar"
+        assert_eq!(Fnv::default().0, 0xcbf2_9ce4_8422_2325);
+        let mut h = Fnv::default();
+        h.bytes(b"a");
+        assert_eq!(h.0, 0xaf63_dc4c_8601_ec8c);
+        let mut h = Fnv::default();
+        h.bytes(b"foobar");
+        assert_eq!(h.0, 0x8594_4171_f739_67e8);
+    }
+
+    #[test]
+    fn painter_measures_a_known_frame() {
+        #[inline(never)]
+        fn use_stack(n: usize) -> u8 {
+            let mut a = [0u8; 16384];
+            for (i, x) in a.iter_mut().enumerate().take(n) {
+                *x = i as u8;
+            }
+            core::hint::black_box(&mut a);
+            a[n - 1]
+        }
+        let peak = std::thread::Builder::new()
+            .stack_size(1 << 20)
+            .spawn(|| {
+                let mut p = probe::Painter::new(probe::sp() - (512 << 10));
+                let (r, used) = p.measure(|| use_stack(16384));
+                assert_eq!(r, 255);
+                assert!(!p.exhausted);
+                used
+            })
+            .unwrap()
+            .join()
+            .unwrap();
+        // the 16 KiB array plus a few frames, not more
+        assert!((16384..16384 + 2048).contains(&peak), "peak {peak}");
     }
 }
