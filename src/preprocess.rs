@@ -40,7 +40,19 @@ impl Frame {
             None => Frame { origin: o, c: 1.0, s: 0.0 },
             Some(h) => {
                 let n = libm::sqrt(h[0] * h[0] + h[1] * h[1]);
-                Frame { origin: o, c: h[0] / n, s: h[1] / n }
+                if n.is_finite() {
+                    return Frame { origin: o, c: h[0] / n, s: h[1] / n };
+                }
+                // |h| overflows f64 (coordinates beyond 1e154 m): normalise a scaled copy; if `h` itself is not
+                // finite (the difference overflowed) fall back to the world axes (RELIABILITY.md)
+                let m = libm::fabs(h[0]).max(libm::fabs(h[1]));
+                let g = [h[0] / m, h[1] / m];
+                let n = libm::sqrt(g[0] * g[0] + g[1] * g[1]);
+                if m.is_finite() && n.is_finite() && n > 0.0 {
+                    Frame { origin: o, c: g[0] / n, s: g[1] / n }
+                } else {
+                    Frame { origin: o, c: 1.0, s: 0.0 }
+                }
             }
         }
     }
@@ -128,13 +140,19 @@ fn raw_feature(
         }
         let (p, q) = (loc(k), loc(k - 1));
         let dt = (frame(k) as f32) - (frame(k - 1) as f32);
-        [(p[0] - q[0]) / dt, (p[1] - q[1]) / dt]
+        let d = [(p[0] - q[0]) / dt, (p[1] - q[1]) / dt];
+        // a neighbour beyond f32 range (> 3.4e38 m from the origin) gives no displacement (RELIABILITY.md)
+        if d[0].is_finite() && d[1].is_finite() {
+            d
+        } else {
+            [0.0, 0.0]
+        }
     } else {
         let (a, b) = if k + 1 < n { (k, k + 1) } else { (k - 1, k) };
         let (p, q) = (loc(a), loc(b));
         let seg = [q[0] - p[0], q[1] - p[1]];
         let norm = libm::sqrtf(seg[0] * seg[0] + seg[1] * seg[1]);
-        if norm > 0.0 {
+        if norm > 0.0 && norm.is_finite() {
             [seg[0] / norm, seg[1] / norm]
         } else {
             [0.0, 0.0]
