@@ -61,6 +61,7 @@ pub mod kernels;
 pub mod observer;
 pub mod output;
 pub mod preprocess;
+pub mod quant;
 pub mod scatter;
 pub mod scene;
 pub mod spatial;
@@ -73,6 +74,7 @@ pub use engine::Engine;
 pub use error::{Error, Resource};
 pub use observer::{NoObserver, Observer, Tap};
 pub use output::{AgentForecast, Counters, Prediction};
+pub use quant::engine::Int8Engine;
 pub use scene::{Kind, Point, Scene, SceneError};
 
 /// Crate version, from `Cargo.toml`.
@@ -83,6 +85,19 @@ pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 #[cfg(all(feature = "panic-handler", not(feature = "std"), not(test)))]
 #[panic_handler]
 fn panic(_info: &core::panic::PanicInfo) -> ! {
+    #[cfg(feature = "panic-link-check")]
+    {
+        extern "C" {
+            /// Defined nowhere: a binary that can still reach a panic fails to link (tests/nopanic).
+            fn tpcn_panic_path_reachable() -> !;
+        }
+        #[allow(unsafe_code)]
+        // SAFETY: never called in a binary that links; that is the check.
+        unsafe {
+            tpcn_panic_path_reachable()
+        }
+    }
+    #[cfg(not(feature = "panic-link-check"))]
     loop {
         core::hint::spin_loop();
     }
