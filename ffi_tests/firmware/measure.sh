@@ -2,9 +2,12 @@
 # Builds the firmware and the hosted checker for every target and configuration, runs each in emulation, compares
 # every report with the host's, and prints the size/stack table of docs/EMBEDDED.md.
 #
-# Usage: ffi_tests/firmware/measure.sh MODEL.tpcn [--exact] [--only TARGET,...] [--config default|small]
-#   MODEL    the model blob linked into the firmware and read by the checker
-#   --exact  int8 models: the outputs must be bit-identical to the host's (else: docs/MODEL.md's f32 tolerance)
+# Usage: ffi_tests/firmware/measure.sh MODEL.tpcn [--exact] [--golden DIR] [--float] [--only TARGET,...]
+#                                     [--config default|small]
+#   MODEL       the model blob linked into the firmware and read by the checker
+#   --exact     the outputs must be bit-identical to the host's (else: docs/MODEL.md's f32 tolerance)
+#   --golden D  also match the golden int8 outputs in D (tests/golden/int8)
+#   --float     use tpcn::Engine (f32 buffers; f32/f16 models) instead of tpcn::Int8Engine (int8 models)
 # Logs and the table go to $TPCN_FW_OUT (default /tmp/tpcn-firmware). Needs: the rustup targets below,
 # qemu-system-arm, qemu-system-aarch64 (package qemu-system-arm), qemu-system-riscv32 (qemu-system-misc),
 # qemu-aarch64 (qemu-user), gcc-aarch64-linux-gnu + libc6-dev-arm64-cross, readelf, python3.
@@ -12,10 +15,12 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 model="$(realpath "$1")"
 shift
-mode=--tolerance only="" configs="default small"
+mode=--tolerance only="" configs="default small" golden=() engine=int8 float=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --exact) mode=--exact ;;
+    --golden) golden=(--golden "$(realpath "$2")"); shift ;;
+    --float) engine=float float=",float" ;;
     --only) only="$2"; shift ;;
     --config) configs="$2"; shift ;;
     *) echo "unknown argument $1" >&2; exit 2 ;;
@@ -46,16 +51,17 @@ status=0
 rows="$out/rows.txt"
 : >"$rows"
 for cfg in $configs; do
-  extra=""
-  [ "$cfg" = small ] && extra=",small"
-  host="$out/host-$cfg.txt"
+  extra="$float"
+  [ "$cfg" = small ] && extra="$extra,small"
+  name="$engine-$cfg"
+  host="$out/host-$name.txt"
   build x86_64-unknown-linux-gnu "std$extra" check
   "$tdir/x86_64-unknown-linux-gnu/release/check" "$model" scenes.bin >"$host"
-  echo "host ($cfg): $(grep '^done' "$host")"
+  echo "host ($name): $(grep '^done' "$host")"
   for entry in "${targets[@]}"; do
     IFS='|' read -r target runner machine <<<"$entry"
     [ -n "$only" ] && [[ ",$only," != *",$target,"* ]] && continue
-    log="$out/$target-$cfg.txt"
+    log="$out/$target-$name.txt"
     start=$SECONDS
     if [ "$target" = aarch64-unknown-linux-gnu ]; then
       build "$target" "std$extra" check
@@ -68,14 +74,14 @@ for cfg in $configs; do
       # shellcheck disable=SC2086
       timeout 600 $runner "$elf" >"$log" 2>&1 || true
     fi
-    if python3 compare.py "$host" "$log" $mode; then
+    if python3 compare.py "$host" "$log" $mode "${golden[@]}"; then
       result=pass
     else
       result=FAIL
       status=1
       grep -v '^val' "$log" | tail -5
     fi
-    python3 - "$elf" "$log" "$target" "$cfg" "$machine" "$result" "$((SECONDS - start))" >>"$rows" <<'PY'
+    python3 - "$elf" "$log" "$target" "$name" "$machine" "$result" "$((SECONDS - start))" >>"$rows" <<'PY'
 import re, subprocess, sys
 elf, log, target, cfg, machine, result, secs = sys.argv[1:]
 sec = {}

@@ -92,6 +92,13 @@ fn dump_is_the_fixture_scenes() {
     if std::env::var_os("TPCN_WRITE_FIRMWARE_SCENES").is_some() {
         std::fs::write(&path, &bytes).unwrap();
     }
+    // the list of which fixture scene each dumped scene is (compare.py matches them with tests/golden/int8)
+    let list: String = SCENES.iter().enumerate().map(|(k, (f, i))| format!("{k} {f} {i}\n")).collect();
+    let list_path = root().join("ffi_tests/firmware/scenes.txt");
+    if std::env::var_os("TPCN_WRITE_FIRMWARE_SCENES").is_some() {
+        std::fs::write(&list_path, &list).unwrap();
+    }
+    assert_eq!(std::fs::read_to_string(&list_path).unwrap(), list, "{}", list_path.display());
     let committed = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert!(committed == bytes, "{} differs from the fixtures: regenerate it (see this file's doc)", path.display());
 

@@ -12,16 +12,41 @@
 use core::fmt::{self, Write};
 
 use tpcn::config::HORIZON;
-use tpcn::{Engine, Kind, Model, Point, Prediction, Scene, SceneError};
+#[cfg(feature = "float")]
+use tpcn::Engine;
+use tpcn::{Kind, Model, Point, Prediction, Scene, SceneError};
 
 pub mod probe;
 
-/// The capacities of a build: `Engine<P, I, V, A, NS, W, H>` and `Scene<SP, SI>`.
+/// The capacities of a build: `Engine<P, I, V, A, NS, W, H>` (or `Int8Engine<..>`) and `Scene<SP, SI>`.
+///
+/// Four configurations: the engine is [`tpcn::Int8Engine`] (int8 buffers, int8 models only) unless feature
+/// `float` selects [`tpcn::Engine`] (f32 buffers, every precision); feature `small` selects the microcontroller
+/// capacities instead of the Argoverse defaults of that engine (docs/EMBEDDED.md, "Configurations").
 pub mod caps {
-    /// Microcontroller configuration (feature `small`): fits 1 MiB of RAM with the scene and stack.
-    #[cfg(feature = "small")]
+    #[cfg(all(feature = "small", not(feature = "float")))]
     mod values {
-        pub const NAME: &str = "small";
+        pub const NAME: &str = "int8-small";
+        pub const P: usize = 1024;
+        pub const I: usize = 128;
+        pub const V: usize = 1024;
+        pub const A: usize = 16;
+        pub const SP: usize = 2048;
+        pub const SI: usize = 128;
+    }
+    #[cfg(all(not(feature = "small"), not(feature = "float")))]
+    mod values {
+        pub const NAME: &str = "int8-default";
+        pub const P: usize = tpcn::engine::DEFAULT_POINTS;
+        pub const I: usize = tpcn::engine::DEFAULT_INSTANCES;
+        pub const V: usize = tpcn::quant::engine::INT8_DEFAULT_VOXELS;
+        pub const A: usize = tpcn::quant::engine::INT8_DEFAULT_AGENTS;
+        pub const SP: usize = tpcn::engine::DEFAULT_POINTS;
+        pub const SI: usize = tpcn::engine::DEFAULT_INSTANCES;
+    }
+    #[cfg(all(feature = "small", feature = "float"))]
+    mod values {
+        pub const NAME: &str = "float-small";
         pub const P: usize = 512;
         pub const I: usize = 64;
         pub const V: usize = 512;
@@ -29,10 +54,9 @@ pub mod caps {
         pub const SP: usize = 1024;
         pub const SI: usize = 128;
     }
-    /// The Argoverse defaults of the core (docs/ENGINE.md).
-    #[cfg(not(feature = "small"))]
+    #[cfg(all(not(feature = "small"), feature = "float"))]
     mod values {
-        pub const NAME: &str = "default";
+        pub const NAME: &str = "float-default";
         pub const P: usize = tpcn::engine::DEFAULT_POINTS;
         pub const I: usize = tpcn::engine::DEFAULT_INSTANCES;
         pub const V: usize = tpcn::engine::DEFAULT_VOXELS;
@@ -40,7 +64,7 @@ pub mod caps {
         pub const SP: usize = tpcn::engine::DEFAULT_POINTS;
         pub const SI: usize = tpcn::engine::DEFAULT_INSTANCES;
     }
-    /// Configuration name printed in the report (`default` or `small`).
+    /// Configuration name printed in the report.
     pub const NAME: &str = values::NAME;
     /// Points after the crop.
     pub const P: usize = values::P;
@@ -63,6 +87,11 @@ pub mod caps {
 }
 
 /// The engine of this build.
+#[cfg(not(feature = "float"))]
+pub type FwEngine =
+    tpcn::Int8Engine<{ caps::P }, { caps::I }, { caps::V }, { caps::A }, { caps::NS }, { caps::W }, { caps::H }>;
+/// The engine of this build.
+#[cfg(feature = "float")]
 pub type FwEngine = Engine<{ caps::P }, { caps::I }, { caps::V }, { caps::A }, { caps::NS }, { caps::W }, { caps::H }>;
 /// The scene of this build.
 pub type FwScene = Scene<{ caps::SP }, { caps::SI }>;
@@ -223,19 +252,26 @@ impl<'a> Dump<'a> {
 /// `A = agents`, given a `spacing` above the model's largest voxel size (every point has its own voxel). The points
 /// are filled in row-major grid order from a fixed world offset; the target moves along +x.
 ///
-/// Needs `points >= 20 * agents + (instances - agents)` and `instances >= agents >= 1`; returns the scene's
-/// error otherwise (or if the scene is smaller).
+/// Only `cells` distinct grid cells are used (the engine's voxel capacity `V`): point `k` lies on cell
+/// `k mod cells`, so with `points > cells` later lane points repeat earlier positions and the forecast has exactly
+/// `min(points, cells)` voxels per block.
+///
+/// Needs `points >= 20 * agents + (instances - agents)`, `cells >= 20 * agents` and `instances >= agents >= 1`;
+/// returns the scene's error otherwise (or if the scene is smaller).
 pub fn fill_capacity<const SP: usize, const SI: usize>(
     scene: &mut Scene<SP, SI>,
     buf: &mut [Point; MAX_INSTANCE_POINTS],
     points: usize,
     instances: usize,
     agents: usize,
+    cells: usize,
     spacing: f64,
 ) -> Result<(), tpcn::SceneError> {
     scene.clear();
-    let side = isqrt(points) + 1;
+    let cells = cells.clamp(1, points.max(1));
+    let side = isqrt(cells) + 1;
     let cell = |k: usize| {
+        let k = k % cells;
         let (i, j) = ((k % side) as f64, (k / side) as f64);
         (1000.0 + i * spacing, -500.0 + j * spacing)
     };
@@ -326,8 +362,30 @@ pub fn hash_prediction(p: &Prediction<'_>) -> u64 {
     h.0
 }
 
-/// Writes the report lines of one forecast: a `scene` line (counters and hash), a `target` line (a few values),
-/// and one `val` line per agent and mode (disp, then the local trajectory, f32 bit patterns in hex).
+/// The hash of `tools/tests/int8_engine.rs` (the golden int8 outputs of `tests/golden/int8/`): FNV-1a 64 over,
+/// per agent, its track (i64), modes (u32), `order[..modes]`, the used `disp` (f32 bits) and local trajectories
+/// (f32 bits), little-endian.
+pub fn golden_hash(p: &Prediction<'_>) -> u64 {
+    let mut h = Fnv::default();
+    for a in p.agents {
+        let k = a.modes.min(tpcn::config::MAX_MODES);
+        h.bytes(&a.track.to_le_bytes());
+        h.bytes(&(a.modes as u32).to_le_bytes());
+        h.bytes(a.order.get(..k).unwrap_or(&[]));
+        for d in a.disp() {
+            h.bytes(&d.to_bits().to_le_bytes());
+        }
+        for xy in a.local().iter().flat_map(|m| m.iter()) {
+            h.bytes(&xy[0].to_bits().to_le_bytes());
+            h.bytes(&xy[1].to_bits().to_le_bytes());
+        }
+    }
+    h.0
+}
+
+/// Writes the report lines of one forecast: a `scene` line (counters and hash), a `golden` line (agents, the
+/// [`golden_hash`], the best mode's local endpoint bits: the fields of a `tests/golden/int8` line), a `target`
+/// line (a few values), and one `val` line per agent and mode (disp, then the local trajectory, f32 bits in hex).
 pub fn report<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Result<u64, fmt::Error> {
     let c = &p.counters;
     let h = hash_prediction(p);
@@ -338,6 +396,9 @@ pub fn report<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Resu
         c.points_used, c.points_cropped, c.instances, c.agents, v[0], v[1], v[2], v[3]
     )?;
     if let Some(t) = p.target() {
+        let e = t.local.first().and_then(|m| m.get(HORIZON - 1)).copied().unwrap_or([0.0; 2]);
+        let g = golden_hash(p);
+        writeln!(out, "golden {scene} {} {g:016x} {:08x} {:08x}", p.agents.len(), e[0].to_bits(), e[1].to_bits())?;
         let end = t.world.first().and_then(|m| m.get(HORIZON - 1)).copied().unwrap_or([0.0; 2]);
         writeln!(
             out,
@@ -476,14 +537,14 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
     writeln!(out, "total {} scenes {} rejected {} hash {:016x}", caps::NAME, sum.ok, sum.rejected, total.0)?;
     let voxel = model.config().voxel_sizes.iter().fold(0.0f32, |a, &b| a.max(b));
     let spacing = 1.25 * f64::from(voxel);
-    fill_capacity(scene, buf, caps::P, caps::I, caps::A, spacing).map_err(RunError::FillScene)?;
+    fill_capacity(scene, buf, caps::P, caps::I, caps::A, caps::V, spacing).map_err(RunError::FillScene)?;
     let (e, sc, m) = (&mut *engine, &*scene, &model);
     let (result, stack) = probe.measure(move || e.predict(m, sc).map(|p| (p.counters, hash_prediction(&p))));
     let (c, h) = result.map_err(RunError::Fill)?;
     let full = c.points_used == caps::P
         && c.instances == caps::I
         && c.agents == caps::A
-        && c.voxels.iter().all(|&v| v == caps::V);
+        && c.voxels.iter().all(|&v| v == caps::V.min(caps::P));
     writeln!(
         out,
         "capacity points {} instances {} agents {} voxels {:?} neighbours {:?} hash {h:016x} stack {stack}",
@@ -538,7 +599,7 @@ pub struct State {
 impl State {
     /// All zeros.
     pub const fn new() -> State {
-        State { engine: Engine::new(), scene: Scene::new(), buf: [Point::new(0.0, 0.0, 0); MAX_INSTANCE_POINTS] }
+        State { engine: FwEngine::new(), scene: Scene::new(), buf: [Point::new(0.0, 0.0, 0); MAX_INSTANCE_POINTS] }
     }
 }
 
@@ -644,7 +705,7 @@ mod tests {
         // 50 points, 5 instances, 2 agents: 2 x 20 agent points, 3 lanes share 10 points as 4, 3, 3
         let mut scene: Scene<64, 8> = Scene::new();
         let mut b = buf();
-        fill_capacity(&mut scene, &mut b, 50, 5, 2, 0.25).unwrap();
+        fill_capacity(&mut scene, &mut b, 50, 5, 2, 64, 0.25).unwrap();
         let lens: Vec<u32> = scene.instances().iter().map(|i| i.len).collect();
         assert_eq!(lens, [20, 20, 4, 3, 3]);
         let kinds: Vec<Kind> = scene.instances().iter().map(|i| i.kind).collect();
@@ -664,8 +725,18 @@ mod tests {
         all.dedup();
         assert_eq!(all.len(), 50);
         // 70 points: lanes of 10 each end at 50, 60, 70; the last lane starts at 60 and only 4 of 64 are free
-        let e = fill_capacity(&mut scene, &mut b, 70, 5, 2, 0.25);
+        let e = fill_capacity(&mut scene, &mut b, 70, 5, 2, 70, 0.25);
         assert_eq!(e, Err(SceneError::TooManyPoints { instance: 4, point: 4, capacity: 64 }));
+        // 45 cells for 50 points: isqrt(45) + 1 = 7 columns; points 45..49 repeat the positions of points 0..4
+        fill_capacity(&mut scene, &mut b, 50, 5, 2, 45, 0.25).unwrap();
+        let xy: Vec<[f64; 2]> = scene.instances().iter().flat_map(|i| scene.xy(i).iter().copied()).collect();
+        assert_eq!(xy.len(), 50);
+        assert_eq!(&xy[45..], &xy[..5]);
+        assert_eq!(xy[8], [1000.25, -499.75]);
+        let mut distinct: Vec<[u64; 2]> = xy.iter().map(|p| [p[0].to_bits(), p[1].to_bits()]).collect();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert_eq!(distinct.len(), 45);
     }
 
     #[test]
