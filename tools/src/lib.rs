@@ -1,6 +1,7 @@
 //! `tpcn-tools`: the std side of tpcn: dataset format, importers, synthetic scenes, converter, evaluation.
 #![forbid(unsafe_code)]
 
+pub mod bench;
 pub mod convert;
 pub mod dataset;
 pub mod eval;

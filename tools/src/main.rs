@@ -20,6 +20,8 @@ enum Command {
     Predict(tpcn_tools::predict::Args),
     /// Convert exported safetensors weights into a model blob for the core (docs/FORMAT.md).
     Convert(tpcn_tools::convert::Args),
+    /// Latency, throughput, MACs and memory of the core engine on a dataset (docs/PERFORMANCE.md).
+    Bench(tpcn_tools::bench::Args),
     /// Print a summary of a dataset file (scenes, instances, points by kind).
     Info {
         /// Dataset file (.tpcnd).
@@ -35,6 +37,7 @@ fn main() {
         Command::Eval(a) => tpcn_tools::eval::run(a),
         Command::Predict(a) => tpcn_tools::predict::run(a),
         Command::Convert(a) => tpcn_tools::convert::run(a),
+        Command::Bench(a) => tpcn_tools::bench::run(a),
         Command::Info { file } => info(&file),
     };
     if let Err(e) = result {
