@@ -101,6 +101,8 @@ def parse_args(argv=None):
     p.add_argument("--target-weight", type=float, default=4.0)
     p.add_argument("--head-lr-mult", type=float, default=1.0,
                    help="lr multiplier of head.traj and head.disp (their outputs are metres, up to ~60)")
+    p.add_argument("--clip", type=float, default=40.0,
+                   help="clip the gradient norm (0: off); typical norms are 10-40, rare outlier batches reach 1e7")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--minutes", type=float, default=0.0,
                    help="wall-time budget: the run ends (and the lr milestones fall) at the earlier of --epochs and this")
@@ -221,6 +223,8 @@ def main(argv=None):
             loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            if a.clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
             opt.step()
             state["step"] += 1
             state["pos"] += len(idx)
