@@ -76,12 +76,9 @@ def constant_velocity(xy: np.ndarray, frames: np.ndarray, horizon: int = 30) -> 
         raise ValueError("the target is not observed exactly once at frame 19")
     p19 = xy[now[0]]
     by_frame = {int(f): xy[i] for i, f in enumerate(frames)}
-    if 14 in by_frame:
-        t0 = 14
-    else:
-        before = [f for f in by_frame if f < 14]
-        after = [f for f in by_frame if 14 < f < 19]
-        t0 = max(before) if before else (min(after) if after else None)
+    # the earliest observed frame in 14..18 (14 when observed), as tpcn-tools eval does (docs/EVAL.md)
+    window = [f for f in by_frame if 14 <= f < 19]
+    t0 = min(window) if window else None
     v = np.zeros(2) if t0 is None else (p19 - by_frame[t0]) / (19 - t0)
     k = np.arange(1, horizon + 1, dtype=np.float64)
     return (p19[None, :] + k[:, None] * v[None, :])[None]

@@ -83,12 +83,12 @@ def test_constant_velocity_full_history():
 
 
 def test_constant_velocity_missing_frames():
-    # frame 14 missing: use frame 12 (latest before 14): v = (19 - 12) / 7 = 1 m per frame along y
+    # frame 14 missing: the earliest observed frame in 14..18 is 16: v = (19 - 16.5) / 3 m per frame along y
     frames = np.array([10, 12, 16, 19])
     xy = np.array([[0.0, 10.0], [0.0, 12.0], [0.0, 16.5], [0.0, 19.0]])
     cv = metrics.constant_velocity(xy, frames)
-    close(cv[0, 4, 1], 19.0 + 5.0, 1e-12)
-    # nothing before 14: earliest of 15..18 -> frame 17, v = (p19 - p17) / 2
+    close(cv[0, 4, 1], 19.0 + 5.0 * 2.5 / 3.0, 1e-12)
+    # only 17 and 18 in the window: earliest is 17, v = (p19 - p17) / 2
     frames = np.array([17, 18, 19])
     xy = np.array([[0.0, 0.0], [5.0, 0.0], [4.0, 0.0]])
     cv = metrics.constant_velocity(xy, frames)
