@@ -21,7 +21,7 @@
 
 // Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 // layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-#define TPCN_ABI_VERSION 1
+#define TPCN_ABI_VERSION 2
 
 // The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
 #define TPCN_BLOB_FORMAT_VERSION 1
@@ -49,12 +49,12 @@
 
 #if defined(TPCN_POINTER_64)
 // Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 14662480
+#define TPCN_ENGINE_SIZE 16270304
 #endif
 
 #if defined(TPCN_POINTER_32)
 // Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 14660176
+#define TPCN_ENGINE_SIZE 16266896
 #endif
 
 // What a function of the C ABI returns: `TPCN_STATUS_OK` (0) or why it failed. One value per error of the Rust

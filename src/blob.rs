@@ -6,7 +6,8 @@
 use core::fmt;
 
 use crate::config::{Config, ConfigError, BLOCKS, MAX_INTERVALS};
-use crate::kernels::{DType, Layer, Matrix, Vector};
+use crate::kernels::{DType, Layer, Matrix, Quant, Vector, QUANT_CHANNEL, QUANT_HEAD};
+use crate::quant::{quantize_multiplier, GEO_ONE};
 
 /// First 8 bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"TPCNBLOB";
@@ -29,6 +30,7 @@ pub const CRC_START: usize = 20;
 const DT_F32: u8 = 0;
 const DT_F16: u8 = 1;
 const DT_I8: u8 = 2;
+const DT_I32: u8 = 3;
 
 // ---------------------------------------------------------------------------------------------------------------
 // Tensor ids and names
@@ -211,7 +213,8 @@ pub enum TensorFault {
     Duplicate,
     /// Not listed.
     Missing,
-    /// Dtype code not known (or int8, which this build does not read yet).
+    /// Dtype code not known, not allowed for this tensor (int8 only for weights, int32 only for biases), or
+    /// mixing integer and float tensors in one blob.
     DType(u8),
     /// Shape differs from MODEL.md section 6 for this config.
     Shape,
@@ -221,7 +224,8 @@ pub enum TensorFault {
     OutOfBounds,
     /// Byte length does not match shape and dtype.
     Length,
-    /// Reserved fields (int8 scales) not zero.
+    /// The quantization record words: not zero for a float tensor, or an int8 weight's record of the wrong
+    /// length or with unusable values.
     Reserved,
     /// A value is NaN or infinite.
     NonFinite,
@@ -351,6 +355,7 @@ const EMPTY_BLOCK: BlockWeights<'static> = BlockWeights {
 #[derive(Clone, Copy, Debug)]
 pub struct Model<'a> {
     config: Config,
+    int8: bool,
     /// Per-block weights.
     pub blocks: [BlockWeights<'a>; BLOCKS],
     /// Head weights.
@@ -425,6 +430,12 @@ impl<'a> Model<'a> {
         &self.config
     }
 
+    /// True for an int8 model (int8 weights, int32 biases, calibrated scales): [`crate::Engine::predict`] runs it
+    /// on the integer path (docs/QUANTIZATION.md).
+    pub fn is_int8(&self) -> bool {
+        self.int8
+    }
+
     /// Parses and validates a blob: magic, version, length, checksum, config, and every tensor's id, dtype, shape,
     /// alignment, bounds and values. The weights are then read in place from `bytes`.
     pub fn from_bytes(bytes: &'a [u8]) -> Result<Model<'a>, ModelError> {
@@ -461,10 +472,13 @@ impl<'a> Model<'a> {
         }
         let mut model = Model {
             config,
+            int8: false,
             blocks: [EMPTY_BLOCK; BLOCKS],
             head: HeadWeights { fc1: Layer::EMPTY, fc2: Layer::EMPTY, traj: Layer::EMPTY, disp: Layer::EMPTY },
         };
         let mut seen = [false; (HEAD_BASE + 8) as usize];
+        // int8-ness of the first tensor: every other must agree (int8 weights with int32 biases, or floats)
+        let mut int8: Option<bool> = None;
         for e in 0..count {
             let eo = table + e * ENTRY_LEN;
             let ent = bytes.get(eo..eo + ENTRY_LEN).ok_or(ModelError::Table)?;
@@ -479,21 +493,48 @@ impl<'a> Model<'a> {
                 return Err(err(TensorFault::Duplicate));
             }
             *s = true;
-            let dtype = match code {
-                DT_F32 => DType::F32,
-                DT_F16 => DType::F16,
-                // int8 with per-channel scales: reserved for the next format version
-                DT_I8 => return Err(err(TensorFault::DType(DT_I8))),
-                other => return Err(err(TensorFault::DType(other))),
+            let dtype = match (code, id.is_bias()) {
+                (DT_F32, _) => DType::F32,
+                (DT_F16, _) => DType::F16,
+                (DT_I8, false) => DType::I8,
+                (DT_I32, true) => DType::I32,
+                (other, _) => return Err(err(TensorFault::DType(other))),
             };
+            let is_int = matches!(dtype, DType::I8 | DType::I32);
+            if *int8.get_or_insert(is_int) != is_int {
+                return Err(err(TensorFault::DType(code)));
+            }
             let dims = [word(4), word(8), word(12)];
             if rank != expect.rank || dims != expect.dims {
                 return Err(err(TensorFault::Shape));
             }
             let (offset, length) = (word(16), word(20));
-            if word(24) != 0 || word(28) != 0 {
-                return Err(err(TensorFault::Reserved));
-            }
+            let (q_off, q_len) = (word(24), word(28));
+            let qrec = if dtype == DType::I8 {
+                let channels = if expect.rank == 3 { expect.dims[1] } else { expect.dims[0] };
+                if q_len == 0 {
+                    return Err(err(TensorFault::Reserved)); // no quantization record
+                }
+                if q_off % ALIGN != 0 {
+                    return Err(err(TensorFault::Misaligned));
+                }
+                if q_off < data || q_off.checked_add(q_len).map_or(true, |end| end > total) {
+                    return Err(err(TensorFault::OutOfBounds));
+                }
+                let q = bytes
+                    .get(q_off..q_off + q_len)
+                    .and_then(|b| Quant::new(b, channels))
+                    .ok_or(err(TensorFault::Reserved))?;
+                if !quant_record_ok(&q) {
+                    return Err(err(TensorFault::Reserved));
+                }
+                q
+            } else {
+                if q_off != 0 || q_len != 0 {
+                    return Err(err(TensorFault::Reserved));
+                }
+                Quant::EMPTY
+            };
             if offset % ALIGN != 0 {
                 return Err(err(TensorFault::Misaligned));
             }
@@ -511,12 +552,14 @@ impl<'a> Model<'a> {
                 DType::F16 => raw
                     .chunks_exact(2)
                     .all(|c| c.first_chunk::<2>().is_some_and(|b| half::f16::from_le_bytes(*b).is_finite())),
+                DType::I8 | DType::I32 => true,
             };
             if !finite {
                 return Err(err(TensorFault::NonFinite));
             }
-            model.place(id, dtype, &expect, raw).ok_or(err(TensorFault::Shape))?;
+            model.place(id, dtype, &expect, raw, qrec).ok_or(err(TensorFault::Shape))?;
         }
+        model.int8 = int8.unwrap_or(false);
         for (id, _) in TensorId::all(&config) {
             if !seen.get(id.0 as usize).copied().unwrap_or(false) {
                 return Err(ModelError::Tensor { id, fault: TensorFault::Missing });
@@ -525,7 +568,7 @@ impl<'a> Model<'a> {
         Ok(model)
     }
 
-    fn place(&mut self, id: TensorId, dtype: DType, shape: &Shape, raw: &'a [u8]) -> Option<()> {
+    fn place(&mut self, id: TensorId, dtype: DType, shape: &Shape, raw: &'a [u8], q: Quant<'a>) -> Option<()> {
         let (slot, bias) = id.decode()?;
         let layer: &mut Layer<'a> = match slot {
             Slot::Block(b, l) => {
@@ -555,9 +598,27 @@ impl<'a> Model<'a> {
             // [9, Cb, Cb] is viewed as [9 * Cb, Cb]
             let cols = *shape.dims().last()?;
             layer.weight = Matrix::new(dtype, shape.numel() / cols.max(1), cols, raw)?;
+            layer.q = q;
         }
         Some(())
     }
+}
+
+/// Values of an int8 record the engine can use: positive finite scales (output scale 0 allowed: dequantized
+/// outputs), multipliers in `0..2^31`, shifts in `-31..=31`.
+fn quant_record_ok(q: &Quant<'_>) -> bool {
+    let pos = |v: f32| v.is_finite() && v > 0.0;
+    let (am, ash) = q.aux();
+    let s_out = q.s_out();
+    pos(q.s_in())
+        && s_out.is_finite()
+        && s_out >= 0.0
+        && am >= 0
+        && (-31..=31).contains(&ash)
+        && (0..q.channels()).all(|c| {
+            let ch = q.channel(c);
+            pos(q.w_scale(c)) && ch.mult >= 0 && (-31..=31).contains(&ch.shift)
+        })
 }
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -648,11 +709,8 @@ fn put(out: &mut [u8], off: usize, v: &[u8]) {
     }
 }
 
-/// Writes a blob for `cfg` with the tensors of `src` into `out`; returns the bytes written ([`encoded_len`]).
-pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &mut [u8]) -> Result<usize, WriteError> {
-    cfg.validate().map_err(WriteError::Config)?;
-    let total = encoded_len(cfg, precision);
-    let out = out.get_mut(..total).ok_or(WriteError::BufferTooSmall { needed: total })?;
+/// Zeroes `out` and writes the fixed header and config (the tensor table and data follow).
+fn write_header(cfg: &Config, out: &mut [u8], total: usize) {
     out.fill(0);
     let count = TensorId::all(cfg).count();
     put(out, 0, &MAGIC);
@@ -683,6 +741,17 @@ pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &m
     for (k, t) in cfg.intervals.iter().enumerate() {
         put(out, off::INTERVALS + 4 * k, &t.to_le_bytes());
     }
+}
+
+/// Writes a blob for `cfg` with the tensors of `src` into `out`; returns the bytes written ([`encoded_len`]).
+pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &mut [u8]) -> Result<usize, WriteError> {
+    cfg.validate().map_err(WriteError::Config)?;
+    let total = encoded_len(cfg, precision);
+    let out = out.get_mut(..total).ok_or(WriteError::BufferTooSmall { needed: total })?;
+    write_header(cfg, out, total);
+    let count = TensorId::all(cfg).count();
+    let data = align_up(HEADER_LEN + count * ENTRY_LEN);
+    let w = |out: &mut [u8], o: usize, v: usize| put(out, o, &(v as u32).to_le_bytes());
     let mut at = data;
     for (e, (id, shape)) in TensorId::all(cfg).enumerate() {
         let vals = src.tensor(id).ok_or(WriteError::Missing(id))?;
@@ -718,6 +787,8 @@ pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &m
                     c.copy_from_slice(&h.to_le_bytes());
                 }
             }
+            // `dtype_of` gives float types only; integer blobs come from `write_int8`
+            DType::I8 | DType::I32 => {}
         }
         at = align_up(at + len);
     }
@@ -725,3 +796,249 @@ pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &m
     put(out, CRC_OFFSET, &crc.to_le_bytes());
     Ok(total)
 }
+
+// ---------------------------------------------------------------------------------------------------------------
+// Int8 writer
+// ---------------------------------------------------------------------------------------------------------------
+
+/// Calibrated activation scales of one block (real value = scale * int8 value; docs/QUANTIZATION.md).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct BlockScales {
+    /// `V1` (projection output).
+    pub proj: f32,
+    /// `U` (bottleneck down).
+    pub down: f32,
+    /// `W2` (submanifold conv).
+    pub conv: f32,
+    /// `V2` (bottleneck output).
+    pub vout: f32,
+    /// The shared scale of `pt` and `vx`, the two halves of the fusion's input.
+    pub pv: f32,
+    /// `S_b` (spatial output).
+    pub spatial: f32,
+    /// `O` after MIL interval `j` (its `Ft` and the group means `G` share it); the first `n_intervals` used.
+    pub mil: [f32; MAX_INTERVALS],
+    /// `F_{b+1}` (temporal output).
+    pub out: f32,
+}
+
+/// Every activation scale an int8 blob needs.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct ActScales {
+    /// The input features `F_0`.
+    pub input: f32,
+    /// Per block.
+    pub blocks: [BlockScales; BLOCKS],
+    /// Head `h1`.
+    pub h1: f32,
+    /// Head `h2`.
+    pub h2: f32,
+}
+
+/// How the int8 writer quantizes one weight: its input and output scales, the optional residual rescale
+/// (`voxel.up`), and the first of its two geometry columns.
+struct LayerPlan {
+    s_in: f64,
+    s_out: f64,
+    aux: Option<f64>,
+    geo: Option<usize>,
+}
+
+fn plan(id: TensorId, cfg: &Config, a: &ActScales) -> Option<LayerPlan> {
+    let (slot, bias) = id.decode()?;
+    if bias {
+        return None;
+    }
+    let p = |s_in: f32, s_out: f32| LayerPlan { s_in: s_in as f64, s_out: s_out as f64, aux: None, geo: None };
+    Some(match slot {
+        Slot::Block(b, l) => {
+            let bs = a.blocks.get(b)?;
+            let s_f = if b == 0 { a.input } else { a.blocks.get(b - 1)?.out };
+            match l {
+                0 => LayerPlan { geo: Some(0), ..p(s_f, bs.pv) },
+                1 => p(s_f, bs.proj),
+                2 => p(bs.proj, bs.down),
+                3 => p(bs.down, bs.conv),
+                4 => LayerPlan { aux: Some(bs.proj as f64 / bs.vout as f64), ..p(bs.conv, bs.vout) },
+                5 => LayerPlan { geo: Some(cfg.width), ..p(bs.vout, bs.pv) },
+                6 => p(bs.pv, bs.spatial),
+                _ => p(*bs.mil.get(cfg.n_intervals.checked_sub(1)?)?, bs.out),
+            }
+        }
+        Slot::Mil(b, j) => {
+            let bs = a.blocks.get(b)?;
+            let s_in = if j == 0 { bs.spatial } else { *bs.mil.get(j - 1)? };
+            p(s_in, *bs.mil.get(j)?)
+        }
+        Slot::Head(l) => {
+            let s_f4 = a.blocks.get(BLOCKS - 1)?.out;
+            match l {
+                0 => p(s_f4, a.h1),
+                1 => p(a.h1, a.h2),
+                _ => p(a.h2, 0.0),
+            }
+        }
+    })
+}
+
+fn act_scales_ok(cfg: &Config, a: &ActScales) -> bool {
+    let ok = |v: f32| v.is_finite() && v > 0.0;
+    ok(a.input)
+        && ok(a.h1)
+        && ok(a.h2)
+        && a.blocks.iter().all(|b| {
+            [b.proj, b.down, b.conv, b.vout, b.pv, b.spatial, b.out].into_iter().all(ok)
+                && b.mil.iter().take(cfg.n_intervals).all(|&m| ok(m))
+        })
+}
+
+fn int8_dtype(id: TensorId) -> DType {
+    if id.is_bias() {
+        DType::I32
+    } else {
+        DType::I8
+    }
+}
+
+/// Output channels of a weight (the conv's are its middle dimension).
+fn channels(shape: &Shape) -> usize {
+    if shape.rank == 3 {
+        shape.dims[1]
+    } else {
+        shape.dims[0]
+    }
+}
+
+/// Bytes of the int8 blob [`write_int8`] produces for `cfg` (0 for an invalid config).
+pub fn encoded_len_int8(cfg: &Config) -> usize {
+    if cfg.validate().is_err() {
+        return 0;
+    }
+    let count = TensorId::all(cfg).count();
+    let mut end = align_up(HEADER_LEN + count * ENTRY_LEN);
+    for (id, s) in TensorId::all(cfg) {
+        end = align_up(end + tensor_bytes(int8_dtype(id), s.numel()));
+        if !id.is_bias() {
+            end = align_up(end + QUANT_HEAD + QUANT_CHANNEL * channels(&s));
+        }
+    }
+    end
+}
+
+/// Why [`write_int8`] failed beyond [`WriteError`]'s cases: the activation scales are not all positive and finite.
+pub const BAD_SCALES: WriteError = WriteError::Config(ConfigError { key: "scales", reason: "must be finite and > 0" });
+
+/// Writes an int8 blob (docs/FORMAT.md, docs/QUANTIZATION.md): every weight matrix int8, symmetric per output
+/// channel (scale `max |W[c, :]| / 127` over the non-geometry columns), every bias int32 in accumulator units
+/// (`round(b / (s_w s_in))`), the requantization multiplier and shift of every channel from the activation
+/// scales `act`, and the geometry columns (the point layer's offsets, `voxel.to_point`'s in-voxel offset) as int32
+/// accumulator-unit weights for geometry quantized at `1 / 127`. Returns the bytes written
+/// ([`encoded_len_int8`]). Deterministic: the same inputs give the same bytes.
+pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &mut [u8]) -> Result<usize, WriteError> {
+    cfg.validate().map_err(WriteError::Config)?;
+    if !act_scales_ok(cfg, act) {
+        return Err(BAD_SCALES);
+    }
+    let total = encoded_len_int8(cfg);
+    let out = out.get_mut(..total).ok_or(WriteError::BufferTooSmall { needed: total })?;
+    write_header(cfg, out, total);
+    let count = TensorId::all(cfg).count();
+    let mut at = align_up(HEADER_LEN + count * ENTRY_LEN);
+    // the weight scales and input scale of the last weight, for its bias (ids list a weight right before its bias)
+    let mut wscale = [0f64; MAX_CHANNELS];
+    let mut last_s_in = 1f64;
+    for (e, (id, shape)) in TensorId::all(cfg).enumerate() {
+        let vals = src.tensor(id).ok_or(WriteError::Missing(id))?;
+        if vals.len() != shape.numel() {
+            return Err(WriteError::Length { id, expected: shape.numel(), found: vals.len() });
+        }
+        if vals.iter().any(|v| !v.is_finite()) {
+            return Err(WriteError::NonFinite(id));
+        }
+        let dtype = int8_dtype(id);
+        let len = tensor_bytes(dtype, shape.numel());
+        let eo = HEADER_LEN + e * ENTRY_LEN;
+        let w = |out: &mut [u8], o: usize, v: usize| put(out, o, &(v as u32).to_le_bytes());
+        put(out, eo, &id.0.to_le_bytes());
+        put(out, eo + 2, &[if dtype == DType::I8 { DT_I8 } else { DT_I32 }, shape.rank as u8]);
+        for (k, d) in shape.dims.iter().enumerate() {
+            w(out, eo + 4 + 4 * k, *d);
+        }
+        w(out, eo + 16, at);
+        w(out, eo + 20, len);
+        if id.is_bias() {
+            for (k, v) in vals.iter().enumerate() {
+                let s = wscale.get(k).copied().unwrap_or(1.0) * last_s_in;
+                let q = libm::round(*v as f64 / s).clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+                put(out, at + 4 * k, &q.to_le_bytes());
+            }
+            at = align_up(at + len);
+            continue;
+        }
+        let lp = plan(id, cfg, act).ok_or(WriteError::Missing(id))?;
+        let nch = channels(&shape);
+        if nch > MAX_CHANNELS {
+            return Err(WriteError::Length { id, expected: MAX_CHANNELS, found: nch });
+        }
+        let cols = *shape.dims().last().unwrap_or(&1);
+        // element index -> (channel, column)
+        let cc = |k: usize| -> (usize, usize) {
+            let (row, col) = (k / cols.max(1), k % cols.max(1));
+            (row % nch.max(1), col)
+        };
+        let is_geo = |col: usize| lp.geo.is_some_and(|g| col == g || col == g + 1);
+        wscale.iter_mut().for_each(|v| *v = 0.0);
+        for (k, v) in vals.iter().enumerate() {
+            let (c, col) = cc(k);
+            if !is_geo(col) {
+                if let Some(m) = wscale.get_mut(c) {
+                    *m = m.max((*v as f64).abs());
+                }
+            }
+        }
+        for m in wscale.iter_mut().take(nch) {
+            *m = if *m > 0.0 { *m / 127.0 } else { 1.0 };
+        }
+        for (k, v) in vals.iter().enumerate() {
+            let (c, _) = cc(k);
+            let s = wscale.get(c).copied().unwrap_or(1.0);
+            let q = libm::round(*v as f64 / s).clamp(-127.0, 127.0) as i8;
+            put(out, at + k, &q.to_le_bytes());
+        }
+        let qo = align_up(at + len);
+        let qlen = QUANT_HEAD + QUANT_CHANNEL * nch;
+        w(out, eo + 24, qo);
+        w(out, eo + 28, qlen);
+        put(out, qo, &(lp.s_in as f32).to_le_bytes());
+        put(out, qo + 4, &(lp.s_out as f32).to_le_bytes());
+        let (am, ash) = lp.aux.map_or((0, 0), quantize_multiplier);
+        put(out, qo + 8, &am.to_le_bytes());
+        put(out, qo + 12, &ash.to_le_bytes());
+        for c in 0..nch {
+            let ws = wscale.get(c).copied().unwrap_or(1.0);
+            let co = qo + QUANT_HEAD + QUANT_CHANNEL * c;
+            // the stored weight scale is the f32 the engine dequantizes with; ratios use the same f32 values
+            let ws32 = ws as f32;
+            let (m, sh) = if lp.s_out > 0.0 { quantize_multiplier(ws * lp.s_in / lp.s_out) } else { (0, 0) };
+            put(out, co, &ws32.to_le_bytes());
+            put(out, co + 4, &m.to_le_bytes());
+            put(out, co + 8, &sh.to_le_bytes());
+            if let Some(g) = lp.geo {
+                for k in 0..2 {
+                    let wv = vals.get(c * cols + g + k).copied().unwrap_or(0.0) as f64;
+                    let q = libm::round(wv / (GEO_ONE as f64 * ws * lp.s_in)).clamp(i32::MIN as f64, i32::MAX as f64);
+                    put(out, co + 12 + 4 * k, &(q as i32).to_le_bytes());
+                }
+            }
+        }
+        last_s_in = lp.s_in;
+        at = align_up(qo + qlen);
+    }
+    let crc = crc32(out.get(CRC_START..).unwrap_or(&[]));
+    put(out, CRC_OFFSET, &crc.to_le_bytes());
+    Ok(total)
+}
+
+/// The most output channels of one int8 weight the writer handles (K * T * 2 = 360 for the head's trajectories;
+/// widths up to 4096).
+pub const MAX_CHANNELS: usize = 4096;

@@ -11,6 +11,7 @@ use crate::kernels::{Kernel, Scalar};
 use crate::observer::{NoObserver, Observer, Tap};
 use crate::output::{AgentForecast, Counters, Prediction};
 use crate::preprocess::{self, Frame, Instance, Points};
+use crate::quant::engine::{self as qengine, Rows, Shared};
 use crate::scene::Scene;
 use crate::spatial::{self, Widths};
 use crate::temporal;
@@ -65,6 +66,7 @@ pub struct Engine<
     tmp: [[f32; W]; 4],
     hid: [[f32; H]; 2],
     agents: [AgentForecast; A],
+    q8: Rows<P, V, W>,
     n_points: usize,
 }
 
@@ -116,6 +118,7 @@ impl<
             tmp: [[0.0; W]; 4],
             hid: [[0.0; H]; 2],
             agents: [AgentForecast::ZERO; A],
+            q8: Rows::new(),
             n_points: 0,
         }
     }
@@ -143,7 +146,8 @@ impl<
         (self.pos.get(..n).unwrap_or(&[]), self.ins.get(..n).unwrap_or(&[]), self.kt.get(..n).unwrap_or(&[]))
     }
 
-    /// Forecasts every agent of `scene` (portable scalar kernel, no observer).
+    /// Forecasts every agent of `scene` (portable scalar kernel, no observer). An int8 model runs on the integer
+    /// path (docs/QUANTIZATION.md), bit-identical to [`crate::Int8Engine`]; f32 and f16 models in f32.
     pub fn predict<const SP: usize, const SI: usize>(
         &mut self,
         model: &Model<'_>,
@@ -172,6 +176,28 @@ impl<
     ) -> Result<Prediction<'_>, Error> {
         self.check(model)?;
         self.n_points = 0;
+        if model.is_int8() {
+            let sh = Shared {
+                pos: &mut self.pos,
+                ins: &mut self.ins,
+                kt: &mut self.kt,
+                inst: &mut self.inst,
+                grid: &mut self.grid,
+                vtable: &mut self.vtable,
+                vox_of: &mut self.vox_of,
+                vcount: &mut self.vcount,
+            };
+            return qengine::run::<K, O, SP, SI, P, V, NS, W, H>(
+                kernel,
+                model,
+                scene,
+                sh,
+                &mut self.q8,
+                &mut self.agents,
+                &mut self.n_points,
+                obs,
+            );
+        }
         let target = scene.validate()?;
         let cfg = model.config();
         let (frame, counts): (Frame, preprocess::Counts) = preprocess::run(

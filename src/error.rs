@@ -21,6 +21,8 @@ pub enum Resource {
     Width,
     /// The model's head width (`H`).
     HeadWidth,
+    /// The model's precision: [`crate::Int8Engine`] runs int8 models only (capacity 0 = float models unsupported).
+    Precision,
 }
 
 /// Why a forecast failed. Nothing is left half-done: the next call starts afresh.

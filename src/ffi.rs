@@ -37,7 +37,7 @@ use crate::{Engine, Kind, Model, Point, Scene};
 
 /// Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 /// layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-pub const TPCN_ABI_VERSION: u32 = 1;
+pub const TPCN_ABI_VERSION: u32 = 2;
 /// The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
 pub const TPCN_BLOB_FORMAT_VERSION: u32 = 1;
 /// The most modes (K) a forecast has.
@@ -56,10 +56,10 @@ pub const TPCN_MAX_AGENTS: usize = 256;
 pub const TPCN_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_ENGINE_SIZE: usize = 14_662_480;
+pub const TPCN_ENGINE_SIZE: usize = 16_270_304;
 /// Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_ENGINE_SIZE: usize = 14_660_176;
+pub const TPCN_ENGINE_SIZE: usize = 16_266_896;
 
 const _: () = {
     assert!(TPCN_BLOB_FORMAT_VERSION == blob::FORMAT_VERSION);
@@ -587,6 +587,8 @@ fn engine_info(e: &Error) -> TpcnErrorInfo {
                 Resource::Nsample => S::CapacityNsample,
                 Resource::Width => S::CapacityWidth,
                 Resource::HeadWidth => S::CapacityHeadWidth,
+                // only `Int8Engine` reports it; the C API's engine runs every precision
+                Resource::Precision => S::CapacityWidth,
             };
             TpcnErrorInfo { limit: *capacity as i64, value: *needed as i64, ..TpcnErrorInfo::new(status) }
                 .with_message(format_args!("{e}"))

@@ -40,6 +40,40 @@ pub fn agents(inst: &[Instance]) -> impl Iterator<Item = (usize, &Instance)> {
     target.chain(inst.iter().enumerate().filter(|i| i.1.kind == Kind::Agent))
 }
 
+/// Fills one agent's forecast from the head's raw outputs (`disp` and `raw` trajectories in head mode order, `k`
+/// used): ranks the modes, anchors them at the instance's last point and converts them to world coordinates.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    fc: &mut AgentForecast,
+    q: usize,
+    ins: &Instance,
+    k: usize,
+    pos: &[[f32; 2]],
+    disp: &[f32; MAX_MODES],
+    raw: &[[[f32; 2]; HORIZON]; MAX_MODES],
+    frame: &Frame,
+) {
+    let mut order = [0u8; MAX_MODES];
+    rank_modes(disp.get(..k).unwrap_or(&[]), &mut order);
+    let anchor = pos.get(ins.range().end.wrapping_sub(1)).copied().unwrap_or([0.0; 2]);
+    fc.track = ins.track;
+    fc.instance = ins.source;
+    fc.index = q as u32;
+    fc.anchor = anchor;
+    fc.modes = k;
+    fc.order = order;
+    for (r, &m) in order.iter().enumerate().take(k) {
+        let src = raw.get(m as usize).copied().unwrap_or([[0.0; 2]; HORIZON]);
+        if let (Some(d), Some(loc), Some(wor)) = (fc.disp.get_mut(r), fc.local.get_mut(r), fc.world.get_mut(r)) {
+            *d = disp.get(m as usize).copied().unwrap_or(0.0);
+            for ((l, w), s) in loc.iter_mut().zip(wor.iter_mut()).zip(src.iter()) {
+                *l = [anchor[0] + s[0], anchor[1] + s[1]];
+                *w = frame.to_world(*l);
+            }
+        }
+    }
+}
+
 /// Runs the head; fills `out` and returns the number of forecast agents.
 #[allow(clippy::too_many_arguments)]
 pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
@@ -76,34 +110,19 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         let dm = disp.get_mut(..k).unwrap_or(&mut []);
         linear(kernel, &hw.disp, &[h2], dm, false);
         obs.row(Tap::HeadDisp, a, dm);
-        let mut order = [0u8; MAX_MODES];
-        rank_modes(dm, &mut order);
-        let anchor = pos.get(ins.range().end.wrapping_sub(1)).copied().unwrap_or([0.0; 2]);
-        fc.track = ins.track;
-        fc.instance = ins.source;
-        fc.index = q as u32;
-        fc.anchor = anchor;
-        fc.modes = k;
-        fc.order = order;
         let mut raw = [[[0.0f32; 2]; HORIZON]; MAX_MODES];
         for (m, r) in raw.iter_mut().enumerate().take(k) {
             let rows = HORIZON * 2;
-            let layer =
-                Layer { weight: hw.traj.weight.row_block(m * rows, rows), bias: hw.traj.bias.slice(m * rows, rows) };
+            let layer = Layer {
+                weight: hw.traj.weight.row_block(m * rows, rows),
+                bias: hw.traj.bias.slice(m * rows, rows),
+                q: hw.traj.q.slice(m * rows, rows),
+            };
             let flat = r.as_flattened_mut();
             linear(kernel, &layer, &[h2], flat, false);
             obs.row(Tap::HeadTraj, a * k + m, flat);
         }
-        for (r, &m) in order.iter().enumerate().take(k) {
-            let src = raw.get(m as usize).copied().unwrap_or([[0.0; 2]; HORIZON]);
-            if let (Some(d), Some(loc), Some(wor)) = (fc.disp.get_mut(r), fc.local.get_mut(r), fc.world.get_mut(r)) {
-                *d = disp.get(m as usize).copied().unwrap_or(0.0);
-                for ((l, w), s) in loc.iter_mut().zip(wor.iter_mut()).zip(src.iter()) {
-                    *l = [anchor[0] + s[0], anchor[1] + s[1]];
-                    *w = frame.to_world(*l);
-                }
-            }
-        }
+        finish(fc, q, ins, k, pos, &disp, &raw, frame);
     }
     Ok(count)
 }

@@ -12,14 +12,19 @@ pub enum DType {
     F32,
     /// IEEE binary16, little-endian.
     F16,
+    /// Signed 8-bit integer (int8 weights, docs/QUANTIZATION.md).
+    I8,
+    /// Signed 32-bit integer, little-endian (int8 models' biases, in accumulator units).
+    I32,
 }
 
 impl DType {
     /// Bytes per element.
     pub const fn size(self) -> usize {
         match self {
-            DType::F32 => 4,
+            DType::F32 | DType::I32 => 4,
             DType::F16 => 2,
+            DType::I8 => 1,
         }
     }
 
@@ -28,6 +33,9 @@ impl DType {
         match self {
             DType::F32 => b.first_chunk::<4>().map_or(0.0, |c| f32::from_le_bytes(*c)),
             DType::F16 => b.first_chunk::<2>().map_or(0.0, |c| half::f16::from_le_bytes(*c).to_f32()),
+            // the stored integer, unscaled (the int8 path reads integers through `row_i8` and `Vector::get_i32`)
+            DType::I8 => b.first().map_or(0.0, |&v| v as i8 as f32),
+            DType::I32 => b.first_chunk::<4>().map_or(0.0, |c| i32::from_le_bytes(*c) as f32),
         }
     }
 }
@@ -78,6 +86,15 @@ impl<'a> Matrix<'a> {
         self.bytes.get((r * self.cols + c) * s..).map_or(0.0, |b| self.dtype.decode(b))
     }
 
+    /// Row `r` of an int8 matrix as bytes (each byte an `i8`); empty if out of range or not int8.
+    #[inline]
+    pub fn row_i8(&self, r: usize) -> &'a [u8] {
+        if self.dtype != DType::I8 {
+            return &[];
+        }
+        self.bytes.get(r * self.cols..(r + 1) * self.cols).unwrap_or(&[])
+    }
+
     /// Iterator over the rows as byte slices.
     fn row_bytes(&self) -> core::slice::ChunksExact<'a, u8> {
         let rb = (self.cols * self.dtype.size()).max(1);
@@ -113,10 +130,99 @@ impl<'a> Vector<'a> {
         let s = self.dtype.size();
         Vector { dtype: self.dtype, bytes: self.bytes.get(start * s..(start + n) * s).unwrap_or(&[]) }
     }
+    /// Element `k` of an int32 vector (0 if out of range or not int32).
+    #[inline]
+    pub fn get_i32(&self, k: usize) -> i32 {
+        if self.dtype != DType::I32 {
+            return 0;
+        }
+        self.bytes.get(4 * k..).and_then(|b| b.first_chunk::<4>()).map_or(0, |c| i32::from_le_bytes(*c))
+    }
     /// Iterator over the values.
     pub fn iter(&self) -> impl Iterator<Item = f32> + 'a {
         let d = self.dtype;
         self.bytes.chunks_exact(d.size()).map(move |c| d.decode(c))
+    }
+}
+
+/// Bytes of the tensor-level header of an int8 weight's quantization record (docs/FORMAT.md).
+pub const QUANT_HEAD: usize = 16;
+/// Bytes per output channel of an int8 weight's quantization record.
+pub const QUANT_CHANNEL: usize = 20;
+
+/// Requantization parameters of one output channel of an int8 layer (docs/QUANTIZATION.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Channel {
+    /// Fixed-point multiplier (`[2^30, 2^31)`, or 0).
+    pub mult: i32,
+    /// Shift: `> 0` left, `< 0` right (`-31..=31`).
+    pub shift: i32,
+    /// Geometry weights in accumulator units (the layer's two geometry columns; 0 for layers without any).
+    pub geo: [i32; 2],
+}
+
+/// The quantization record of an int8 weight: the input and output activation scales, an auxiliary multiplier
+/// (the residual rescale of `voxel.up`) and per output channel the weight scale, multiplier, shift and geometry
+/// weights. Read in place from the blob (validated by [`crate::Model::from_bytes`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Quant<'a> {
+    head: &'a [u8],
+    ch: &'a [u8],
+}
+
+#[inline]
+fn le_i32(b: &[u8], off: usize) -> i32 {
+    b.get(off..).and_then(|b| b.first_chunk::<4>()).map_or(0, |c| i32::from_le_bytes(*c))
+}
+
+impl<'a> Quant<'a> {
+    /// No record (float layers).
+    pub const EMPTY: Quant<'static> = Quant { head: &[], ch: &[] };
+
+    /// A record over `bytes` for `channels` output channels, or `None` unless the length matches.
+    pub fn new(bytes: &'a [u8], channels: usize) -> Option<Self> {
+        let n = channels.checked_mul(QUANT_CHANNEL)?.checked_add(QUANT_HEAD)?;
+        if bytes.len() != n {
+            return None;
+        }
+        let (head, ch) = bytes.split_at_checked(QUANT_HEAD)?;
+        Some(Quant { head, ch })
+    }
+    /// Output channels described.
+    pub fn channels(&self) -> usize {
+        self.ch.len() / QUANT_CHANNEL
+    }
+    /// Scale of the layer's input activation (real = scale * int8).
+    pub fn s_in(&self) -> f32 {
+        f32::from_bits(le_i32(self.head, 0) as u32)
+    }
+    /// Scale of the layer's output activation (0 for the head's output layers, whose int32 results are
+    /// dequantized).
+    pub fn s_out(&self) -> f32 {
+        f32::from_bits(le_i32(self.head, 4) as u32)
+    }
+    /// The auxiliary multiplier and shift (`voxel.up`: `V1` scale over `V2` scale; otherwise 0).
+    pub fn aux(&self) -> (i32, i32) {
+        (le_i32(self.head, 8), le_i32(self.head, 12))
+    }
+    /// Weight scale of output channel `c` (0 if out of range).
+    #[inline]
+    pub fn w_scale(&self, c: usize) -> f32 {
+        f32::from_bits(le_i32(self.ch, c * QUANT_CHANNEL) as u32)
+    }
+    /// Requantization parameters of output channel `c` (zeros if out of range).
+    #[inline]
+    pub fn channel(&self, c: usize) -> Channel {
+        let o = c * QUANT_CHANNEL;
+        Channel {
+            mult: le_i32(self.ch, o + 4),
+            shift: le_i32(self.ch, o + 8),
+            geo: [le_i32(self.ch, o + 12), le_i32(self.ch, o + 16)],
+        }
+    }
+    /// Channels `start .. start + n` (same header; empty channels if out of range).
+    pub fn slice(&self, start: usize, n: usize) -> Quant<'a> {
+        Quant { head: self.head, ch: self.ch.get(start * QUANT_CHANNEL..(start + n) * QUANT_CHANNEL).unwrap_or(&[]) }
     }
 }
 
@@ -127,11 +233,13 @@ pub struct Layer<'a> {
     pub weight: Matrix<'a>,
     /// Bias `[out]`.
     pub bias: Vector<'a>,
+    /// Quantization record (int8 layers; [`Quant::EMPTY`] otherwise).
+    pub q: Quant<'a>,
 }
 
 impl Layer<'_> {
     /// A placeholder with no weights.
-    pub const EMPTY: Layer<'static> = Layer { weight: Matrix::EMPTY, bias: Vector::EMPTY };
+    pub const EMPTY: Layer<'static> = Layer { weight: Matrix::EMPTY, bias: Vector::EMPTY, q: Quant::EMPTY };
 
     /// Outputs.
     pub fn out(&self) -> usize {
@@ -148,6 +256,46 @@ pub trait Kernel {
     /// `out[o] += sum_i W[o, i] * x[i]` for `o < out.len()`, where `x` is the concatenation of `parts`
     /// (`W.cols()` values in all). Summation order: parts in order, inputs ascending.
     fn matvec_add(&self, w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]);
+
+    /// The int8 product: `acc[o] += sum_i W[o, i] * x[i]` in i32 for `o < acc.len()`, `W` int8, `x` the
+    /// concatenation of `parts` (int8). Exact (no overflow for the network's widths: `|sum| <= 2^14 * cols`).
+    #[inline]
+    fn matvec_i8(&self, w: &Matrix<'_>, parts: &[&[i8]], acc: &mut [i32]) {
+        matvec_i8_scalar(w, parts, acc);
+    }
+}
+
+/// The portable int8 matrix-vector product behind [`Kernel::matvec_i8`].
+#[inline]
+pub fn matvec_i8_scalar(w: &Matrix<'_>, parts: &[&[i8]], acc: &mut [i32]) {
+    for (o, a) in acc.iter_mut().enumerate() {
+        let mut rest = w.row_i8(o);
+        let mut s = 0i32;
+        for part in parts {
+            let (mine, tail) = rest.split_at_checked(part.len()).unwrap_or((rest, &[]));
+            rest = tail;
+            s += dot_i8(mine, part);
+        }
+        *a += s;
+    }
+}
+
+/// `sum w[i] * x[i]` over the common length (weights as blob bytes, each an `i8`), i32 lanes.
+#[inline(always)]
+fn dot_i8(w: &[u8], x: &[i8]) -> i32 {
+    let mut acc = [0i32; LANES];
+    let mut ws = w.chunks_exact(LANES);
+    let mut xs = x.chunks_exact(LANES);
+    for (wc, xc) in ws.by_ref().zip(xs.by_ref()) {
+        for ((a, &wv), &xv) in acc.iter_mut().zip(wc).zip(xc) {
+            *a += (wv as i8 as i32) * (xv as i32);
+        }
+    }
+    let mut s: i32 = acc.iter().sum();
+    for (&wv, &xv) in ws.remainder().iter().zip(xs.remainder()) {
+        s += (wv as i8 as i32) * (xv as i32);
+    }
+    s
 }
 
 /// Portable scalar kernel (f32 and f16 weights, f32 accumulation).
@@ -160,6 +308,8 @@ impl Kernel for Scalar {
         match w.dtype {
             DType::F32 => matvec_f32(w, parts, out),
             DType::F16 => matvec_f16(w, parts, out),
+            // integer matrices are the int8 path's ([`Kernel::matvec_i8`]); the float path never gets one
+            DType::I8 | DType::I32 => {}
         }
     }
 }
@@ -248,6 +398,7 @@ mod tests {
         let layer = Layer {
             weight: Matrix::new(DType::F32, 2, 3, &wb).unwrap(),
             bias: Vector::new(DType::F32, 2, &bb).unwrap(),
+            q: Quant::EMPTY,
         };
         let mut out = [0.0; 2];
         linear(&Scalar, &layer, &[&[1.0, 2.0], &[3.0]], &mut out, false);

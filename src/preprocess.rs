@@ -124,7 +124,7 @@ pub struct Counts {
 }
 
 /// Raw feature (MODEL.md 2.4) of point `k` of an instance with local positions `loc(.)` and frames.
-fn raw_feature(
+pub(crate) fn raw_feature(
     kind: Kind,
     k: usize,
     n: usize,

@@ -148,7 +148,7 @@ mod tests {
         // 2 * a * b / 2^31 = a * b / 2^30
         assert_eq!(srdhm(1 << 30, 1 << 30), 1 << 29);
         assert_eq!(srdhm(1 << 30, 3), 2); // 2ab / 2^32 = 1.5 -> 2
-        // -1.5: (-3 * 2^30 + 1 - 2^30) / 2^31 = (-2^32 + 1) / 2^31 = -1.99.. truncated toward zero -> -1
+                                          // -1.5: (-3 * 2^30 + 1 - 2^30) / 2^31 = (-2^32 + 1) / 2^31 = -1.99.. truncated toward zero -> -1
         assert_eq!(srdhm(-(1 << 30), 3), -1);
     }
 
@@ -164,7 +164,7 @@ mod tests {
         assert_eq!(srdhm(-3, 1 << 30), -1);
         assert_eq!(srdhm(-5, 1 << 30), -2);
         assert_eq!(srdhm(-7, 1 << 30), -3); // -3.5 is a tie: (-7 * 2^30 + 1 - 2^30) / 2^31 = -3.99.. -> -3
-        // non-ties round to nearest: -1.75 -> -2, -1.25 -> -1
+                                            // non-ties round to nearest: -1.75 -> -2, -1.25 -> -1
         assert_eq!(srdhm(-7, 1 << 29), -2);
         assert_eq!(srdhm(-5, 1 << 29), -1);
         // just below a tie: 0.4999... -> 0 for both signs

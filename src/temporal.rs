@@ -85,7 +85,7 @@ pub fn run<K: Kernel, O: Observer, const W: usize>(
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
 mod tests {
     use super::*;
-    use crate::kernels::{DType, Layer, Matrix, Scalar, Vector};
+    use crate::kernels::{DType, Layer, Matrix, Quant, Scalar, Vector};
     use crate::observer::NoObserver;
     use crate::scene::Kind;
 
@@ -101,10 +101,12 @@ mod tests {
         let mil = Layer {
             weight: Matrix::new(DType::F32, 1, 1, &one).unwrap(),
             bias: Vector::new(DType::F32, 1, &zero).unwrap(),
+            q: Quant::EMPTY,
         };
         let out = Layer {
             weight: Matrix::new(DType::F32, 1, 4, &ow).unwrap(),
             bias: Vector::new(DType::F32, 1, &zero).unwrap(),
+            q: Quant::EMPTY,
         };
         let mut w = BlockWeights::EMPTY;
         w.mil[0] = mil;

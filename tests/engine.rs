@@ -538,19 +538,20 @@ fn default_capacity_engine_in_static_memory() {
         })
         .unwrap();
     t.join().unwrap();
-    // docs/ENGINE.md, "Memory": 12 W (P + V) + 49 P + 20 V + 24 I + 4384 A + 16 W + 8 H, plus < 64 bytes
+    // docs/ENGINE.md, "Memory": 12 W (P + V) + 2 W P + W V (int8 rows) + 53 P + 20 V + 24 I + 4384 A + 16 W + 8 H,
+    // plus < 64 bytes
     let formula = |p: usize, v: usize, i: usize, a: usize, w: usize, h: usize| {
-        12 * w * (p + v) + 49 * p + 20 * v + 24 * i + 4384 * a + 16 * w + 8 * h
+        12 * w * (p + v) + 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4384 * a + 16 * w + 8 * h
     };
     for (size, f) in [
         (<Engine>::MEMORY_BYTES, formula(8192, 8192, 1024, 256, 64, 128)),
-        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 6_868_992),
-        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 3_435_520),
+        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 7_671_808),
+        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 3_836_928),
         (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, formula(4096, 4096, 512, 64, 64, 128)),
     ] {
         assert!(size >= f && size < f + 64, "{size} vs {f}");
     }
-    assert_eq!(<Engine>::MEMORY_BYTES, 14_297_128);
+    assert_eq!(<Engine>::MEMORY_BYTES, 15_902_760);
     println!("Engine (defaults) = {} bytes; Scene = {} bytes", <Engine>::MEMORY_BYTES, std::mem::size_of::<Scene>());
 }
 
@@ -695,9 +696,13 @@ fn blob_corruption_is_rejected() {
     reseal(&mut b);
     assert_eq!(tensor_err(&b), (id0, TensorFault::Length));
     let mut b = good.clone();
-    b[e0 + 2] = 2; // int8: not yet
+    b[e0 + 2] = 2; // int8 without its quantization record (docs/QUANTIZATION.md)
     reseal(&mut b);
-    assert_eq!(tensor_err(&b), (id0, TensorFault::DType(2)));
+    assert_eq!(tensor_err(&b), (id0, TensorFault::Reserved));
+    let mut b = good.clone();
+    b[e0 + 2 + 32 * 2] = 2; // an int8 weight in a float blob
+    reseal(&mut b);
+    assert_eq!(tensor_err(&b).1, TensorFault::DType(2));
     let mut b = good.clone();
     b[off as usize..off as usize + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     reseal(&mut b);

@@ -15,6 +15,8 @@ use tpcn::blob::{self, Precision, TensorSource};
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
 use tpcn::{Config, Model, TensorId};
 
+use crate::calib::{self, Method};
+
 /// Weight precision of the blob.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PrecisionArg {
@@ -22,15 +24,8 @@ pub enum PrecisionArg {
     F32,
     /// f16 weights (biases stay f32).
     F16,
-}
-
-impl From<PrecisionArg> for Precision {
-    fn from(p: PrecisionArg) -> Self {
-        match p {
-            PrecisionArg::F32 => Precision::F32,
-            PrecisionArg::F16 => Precision::F16,
-        }
-    }
+    /// int8 weights and activations, calibrated on `--calib` (docs/QUANTIZATION.md).
+    Int8,
 }
 
 /// Arguments of `tpcn-tools convert`.
@@ -45,6 +40,19 @@ pub struct Args {
     /// Weight precision.
     #[arg(long, value_enum, default_value_t = PrecisionArg::F32)]
     pub precision: PrecisionArg,
+    /// int8: calibration dataset (.tpcnd; a train split, never the test split).
+    #[arg(long, required_if_eq("precision", "int8"))]
+    pub calib: Option<PathBuf>,
+    /// int8: scenes of `--calib` that choose the scales (the first N); the next N / 2 (at most 128) measure the
+    /// candidates against f32.
+    #[arg(long, default_value_t = 256)]
+    pub calib_scenes: usize,
+    /// int8: how scales are chosen (`auto` builds max, percentile and mse and keeps the closest to f32).
+    #[arg(long, value_enum, default_value_t = Method::Auto)]
+    pub calib_method: Method,
+    /// int8: also print the per-activation SQNR (dB) of the chosen model against f32 on the held-out scenes.
+    #[arg(long)]
+    pub calib_report: bool,
 }
 
 /// The `tpcn.config` JSON object (MODEL.md section 5); every key required, no other key accepted.
@@ -206,8 +214,55 @@ pub fn convert_file(weights: &Path, out: &Path, precision: Precision) -> Result<
 
 /// Entry point of `tpcn-tools convert`.
 pub fn run(a: Args) -> Result<()> {
-    let n = convert_file(&a.weights, &a.out, a.precision.into())?;
+    let precision = match a.precision {
+        PrecisionArg::F32 => Precision::F32,
+        PrecisionArg::F16 => Precision::F16,
+        PrecisionArg::Int8 => return run_int8(&a),
+    };
+    let n = convert_file(&a.weights, &a.out, precision)?;
     println!("{}: {} bytes ({:?} weights)", a.out.display(), n, a.precision);
+    Ok(())
+}
+
+/// `convert --precision int8`: calibrate on `--calib`, write the chosen candidate.
+fn run_int8(a: &Args) -> Result<()> {
+    let calib_path = a.calib.as_deref().ok_or_else(|| anyhow!("--precision int8 needs --calib DATASET"))?;
+    let bytes = std::fs::read(&a.weights).with_context(|| format!("{}", a.weights.display()))?;
+    let (cfg, tensors) = read_weights(&bytes).with_context(|| format!("{}", a.weights.display()))?;
+    let f32_blob = to_blob(&cfg, &tensors, Precision::F32)?;
+    let ds = crate::dataset::read(calib_path).map_err(|e| anyhow!("{e}"))?;
+    let n = a.calib_scenes.min(ds.scenes.len());
+    if n == 0 {
+        bail!("{}: no calibration scene", calib_path.display());
+    }
+    let calib_scenes = &ds.scenes[..n];
+    let held = &ds.scenes[n..(n + (n / 2).clamp(1, 128)).min(ds.scenes.len())];
+    let held = if held.is_empty() { calib_scenes } else { held };
+    let (cands, best) = calib::calibrate(&cfg, &tensors, &f32_blob, calib_scenes, held, a.calib_method)?;
+    eprintln!(
+        "calibration: {} scenes of {}, candidates measured on {} held-out scenes (mean target deviation from f32)",
+        n,
+        calib_path.display(),
+        held.len()
+    );
+    for (i, c) in cands.iter().enumerate() {
+        eprintln!(
+            "  {:<10} {:.4} m{}",
+            format!("{:?}", c.method).to_lowercase(),
+            c.deviation,
+            if i == best { "  <- kept" } else { "" }
+        );
+    }
+    let chosen = &cands[best];
+    if a.calib_report {
+        let f = Model::from_bytes(&f32_blob).map_err(|e| anyhow!("{e}"))?;
+        let q = Model::from_bytes(&chosen.blob).map_err(|e| anyhow!("{e}"))?;
+        for (tap, db) in calib::sqnr(&f, &q, held)? {
+            eprintln!("  sqnr {tap:<18} {db:7.2} dB");
+        }
+    }
+    std::fs::write(&a.out, &chosen.blob).with_context(|| format!("{}", a.out.display()))?;
+    println!("{}: {} bytes (int8, {:?} calibration)", a.out.display(), chosen.blob.len(), chosen.method);
     Ok(())
 }
 

@@ -2,6 +2,7 @@
 #![forbid(unsafe_code)]
 
 pub mod bench;
+pub mod calib;
 pub mod convert;
 pub mod dataset;
 pub mod eval;

@@ -158,6 +158,7 @@ impl Forecaster {
             Forecaster::Model { model, .. } => match model.head.fc1.weight.dtype() {
                 tpcn::kernels::DType::F32 => "f32",
                 tpcn::kernels::DType::F16 => "f16",
+                tpcn::kernels::DType::I8 | tpcn::kernels::DType::I32 => "int8",
             },
         }
     }

@@ -1,0 +1,331 @@
+//! int8 calibration for `tpcn-tools convert --precision int8` (docs/QUANTIZATION.md).
+//!
+//! Runs the core's f32 path over calibration scenes with an [`Observer`] on every activation, builds a histogram
+//! of `|x|` per scale group (the activations that share one scale), chooses each scale by one of three rules
+//! ([`Method`]), writes the int8 blob with [`tpcn::blob::write_int8`], and measures each candidate blob against the
+//! f32 model on held-out scenes of the same (train) split. `auto` keeps the candidate with the smallest error.
+
+use std::collections::BTreeMap;
+use std::sync::Mutex;
+
+use anyhow::{anyhow, Result};
+use tpcn::blob::{ActScales, TensorSource};
+use tpcn::config::{BLOCKS, MAX_INTERVALS};
+use tpcn::{Config, Model, Observer, Tap};
+
+use crate::dataset::{Kind, Scene};
+
+/// How a scale is chosen from the histogram of `|x|` of its group.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Method {
+    /// Clip at the largest `|x|` seen (min/max calibration, symmetric).
+    Max,
+    /// Clip at the 99.99th percentile of `|x|`.
+    Percentile,
+    /// Clip where the expected squared quantization error (clipping plus rounding) is smallest.
+    Mse,
+    /// Build all three, keep the one whose forecasts deviate least from f32 on held-out train scenes.
+    Auto,
+}
+
+/// The percentile of [`Method::Percentile`].
+pub const PERCENTILE: f64 = 0.9999;
+/// Histogram bins per group.
+const BINS: usize = 2048;
+
+/// Which shared scale an activation belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Group {
+    /// `F_0`.
+    Input,
+    /// `V1` of block b.
+    Proj(u8),
+    /// `U`.
+    Down(u8),
+    /// `W2`.
+    Conv(u8),
+    /// `V2`.
+    VoxelOut(u8),
+    /// `pt` and `vx` (one shared scale: the fusion's input).
+    Pv(u8),
+    /// `S_b`.
+    Spatial(u8),
+    /// `O` after interval j (`Ft`; `G` and `Q` are means and maxima of it).
+    Mil(u8, u8),
+    /// `F_{b+1}`.
+    Out(u8),
+    /// Head `h1`.
+    H1,
+    /// Head `h2`.
+    H2,
+}
+
+impl Group {
+    /// The group of a tap, or `None` for taps that inherit a scale (means, pools, head outputs).
+    pub fn of(t: Tap) -> Option<Group> {
+        Some(match t {
+            Tap::Input => Group::Input,
+            Tap::VoxelProj(b) => Group::Proj(b),
+            Tap::VoxelDown(b) => Group::Down(b),
+            Tap::VoxelConv(b) => Group::Conv(b),
+            Tap::VoxelOut(b) => Group::VoxelOut(b),
+            Tap::PointBranch(b) | Tap::VoxelToPoint(b) => Group::Pv(b),
+            Tap::Spatial(b) => Group::Spatial(b),
+            Tap::Mil(b, j) => Group::Mil(b, j),
+            Tap::Temporal(b) => Group::Out(b),
+            Tap::HeadHidden1 => Group::H1,
+            Tap::HeadHidden2 => Group::H2,
+            Tap::VoxelMean(_) | Tap::Pool(_) | Tap::HeadMean | Tap::HeadDisp | Tap::HeadTraj => return None,
+        })
+    }
+}
+
+/// Histogram of `|x|` of one group: pass 1 finds the maximum, pass 2 fills `BINS` bins on `[0, max]`.
+#[derive(Clone, Debug, Default)]
+struct Hist {
+    max: f32,
+    bins: Vec<u64>,
+}
+
+/// The observer of both calibration passes.
+#[derive(Default)]
+struct Collector {
+    pass2: bool,
+    hist: BTreeMap<Group, Hist>,
+}
+
+impl Observer for Collector {
+    fn row(&mut self, tap: Tap, _index: usize, values: &[f32]) {
+        let Some(g) = Group::of(tap) else { return };
+        let h = self.hist.entry(g).or_default();
+        if !self.pass2 {
+            for v in values {
+                h.max = h.max.max(v.abs());
+            }
+            return;
+        }
+        if h.bins.is_empty() {
+            h.bins = vec![0; BINS];
+        }
+        let k = if h.max > 0.0 { BINS as f32 / h.max } else { 0.0 };
+        for v in values {
+            let b = ((v.abs() * k) as usize).min(BINS - 1);
+            h.bins[b] += 1;
+        }
+    }
+}
+
+impl Hist {
+    fn centre(&self, b: usize) -> f64 {
+        (b as f64 + 0.5) * self.max as f64 / BINS as f64
+    }
+
+    /// The clipping value of `method` (not `Auto`).
+    fn clip(&self, method: Method) -> f64 {
+        let max = self.max as f64;
+        if max <= 0.0 || self.bins.is_empty() {
+            return 1.0;
+        }
+        match method {
+            Method::Max | Method::Auto => max,
+            Method::Percentile => {
+                let total: u64 = self.bins.iter().sum();
+                let want = (total as f64 * PERCENTILE).ceil() as u64;
+                let mut acc = 0;
+                for (b, &n) in self.bins.iter().enumerate() {
+                    acc += n;
+                    if acc >= want {
+                        return (b + 1) as f64 * max / BINS as f64;
+                    }
+                }
+                max
+            }
+            Method::Mse => {
+                let mut best = (f64::INFINITY, max);
+                for k in 1..=128 {
+                    let c = max * k as f64 / 128.0;
+                    let s = c / 127.0;
+                    let mut err = 0.0;
+                    for (b, &n) in self.bins.iter().enumerate() {
+                        if n == 0 {
+                            continue;
+                        }
+                        let x = self.centre(b);
+                        let e = if x > c { (x - c) * (x - c) } else { s * s / 12.0 };
+                        err += n as f64 * e;
+                    }
+                    if err < best.0 {
+                        best = (err, c);
+                    }
+                }
+                best.1
+            }
+        }
+    }
+}
+
+static F32_ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
+static SCENE: Mutex<tpcn::Scene> = Mutex::new(tpcn::Scene::new());
+
+/// Loads a dataset scene into the core's scene.
+pub fn load_core(scene: &Scene, core: &mut tpcn::Scene) -> Result<()> {
+    core.clear();
+    let mut pts = Vec::new();
+    for inst in &scene.instances {
+        pts.clear();
+        pts.extend(inst.points.iter().map(|p| tpcn::Point::new(p.x, p.y, p.frame)));
+        let kind = match inst.kind {
+            Kind::Target => tpcn::Kind::Target,
+            Kind::Agent => tpcn::Kind::Agent,
+            Kind::Lane => tpcn::Kind::Lane,
+        };
+        core.add(kind, inst.track, &pts).map_err(|e| anyhow!("scene {}: {e}", scene.id))?;
+    }
+    Ok(())
+}
+
+/// Activation scales from the f32 `model` over `scenes`, for each of `methods` (in that order).
+pub fn scales(model: &Model<'_>, scenes: &[Scene], methods: &[Method]) -> Result<Vec<ActScales>> {
+    let mut engine = F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut col = Collector::default();
+    for pass2 in [false, true] {
+        col.pass2 = pass2;
+        for s in scenes {
+            load_core(s, &mut core)?;
+            engine.predict_observed(model, &core, &mut col).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
+        }
+    }
+    let cfg = *model.config();
+    Ok(methods.iter().map(|&m| act_scales(&cfg, &col.hist, m)).collect())
+}
+
+fn act_scales(cfg: &Config, hist: &BTreeMap<Group, Hist>, m: Method) -> ActScales {
+    let s = |g: Group| hist.get(&g).map_or(1.0, |h| (h.clip(m) / 127.0) as f32).max(1e-8);
+    let mut a = ActScales { input: s(Group::Input), h1: s(Group::H1), h2: s(Group::H2), ..ActScales::default() };
+    for (b, bs) in a.blocks.iter_mut().enumerate().take(BLOCKS) {
+        let b = b as u8;
+        bs.proj = s(Group::Proj(b));
+        bs.down = s(Group::Down(b));
+        bs.conv = s(Group::Conv(b));
+        bs.vout = s(Group::VoxelOut(b));
+        bs.pv = s(Group::Pv(b));
+        bs.spatial = s(Group::Spatial(b));
+        for j in 0..cfg.n_intervals.min(MAX_INTERVALS) {
+            bs.mil[j] = s(Group::Mil(b, j as u8));
+        }
+        bs.out = s(Group::Out(b));
+    }
+    a
+}
+
+/// Int8 blob bytes for `cfg`, `tensors` and `scales`, read back by the core before they are returned.
+pub fn int8_blob(cfg: &Config, tensors: &dyn TensorSource, scales: &ActScales) -> Result<Vec<u8>> {
+    let mut buf = vec![0u8; tpcn::blob::encoded_len_int8(cfg)];
+    let n = tpcn::blob::write_int8(cfg, tensors, scales, &mut buf).map_err(|e| anyhow!("{e}"))?;
+    buf.truncate(n);
+    Model::from_bytes(&buf).map_err(|e| anyhow!("the written int8 blob does not read back: {e}"))?;
+    Ok(buf)
+}
+
+/// Deviation of `b` from `a` over `scenes`: the mean over scenes of the mean distance, over every mode (matched by
+/// head mode index) and future frame of the target, between the two models' local predictions, m.
+pub fn deviation(a: &Model<'_>, b: &Model<'_>, scenes: &[Scene]) -> Result<f64> {
+    let mut engine = F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut total = 0.0;
+    for s in scenes {
+        load_core(s, &mut core)?;
+        let pa = *engine
+            .predict(a, &core)
+            .map_err(|e| anyhow!("scene {}: {e}", s.id))?
+            .target()
+            .ok_or(anyhow!("no target"))?;
+        let pb = *engine
+            .predict(b, &core)
+            .map_err(|e| anyhow!("scene {}: {e}", s.id))?
+            .target()
+            .ok_or(anyhow!("no target"))?;
+        let mut d = 0.0;
+        let mut n = 0;
+        for (ra, &ma) in pa.order.iter().enumerate().take(pa.modes) {
+            let Some(rb) = pb.order.iter().take(pb.modes).position(|&m| m == ma) else { continue };
+            for (x, y) in pa.local[ra].iter().zip(&pb.local[rb]) {
+                d += ((x[0] - y[0]) as f64).hypot((x[1] - y[1]) as f64);
+                n += 1;
+            }
+        }
+        total += d / n.max(1) as f64;
+    }
+    Ok(total / scenes.len().max(1) as f64)
+}
+
+/// One calibration candidate.
+pub struct Candidate {
+    /// Its method.
+    pub method: Method,
+    /// The blob.
+    pub blob: Vec<u8>,
+    /// [`deviation`] from the f32 model on the held-out scenes, m.
+    pub deviation: f64,
+}
+
+/// Calibrates and writes int8 candidates: scales from `calib` scenes, deviation on `held_out` scenes. Returns every
+/// candidate built (one for a fixed method, three for `Auto`) and the index of the chosen one.
+pub fn calibrate(
+    cfg: &Config,
+    tensors: &dyn TensorSource,
+    f32_blob: &[u8],
+    calib: &[Scene],
+    held_out: &[Scene],
+    method: Method,
+) -> Result<(Vec<Candidate>, usize)> {
+    let f32_model = Model::from_bytes(f32_blob).map_err(|e| anyhow!("{e}"))?;
+    let methods: Vec<Method> =
+        if method == Method::Auto { vec![Method::Max, Method::Percentile, Method::Mse] } else { vec![method] };
+    let sc = scales(&f32_model, calib, &methods)?;
+    let mut out = Vec::new();
+    for (m, s) in methods.iter().zip(&sc) {
+        let blob = int8_blob(cfg, tensors, s)?;
+        let q = Model::from_bytes(&blob).map_err(|e| anyhow!("{e}"))?;
+        let deviation = deviation(&f32_model, &q, held_out)?;
+        out.push(Candidate { method: *m, blob, deviation });
+    }
+    // smallest deviation; ties keep the earlier (simpler) method
+    let best = out
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.deviation.total_cmp(&b.1.deviation).then(a.0.cmp(&b.0)))
+        .map_or(0, |(i, _)| i);
+    Ok((out, best))
+}
+
+/// Per scale group, the signal-to-quantization-noise ratio (dB) of the int8 model's activations against the f32
+/// model's on `scenes`: `10 log10(sum f^2 / sum (f - q)^2)` over every value of the group.
+pub fn sqnr(f32_model: &Model<'_>, q: &Model<'_>, scenes: &[Scene]) -> Result<Vec<(String, f64)>> {
+    #[derive(Default)]
+    struct Rec(BTreeMap<(String, usize), Vec<f32>>);
+    impl Observer for Rec {
+        fn row(&mut self, tap: Tap, index: usize, values: &[f32]) {
+            self.0.insert((format!("{tap:?}"), index), values.to_vec());
+        }
+    }
+    let mut engine = F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut acc: BTreeMap<String, (f64, f64)> = BTreeMap::new();
+    for s in scenes {
+        load_core(s, &mut core)?;
+        let (mut ra, mut rb) = (Rec::default(), Rec::default());
+        engine.predict_observed(f32_model, &core, &mut ra).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
+        engine.predict_observed(q, &core, &mut rb).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
+        for ((tap, i), fa) in &ra.0 {
+            let Some(fb) = rb.0.get(&(tap.clone(), *i)) else { continue };
+            let e = acc.entry(tap.clone()).or_default();
+            for (x, y) in fa.iter().zip(fb) {
+                e.0 += (*x as f64).powi(2);
+                e.1 += (*x as f64 - *y as f64).powi(2);
+            }
+        }
+    }
+    Ok(acc.into_iter().map(|(k, (s, n))| (k, 10.0 * (s / n.max(1e-30)).log10())).collect())
+}
