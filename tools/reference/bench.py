@@ -9,7 +9,8 @@ thread under ``torch.inference_mode`` after a warm-up, and the script prints bot
 
 Timed per scene, as the core's ``Engine::predict``: preprocessing (``model.preprocess``), batching
 (``model.collate``), the network, and the postprocessing to sorted world trajectories (``model.postprocess``);
-``forward_*`` is the network alone. Without ``--tools`` only the reference is timed, on ``--data`` itself.
+``forward_*`` is the network alone. ``--clock cpu`` times both sides by their thread's CPU time instead of elapsed
+time (for a machine other jobs share: preemption then costs nothing). Without ``--tools`` only the reference is timed, on ``--data`` itself.
 
 ``--scaling OUT.png`` instead runs the core alone at ``--tile`` 1, 2, 4 and 8 (``--blob`` may be given several
 times: one curve per blob) and plots the mean latency against the mean points per scene (matplotlib):
@@ -56,7 +57,7 @@ def summary(ms: list[float]) -> dict:
 
 
 @torch.inference_mode()
-def bench_reference(weights: str, dataset: str, warmup: int, passes: int) -> dict:
+def bench_reference(weights: str, dataset: str, warmup: int, passes: int, clock: str = "wall") -> dict:
     torch.set_num_threads(1)
     model = M.load_weights(weights, "cpu")
     crop = model.cfg["crop"]
@@ -65,15 +66,18 @@ def bench_reference(weights: str, dataset: str, warmup: int, passes: int) -> dic
     if not scenes:
         raise SystemExit(f"{dataset}: no scene")
 
+    # cpu: this thread's CPU time (torch runs its one intra-op thread in the caller), as `tpcn-tools bench --clock cpu`
+    now = time.thread_time if clock == "cpu" else time.perf_counter
+
     def forecast(sc):
-        t0 = time.perf_counter()
+        t0 = now()
         inp = M.preprocess(sc, crop)
         x = M.collate([inp])
-        t1 = time.perf_counter()
+        t1 = now()
         traj, disp = model(x)
-        t2 = time.perf_counter()
+        t2 = now()
         M.postprocess(traj.numpy(), disp.numpy(), inp)
-        t3 = time.perf_counter()
+        t3 = now()
         return (t3 - t0) * 1e3, (t2 - t1) * 1e3, len(inp.positions)
 
     for w in range(warmup):
@@ -96,6 +100,7 @@ def bench_reference(weights: str, dataset: str, warmup: int, passes: int) -> dic
             "scenes_per_s": len(total) / wall,
             "points_per_scene": float(np.mean(pts)),
             "torch": torch.__version__,
+            "clock": clock,
             "threads": torch.get_num_threads(),
         }
     )
@@ -106,7 +111,7 @@ def core_bench(a, blob: str, tile: int, save: str | None = None) -> dict:
     """``tpcn-tools bench --json`` with the script's selection; ``save`` receives the scenes it timed."""
     cmd = [a.tools, "bench", "--model", blob, "--data", a.data, "--json", "--threads", "1"]
     cmd += ["--tile", str(tile), "--limit", str(a.limit), "--min-points", str(a.min_points)]
-    cmd += ["--warmup", str(a.warmup), "--passes", str(a.passes)]
+    cmd += ["--warmup", str(a.warmup), "--passes", str(a.passes), "--clock", a.clock]
     if a.max_points:
         cmd += ["--max-points", str(a.max_points)]
     if save:
@@ -181,6 +186,7 @@ def main() -> None:
     ap.add_argument("--max-points", type=int, default=0, help="0 = no upper bound")
     ap.add_argument("--warmup", type=int, default=20, help="untimed forecasts first (each side)")
     ap.add_argument("--passes", type=int, default=1, help="timed passes (the core's; the reference runs one)")
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall", help="latency clock, both sides (cpu: thread CPU time)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     a = ap.parse_args()
 
@@ -199,7 +205,7 @@ def main() -> None:
             res["core"] = core_bench(a, a.blob[0], a.tile, data)
         elif a.limit or a.tile != 1 or a.min_points or a.max_points:
             raise SystemExit("--limit, --tile and the point filter need --tools (the core selects the scenes)")
-        res["reference"] = bench_reference(weights=a.weights, dataset=data, warmup=a.warmup, passes=1)
+        res["reference"] = bench_reference(weights=a.weights, dataset=data, warmup=a.warmup, passes=1, clock=a.clock)
     if "core" in res:
         c, r = res["core"], res["reference"]
         res["ratio_mean"] = r["mean_ms"] / c["mean_ms"]

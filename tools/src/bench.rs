@@ -64,9 +64,44 @@ pub struct Args {
     /// Write the benchmarked (tiled) scenes to this dataset file, e.g. for `tools/reference/bench.py`.
     #[arg(long)]
     pub save_scenes: Option<PathBuf>,
+    /// Latency clock: `wall` (elapsed time) or `cpu` (the thread's CPU time: excludes the time other processes
+    /// hold the core, for a shared machine; throughput stays wall-clock).
+    #[arg(long, value_enum, default_value_t = Clock::Wall)]
+    pub clock: Clock,
     /// Print exactly one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The clock latencies are measured with.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Elapsed (monotonic) time.
+    Wall,
+    /// CPU time of the forecasting thread.
+    Cpu,
+}
+
+/// A start time on `clock`.
+enum Stamp {
+    Wall(Instant),
+    Cpu(cpu_time::ThreadTime),
+}
+
+impl Stamp {
+    fn now(clock: Clock) -> Stamp {
+        match clock {
+            Clock::Wall => Stamp::Wall(Instant::now()),
+            Clock::Cpu => Stamp::Cpu(cpu_time::ThreadTime::now()),
+        }
+    }
+    fn elapsed_ns(&self) -> u64 {
+        match self {
+            Stamp::Wall(t) => t.elapsed().as_nanos() as u64,
+            Stamp::Cpu(t) => t.elapsed().as_nanos() as u64,
+        }
+    }
 }
 
 /// The 8 symmetries of the square, as local-frame maps `(x, y) -> (a x + b y, c x + d y)`.
@@ -221,6 +256,8 @@ pub struct Report {
     pub passes: usize,
     /// Tiling factor.
     pub tile: usize,
+    /// Latency clock.
+    pub clock: Clock,
     /// Latency percentiles over every timed forecast, ms (nearest rank).
     pub p50_ms: f64,
     /// 90th percentile, ms.
@@ -303,6 +340,7 @@ pub fn measure(
     threads: usize,
     passes: usize,
     warmup: usize,
+    clock: Clock,
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<u64>, f64, Vec<SceneStats>)> {
     if threads == 0 || passes == 0 {
@@ -331,14 +369,14 @@ pub fn measure(
                             let sc = scenes.get(si);
                             format!("scene {si} (id {})", sc.map_or(0, |x| x.id))
                         };
-                        let t0 = Instant::now();
+                        let t0 = Stamp::now(clock);
                         scene.clear();
                         for (kind, track, pts) in insts {
                             scene.add(*kind, *track, pts).map_err(|e| anyhow!("{}: {e}", at()))?;
                         }
                         let pred = engine.predict(&model, &scene).map_err(|e| anyhow!("{}: {e}", at()))?;
                         let counters = pred.counters;
-                        let ns = t0.elapsed().as_nanos() as u64;
+                        let ns = t0.elapsed_ns();
                         std::hint::black_box(pred.agents.first().map(|a| a.world[0][29]));
                         if let Some(keep) = keep {
                             keep.push(ns);
@@ -423,7 +461,7 @@ pub fn bench(args: &Args, show_bar: bool) -> Result<Report> {
             b.inc(1);
         }
     };
-    let measured = measure(&model_bytes, &scenes, args.threads, args.passes, args.warmup, &tick);
+    let measured = measure(&model_bytes, &scenes, args.threads, args.passes, args.warmup, args.clock, &tick);
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -444,6 +482,7 @@ pub fn bench(args: &Args, show_bar: bool) -> Result<Report> {
         scenes: scenes.len(),
         passes: args.passes,
         tile: args.tile,
+        clock: args.clock,
         p50_ms: ms(percentile(&ns, 0.5)),
         p90_ms: ms(percentile(&ns, 0.9)),
         p99_ms: ms(percentile(&ns, 0.99)),
@@ -486,7 +525,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     println!("model       {} ({}, {} bytes)", r.model, r.precision, r.model_bytes);
     println!("data        {} ({} scenes x {} passes, tile {})", r.data, r.scenes, r.passes, r.tile);
-    println!("threads     {}", r.threads);
+    println!("threads     {} (latency clock: {:?})", r.threads, r.clock);
     println!(
         "latency     p50 {:.3} ms  p90 {:.3} ms  p99 {:.3} ms  max {:.3} ms  mean {:.3} ms",
         r.p50_ms, r.p90_ms, r.p99_ms, r.max_ms, r.mean_ms
