@@ -124,8 +124,20 @@ pub struct Tracks {
 }
 
 /// Read the track rows of a scenario parquet (columns `track_id, timestep, position_x, position_y,
-/// scenario_id, focal_track_id`).
+/// scenario_id, focal_track_id`). A panic of the parquet reader on a corrupt file is reported as a format error
+/// where panics unwind (tests; docs/RELIABILITY.md finding F3); the release binary (`panic = "abort"`) aborts.
 pub fn read_tracks(path: &Path) -> Result<Tracks, ImportError> {
+    std::panic::catch_unwind(|| read_tracks_unguarded(path)).unwrap_or_else(|e| {
+        let why = e.downcast_ref::<String>().map(String::as_str).or(e.downcast_ref::<&str>().copied()).unwrap_or("");
+        Err(ImportError::File {
+            path: path.display().to_string(),
+            kind: ErrorKind::Format,
+            msg: format!("not a readable parquet file: the parquet reader panicked ({why})"),
+        })
+    })
+}
+
+fn read_tracks_unguarded(path: &Path) -> Result<Tracks, ImportError> {
     let shown = path.display().to_string();
     let fail = |msg: String| ImportError::File { path: shown.clone(), kind: ErrorKind::Format, msg };
     let file = std::fs::File::open(path).map_err(|error| ImportError::Io { path: shown.clone(), error })?;
