@@ -67,12 +67,12 @@ for cfg in $configs; do
       build "$target" "std$extra" check
       elf="$tdir/$target/release/check"
       # shellcheck disable=SC2086
-      timeout 600 $runner "$elf" "$model" scenes.bin >"$log" 2>&1 || true
+      timeout 300 $runner "$elf" "$model" scenes.bin >"$log" 2>&1 || true
     else
       build "$target" "rt$extra" firmware
       elf="$tdir/$target/release/firmware"
       # shellcheck disable=SC2086
-      timeout 600 $runner "$elf" >"$log" 2>&1 || true
+      timeout 300 $runner "$elf" >"$log" 2>&1 || true
     fi
     if python3 compare.py "$host" "$log" $mode "${golden[@]}"; then
       result=pass
