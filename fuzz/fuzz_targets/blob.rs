@@ -39,6 +39,7 @@ fuzz_target!(|data: &[u8]| {
     scene.add(Kind::Agent, 2, &[Point::new(4.0, 0.0, 18), Point::new(4.1, 0.2, 19)]).unwrap();
     scene.add(Kind::Lane, 3, &[Point::new(0.0, 2.0, 0), Point::new(3.0, 2.0, 0), Point::new(6.0, 2.0, 0)]).unwrap();
     let p = engine.predict(&model, &scene).expect("a valid model that fits forecasts a valid scene");
-    assert_eq!(p.agents.len(), 2);
-    assert_eq!(p.agents[0].modes, model.config().modes);
+    // the target always; the agent unless the model's crop (any value in 0..=1000 m) removes it
+    assert!(matches!(p.agents.len(), 1 | 2) && p.agents[0].track == 1, "{} agents", p.agents.len());
+    assert!(p.agents.iter().all(|a| a.modes == model.config().modes));
 });

@@ -22,10 +22,14 @@ struct Chunk([u8; 16]);
 struct Buffers {
     mem: Vec<Chunk>,
     blank: Vec<Chunk>,
+}
+static BUF: Mutex<Option<Buffers>> = Mutex::new(None);
+/// The shadow: the Rust API on the same calls (statics: megabytes, never on the stack).
+struct ShadowApi {
     engine: Engine,
     scene: Scene,
 }
-static BUF: Mutex<Option<Box<Buffers>>> = Mutex::new(None);
+static API: Mutex<ShadowApi> = Mutex::new(ShadowApi { engine: Engine::new(), scene: Scene::new() });
 
 fn scene_status(e: &SceneError) -> TpcnStatus {
     use TpcnStatus as S;
@@ -113,17 +117,14 @@ fuzz_target!(|data: &[u8]| {
     let model_bytes = model_blob();
     let rust_model: &Model<'static> = model();
     let mut guard = BUF.lock().unwrap();
-    let b = guard.get_or_insert_with(|| {
+    let bufs = guard.get_or_insert_with(|| {
         let n = tpcn_engine_size() / 16 + 8;
-        Box::new(Buffers {
-            mem: vec![Chunk([0; 16]); n],
-            blank: vec![Chunk([0; 16]); n],
-            engine: Engine::new(),
-            scene: Scene::new(),
-        })
+        Buffers { mem: vec![Chunk([0; 16]); n], blank: vec![Chunk([0; 16]); n] }
     });
-    let mem = b.mem.as_mut_ptr().cast::<u8>();
-    let blank = b.blank.as_mut_ptr().cast::<u8>();
+    let mut api = API.lock().unwrap();
+    let b = &mut *api;
+    let mem = bufs.mem.as_mut_ptr().cast::<u8>();
+    let blank = bufs.blank.as_mut_ptr().cast::<u8>();
     let size = tpcn_engine_size();
     // every input starts from released memory
     unsafe { tpcn_engine_deinit(mem.cast()) };
