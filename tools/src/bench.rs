@@ -290,6 +290,9 @@ pub struct Report {
     pub macs_per_s: f64,
     /// `Engine::MEMORY_BYTES` of the engine used (default capacities).
     pub engine_bytes: usize,
+    /// `Int8Engine::MEMORY_BYTES` at its default capacities (int8 buffers only; runs int8 models, bit-identical
+    /// to [`tpcn::Engine`]): the engine an int8-only deployment needs.
+    pub int8_engine_bytes: usize,
     /// Bytes of the core `Scene` buffer.
     pub scene_bytes: usize,
     /// Bytes of the model blob.
@@ -327,6 +330,9 @@ fn percentile(sorted: &[u64], q: f64) -> u64 {
 
 /// The engine of every bench thread: default capacities (docs/ENGINE.md).
 type DefaultEngine = tpcn::Engine;
+
+/// The int8-only engine at its default capacities (reported, not run).
+type DefaultInt8Engine = tpcn::Int8Engine;
 
 /// Bytes of stack a bench thread gets: the engine, the scene buffer and room for the forecast itself.
 const STACK_BYTES: usize = DefaultEngine::MEMORY_BYTES + std::mem::size_of::<tpcn::Scene>() + (16 << 20);
@@ -507,6 +513,7 @@ pub fn bench(args: &Args, show_bar: bool) -> Result<Report> {
         },
         macs_per_s: macs_per_scene * timed / busy_s,
         engine_bytes: DefaultEngine::MEMORY_BYTES,
+        int8_engine_bytes: DefaultInt8Engine::MEMORY_BYTES,
         scene_bytes: std::mem::size_of::<tpcn::Scene>(),
         model_bytes: model_bytes.len(),
     })
@@ -546,9 +553,11 @@ pub fn run(args: Args) -> Result<()> {
         r.macs_per_s / 1e9
     );
     println!(
-        "memory      engine {} bytes ({:.2} MiB), scene buffer {} bytes, model blob {} bytes",
+        "memory      engine {} bytes ({:.2} MiB; Int8Engine {} bytes, {:.2} MiB), scene buffer {} bytes, model blob {} bytes",
         r.engine_bytes,
         r.engine_bytes as f64 / (1u64 << 20) as f64,
+        r.int8_engine_bytes,
+        r.int8_engine_bytes as f64 / (1u64 << 20) as f64,
         r.scene_bytes,
         r.model_bytes
     );
