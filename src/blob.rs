@@ -842,6 +842,19 @@ struct LayerPlan {
     s_out: f64,
     aux: Option<f64>,
     geo: Option<usize>,
+    /// Block 0's layers on `F_0`: the first column of the 8 input features (their scales are folded into the
+    /// weights, docs/QUANTIZATION.md).
+    feat0: Option<usize>,
+}
+
+/// The scale of input feature `k` (MODEL.md 2.7): `dxdy` for the displacement / direction features 2 and 3, the fixed
+/// `1/127` for the others, which are bounded by `[-1, 1]` by construction.
+pub fn input_feature_scale(k: usize, dxdy: f32) -> f32 {
+    if k == 2 || k == 3 {
+        dxdy
+    } else {
+        1.0 / GEO_ONE as f32
+    }
 }
 
 fn plan(id: TensorId, cfg: &Config, a: &ActScales) -> Option<LayerPlan> {
@@ -849,13 +862,16 @@ fn plan(id: TensorId, cfg: &Config, a: &ActScales) -> Option<LayerPlan> {
     if bias {
         return None;
     }
-    let p = |s_in: f32, s_out: f32| LayerPlan { s_in: s_in as f64, s_out: s_out as f64, aux: None, geo: None };
+    let p =
+        |s_in: f32, s_out: f32| LayerPlan { s_in: s_in as f64, s_out: s_out as f64, aux: None, geo: None, feat0: None };
     Some(match slot {
         Slot::Block(b, l) => {
             let bs = a.blocks.get(b)?;
             let s_f = if b == 0 { a.input } else { a.blocks.get(b - 1)?.out };
             match l {
+                0 if b == 0 => LayerPlan { geo: Some(0), feat0: Some(2), ..p(s_f, bs.pv) },
                 0 => LayerPlan { geo: Some(0), ..p(s_f, bs.pv) },
+                1 if b == 0 => LayerPlan { feat0: Some(0), ..p(s_f, bs.proj) },
                 1 => p(s_f, bs.proj),
                 2 => p(bs.proj, bs.down),
                 3 => p(bs.down, bs.conv),
@@ -975,11 +991,16 @@ pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &m
             at = align_up(at + len);
             continue;
         }
-        let lp = plan(id, cfg, act).ok_or(WriteError::Missing(id))?;
+        let mut lp = plan(id, cfg, act).ok_or(WriteError::Missing(id))?;
         let nch = channels(&shape);
-        if nch > MAX_CHANNELS {
-            return Err(WriteError::Length { id, expected: MAX_CHANNELS, found: nch });
+        // block 0 on F_0: per-feature input scales folded into the weights; the accumulator unit is then s_w alone
+        let rec_s_in = lp.s_in;
+        let feat0 = lp.feat0;
+        if feat0.is_some() {
+            lp.s_in = 1.0;
         }
+        let in_features = cfg.in_features;
+        let dxdy = act.input;
         let cols = *shape.dims().last().unwrap_or(&1);
         // element index -> (channel, column)
         let cc = |k: usize| -> (usize, usize) {
@@ -987,8 +1008,17 @@ pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &m
             (row % nch.max(1), col)
         };
         let is_geo = |col: usize| lp.geo.is_some_and(|g| col == g || col == g + 1);
+        // the value quantized: block 0's input-feature columns carry their feature's scale
+        let eff = |k: usize, v: f32| -> f32 {
+            let col = k % cols.max(1);
+            match feat0.and_then(|f0| col.checked_sub(f0)) {
+                Some(f) if f < in_features => (v as f64 * input_feature_scale(f, dxdy) as f64) as f32,
+                _ => v,
+            }
+        };
         wscale.iter_mut().for_each(|v| *v = 0.0);
         for (k, v) in vals.iter().enumerate() {
+            let v = &eff(k, *v);
             let (c, col) = cc(k);
             if !is_geo(col) {
                 if let Some(m) = wscale.get_mut(c) {
@@ -1000,6 +1030,7 @@ pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &m
             *m = if *m > 0.0 { *m / 127.0 } else { 1.0 };
         }
         for (k, v) in vals.iter().enumerate() {
+            let v = &eff(k, *v);
             let (c, _) = cc(k);
             let s = wscale.get(c).copied().unwrap_or(1.0);
             let q = libm::round(*v as f64 / s).clamp(-127.0, 127.0) as i8;
@@ -1009,7 +1040,7 @@ pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &m
         let qlen = QUANT_HEAD + QUANT_CHANNEL * nch;
         w(out, eo + 24, qo);
         w(out, eo + 28, qlen);
-        put(out, qo, &(lp.s_in as f32).to_le_bytes());
+        put(out, qo, &(rec_s_in as f32).to_le_bytes());
         put(out, qo + 4, &(lp.s_out as f32).to_le_bytes());
         let (am, ash) = lp.aux.map_or((0, 0), quantize_multiplier);
         put(out, qo + 8, &am.to_le_bytes());

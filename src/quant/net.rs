@@ -15,7 +15,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::ball_query::{Grid, Neighbours};
-use crate::blob::{BlockWeights, Model};
+use crate::blob::{input_feature_scale, BlockWeights, Model};
 use crate::config::{Config, BLOCKS, HORIZON, IN_FEATURES, MAX_MODES, NOW};
 use crate::error::{Error, Resource};
 use crate::head::{agents, finish};
@@ -97,9 +97,13 @@ fn input_features<const SP: usize, const SI: usize, const W: usize>(
     frame: &Frame,
     crop: f32,
     inst: &[Instance],
-    inv_scale: f32,
+    dxdy: f32,
     f: &mut [[i8; W]],
 ) {
+    let mut inv = [0f32; IN_FEATURES];
+    for (k, v) in inv.iter_mut().enumerate() {
+        *v = 1.0 / input_feature_scale(k, dxdy);
+    }
     let infos = scene.instances();
     for ins in inst {
         let Some(info) = infos.get(ins.source as usize) else { continue };
@@ -129,8 +133,8 @@ fn input_features<const SP: usize, const SI: usize, const W: usize>(
                 Kind::Lane => v[7] = 1.0,
             }
             if let Some(row) = f.get_mut(i) {
-                for (d, s) in row.iter_mut().zip(v) {
-                    *d = quantize(s, inv_scale);
+                for ((d, s), i) in row.iter_mut().zip(v).zip(inv) {
+                    *d = quantize(s, i);
                 }
             }
             i += 1;
@@ -170,9 +174,13 @@ pub(crate) fn predict<
     let n = counts.points;
     *n_points = n;
     let s_in0 = model.blocks[0].point.q.s_in();
-    input_features(scene, &frame, cfg.crop, wk.inst.get(..counts.instances).unwrap_or(&[]), 1.0 / s_in0, wk.fa);
+    input_features(scene, &frame, cfg.crop, wk.inst.get(..counts.instances).unwrap_or(&[]), s_in0, wk.fa);
     for (i, row) in wk.fa.iter().enumerate().take(n) {
-        tap::<O, W>(obs, Tap::Input, i, head(row, cfg.in_features), s_in0);
+        let mut buf = [0f32; IN_FEATURES];
+        for (k, (d, &v)) in buf.iter_mut().zip(row.iter()).enumerate() {
+            *d = v as f32 * input_feature_scale(k, s_in0);
+        }
+        obs.row(Tap::Input, i, &buf);
     }
     let mut counters =
         Counters { points_used: n, points_cropped: counts.cropped, instances: counts.instances, ..Counters::default() };

@@ -97,6 +97,8 @@ struct Collector {
 impl Observer for Collector {
     fn row(&mut self, tap: Tap, _index: usize, values: &[f32]) {
         let Some(g) = Group::of(tap) else { return };
+        // the input's calibrated scale is that of features 2 and 3 (dx, dy); the others have a fixed scale
+        let values = if g == Group::Input { values.get(2..4).unwrap_or(&[]) } else { values };
         let h = self.hist.entry(g).or_default();
         if !self.pass2 {
             for v in values {

@@ -1,0 +1,388 @@
+//! The int8 path (docs/QUANTIZATION.md): the shipped int8 model `models/default.tpcn` against its f32 source
+//! on the repo's fixtures (within the measured tolerance), run-to-run determinism, [`Int8Engine`] and [`Engine`]
+//! bit-identical, the golden int8 outputs of `tests/golden/int8/` matched exactly, int8 blob validation, and the
+//! int8 engine's memory.
+//!
+//! `TPCN_BLESS=1` rewrites the golden files (after a deliberate change of the model or the arithmetic).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use tpcn::blob::{self, ActScales, BlockScales, ModelError, TensorFault};
+use tpcn::{Config, Engine, Int8Engine, Kind, Model, Point, Scene, TensorId};
+use tpcn_tools::convert::{random_weights, read_weights, to_blob};
+use tpcn_tools::dataset;
+
+static ENGINE: Mutex<Engine> = Mutex::new(Engine::new());
+static ENGINE8: Mutex<Int8Engine> = Mutex::new(Int8Engine::new());
+static SCENE: Mutex<Scene> = Mutex::new(Scene::new());
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The f32 source of the default model (docs/QUANTIZATION.md, "The shipped model").
+const DEFAULT_SOURCE: &str = "models/av1-agents.safetensors";
+
+/// The fixtures the golden int8 outputs cover.
+const FIXTURES: [&str; 3] = ["av1_val.tpcnd", "av2_0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca.tpcnd", "synth_small.tpcnd"];
+
+fn fixture(name: &str) -> Vec<dataset::Scene> {
+    dataset::read(&repo().join("tests/fixtures").join(name)).unwrap().scenes
+}
+
+fn load(s: &dataset::Scene, core: &mut Scene) {
+    core.clear();
+    for inst in &s.instances {
+        let pts: Vec<Point> = inst.points.iter().map(|p| Point::new(p.x, p.y, p.frame)).collect();
+        let kind = match inst.kind {
+            dataset::Kind::Target => Kind::Target,
+            dataset::Kind::Agent => Kind::Agent,
+            dataset::Kind::Lane => Kind::Lane,
+        };
+        core.add(kind, inst.track, &pts).unwrap();
+    }
+}
+
+fn default_blob() -> Vec<u8> {
+    std::fs::read(repo().join("models/default.tpcn")).unwrap()
+}
+
+/// FNV-1a 64 over bytes.
+fn fnv(h: &mut u64, bytes: &[u8]) {
+    for &b in bytes {
+        *h ^= b as u64;
+        *h = h.wrapping_mul(0x0000_0100_0000_01B3);
+    }
+}
+const FNV0: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// The hash of one prediction: per agent its track, modes, order, disp bits and local trajectory bits.
+fn hash_prediction(p: &tpcn::Prediction<'_>) -> u64 {
+    let mut h = FNV0;
+    for a in p.agents {
+        fnv(&mut h, &a.track.to_le_bytes());
+        fnv(&mut h, &(a.modes as u32).to_le_bytes());
+        fnv(&mut h, &a.order[..a.modes]);
+        for d in a.disp() {
+            fnv(&mut h, &d.to_bits().to_le_bytes());
+        }
+        for m in a.local() {
+            for xy in m {
+                fnv(&mut h, &xy[0].to_bits().to_le_bytes());
+                fnv(&mut h, &xy[1].to_bits().to_le_bytes());
+            }
+        }
+    }
+    h
+}
+
+/// The golden text of one fixture under `model`: a line per scene (index, id, agents, hash, target's best
+/// endpoint bits), then the hash of the lines.
+fn golden_text(model: &Model<'_>, name: &str) -> String {
+    let mut engine = ENGINE8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut out = String::new();
+    writeln!(out, "# tpcn int8 golden: fixture tests/fixtures/{name}, model models/default.tpcn").unwrap();
+    writeln!(
+        out,
+        "# scene id agents hash(track, modes, order, disp bits, local bits; FNV-1a 64) best-endpoint-x-bits y-bits"
+    )
+    .unwrap();
+    for (i, s) in fixture(name).iter().enumerate() {
+        load(s, &mut core);
+        let p = engine.predict(model, &core).unwrap();
+        let t = p.target().unwrap();
+        let e = t.local[0][29];
+        writeln!(
+            out,
+            "{i} {} {} {:016x} {:08x} {:08x}",
+            s.id,
+            p.agents.len(),
+            hash_prediction(&p),
+            e[0].to_bits(),
+            e[1].to_bits()
+        )
+        .unwrap();
+    }
+    let mut h = FNV0;
+    fnv(&mut h, out.as_bytes());
+    writeln!(out, "total {h:016x}").unwrap();
+    out
+}
+
+#[test]
+fn golden_int8_outputs_match_exactly() {
+    let bytes = default_blob();
+    let model = Model::from_bytes(&bytes).unwrap();
+    assert!(model.is_int8());
+    let dir = repo().join("tests/golden/int8");
+    let bless = std::env::var_os("TPCN_BLESS").is_some();
+    for name in FIXTURES {
+        let got = golden_text(&model, name);
+        let path = dir.join(format!("{}.txt", name.trim_end_matches(".tpcnd")));
+        if bless {
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(&path, &got).unwrap();
+            continue;
+        }
+        let want = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (TPCN_BLESS=1 writes it)", path.display()));
+        if got != want {
+            for (g, w) in got.lines().zip(want.lines()) {
+                if g != w {
+                    panic!("{}: first differing line\n  got  {g}\n  want {w}", path.display());
+                }
+            }
+            panic!("{}: line count differs", path.display());
+        }
+        // run to run: the same bits again
+        assert_eq!(golden_text(&model, name), got, "{name}: second run differs");
+    }
+}
+
+#[test]
+fn int8_engine_and_engine_are_bit_identical() {
+    let bytes = default_blob();
+    let model = Model::from_bytes(&bytes).unwrap();
+    let mut e32 = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut e8 = ENGINE8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut n = 0;
+    for name in FIXTURES {
+        for s in fixture(name) {
+            load(&s, &mut core);
+            let a = e32.predict(&model, &core).unwrap();
+            let (ha, ca) = (hash_prediction(&a), a.counters);
+            let b = e8.predict(&model, &core).unwrap();
+            assert_eq!(hash_prediction(&b), ha, "{name} scene {}", s.id);
+            assert_eq!(b.counters, ca);
+            n += 1;
+        }
+    }
+    assert!(n >= 5, "{n} scenes");
+    // the int8 engine refuses a float model, naming the precision
+    let (cfg, t) = read_weights(&std::fs::read(repo().join(DEFAULT_SOURCE)).unwrap()).unwrap();
+    let f = to_blob(&cfg, &t, blob::Precision::F32).unwrap();
+    let fm = Model::from_bytes(&f).unwrap();
+    assert!(matches!(e8.check(&fm), Err(tpcn::Error::Capacity { resource: tpcn::Resource::Precision, .. })));
+}
+
+/// The int8 model against its f32 source on the fixtures: the target's trajectories (mode-matched by head index)
+/// stay within 1.5 m on average and 3 m at worst per scene. Measured with the final av1-agents weights: mean
+/// 0.98 m, worst 1.47 m (briefly trained weights: 0.02 m); docs/QUANTIZATION.md has the metric-level comparison
+/// on the full splits and where the error comes from.
+#[test]
+fn int8_close_to_f32() {
+    let q = default_blob();
+    let qm = Model::from_bytes(&q).unwrap();
+    let (cfg, t) = read_weights(&std::fs::read(repo().join(DEFAULT_SOURCE)).unwrap()).unwrap();
+    let f = to_blob(&cfg, &t, blob::Precision::F32).unwrap();
+    let fm = Model::from_bytes(&f).unwrap();
+    let mut e = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut sum, mut n, mut worst) = (0.0f64, 0usize, 0.0f64);
+    for name in FIXTURES {
+        for s in fixture(name) {
+            load(&s, &mut core);
+            let a = *e.predict(&fm, &core).unwrap().target().unwrap();
+            let b = *e.predict(&qm, &core).unwrap().target().unwrap();
+            let mut d = 0.0;
+            let mut k = 0;
+            for (ra, m) in a.order[..a.modes].iter().enumerate() {
+                let rb = b.order[..b.modes].iter().position(|x| x == m).unwrap();
+                for (x, y) in a.local[ra].iter().zip(&b.local[rb]) {
+                    d += ((x[0] - y[0]) as f64).hypot((x[1] - y[1]) as f64);
+                    k += 1;
+                }
+            }
+            let d = d / k as f64;
+            worst = worst.max(d);
+            sum += d;
+            n += 1;
+        }
+    }
+    let mean = sum / n as f64;
+    println!("int8 vs f32 on {n} fixture scenes: mean {mean:.4} m, worst scene {worst:.4} m");
+    assert!(mean < 1.5, "mean deviation {mean}");
+    assert!(worst < 3.0, "worst deviation {worst}");
+    assert!(mean > 0.0, "an int8 model identical to f32 is suspicious");
+}
+
+#[test]
+fn int8_engine_memory() {
+    type Argo = Int8Engine<8192, 1024, 4096, 32, 32, 64, 128>;
+    let m = Argo::MEMORY_BYTES;
+    println!("Int8Engine<8192, 1024, 4096, 32, 32, 64, 128>: {m} bytes");
+    assert!(m <= 2 << 20, "{m} bytes > 2 MiB");
+    assert_eq!(m, std::mem::size_of::<Int8Engine>());
+    // docs/ENGINE.md's formula for a 64-bit host: 2 W P + W V int8 rows, 53 P + 20 V + 24 I of geometry and tables,
+    // 4384 A of outputs, under 64 bytes of padding and counters
+    let (p, i, v, a, w) = (8192, 1024, 4096, 32, 64);
+    let formula = 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4384 * a;
+    assert!(m >= formula && m < formula + 64, "{m} vs formula {formula}");
+}
+
+fn small_cfg() -> Config {
+    Config { width: 16, bottleneck: 8, temporal: 8, head: 16, ..Config::default() }
+}
+
+fn scales(cfg: &Config, v: f32) -> ActScales {
+    let mut bs = BlockScales { proj: v, down: v, conv: v, vout: v, pv: v, spatial: v, out: v, ..Default::default() };
+    for m in bs.mil.iter_mut().take(cfg.n_intervals) {
+        *m = v;
+    }
+    ActScales { input: v, blocks: [bs; 4], h1: v, h2: v }
+}
+
+fn int8(cfg: &Config, seed: u64) -> Vec<u8> {
+    let t = random_weights(cfg, seed);
+    let mut buf = vec![0u8; blob::encoded_len_int8(cfg)];
+    let n = blob::write_int8(cfg, &t, &scales(cfg, 0.05), &mut buf).unwrap();
+    assert_eq!(n, buf.len());
+    buf
+}
+
+fn entry(bytes: &[u8], id: TensorId) -> usize {
+    let count = u32::from_le_bytes(bytes[24..28].try_into().unwrap()) as usize;
+    (0..count).map(|e| 160 + 32 * e).find(|&o| u16::from_le_bytes([bytes[o], bytes[o + 1]]) == id.0).unwrap()
+}
+
+fn recrc(b: &mut [u8]) {
+    let c = blob::crc32(&b[20..]);
+    b[16..20].copy_from_slice(&c.to_le_bytes());
+}
+
+#[test]
+fn int8_blob_layout_and_values() {
+    let cfg = small_cfg();
+    let t = random_weights(&cfg, 3);
+    let b = int8(&cfg, 3);
+    let m = Model::from_bytes(&b).unwrap();
+    assert!(m.is_int8());
+    // deterministic
+    assert_eq!(int8(&cfg, 3), b);
+    // fc1 of the head: weight int8 per channel, bias int32 in accumulator units, the record's values
+    let fc1 = &m.head.fc1;
+    let w = &t.0[&TensorId(128)];
+    let bias = &t.0[&TensorId(129)];
+    let q = &fc1.q;
+    assert_eq!((q.s_in(), q.s_out(), q.channels()), (0.05, 0.05, 16));
+    for c in 0..16 {
+        let row = &w[c * 16..(c + 1) * 16];
+        let max = row.iter().fold(0f32, |a, v| a.max(v.abs())) as f64;
+        let ws = max / 127.0;
+        assert_eq!(q.w_scale(c), ws as f32, "channel {c}");
+        for (k, v) in row.iter().enumerate() {
+            assert_eq!(fc1.weight.get(c, k), (*v as f64 / ws).round().clamp(-127.0, 127.0) as f32);
+        }
+        // the largest weight of a row is exactly +-127
+        assert!((0..16).any(|k| fc1.weight.get(c, k).abs() == 127.0));
+        assert_eq!(fc1.bias.get_i32(c), (bias[c] as f64 / (ws * 0.05)).round() as i32);
+        // multiplier: ws * s_in / s_out = ws
+        let ch = q.channel(c);
+        let back = ch.mult as f64 * 2f64.powi(ch.shift - 31);
+        assert!((back / ws - 1.0).abs() < 1e-9, "channel {c}: {back} vs {ws}");
+        assert_eq!(ch.geo, [0, 0]);
+    }
+    // the point layer of block 1 carries its two offset columns as accumulator-unit int32 weights
+    let pl = &m.blocks[1].point;
+    let wp = &t.0[&TensorId(32)];
+    for c in 0..16 {
+        let ws = pl.q.w_scale(c) as f64;
+        let ch = pl.q.channel(c);
+        for k in 0..2 {
+            let want = (wp[c * 18 + k] as f64 / (127.0 * ws * 0.05)).round() as i32;
+            assert!((ch.geo[k] - want).abs() <= 1, "channel {c} col {k}: {} vs {want}", ch.geo[k]);
+        }
+    }
+    // block 0 on F_0: feature k's scale (1/127, or the calibrated 0.05 for features 2 and 3) is folded into the
+    // weights, so the accumulator unit is the weight scale alone (geometry in units of 1/127 too)
+    let pl = &m.blocks[0].point;
+    let wp = &t.0[&TensorId(0)];
+    for c in 0..16 {
+        let fs = |k: usize| if k == 2 || k == 3 { 0.05f32 } else { 1.0 / 127.0 };
+        let max = (0..8).map(|k| ((wp[c * 10 + 2 + k] as f64 * fs(k) as f64) as f32).abs()).fold(0f32, f32::max);
+        let ws = max as f64 / 127.0;
+        assert_eq!(pl.q.w_scale(c), ws as f32, "channel {c}");
+        let want = (wp[c * 10] as f64 / (127.0 * ws)).round() as i32;
+        assert!((pl.q.channel(c).geo[0] - want).abs() <= 1, "channel {c}");
+    }
+    // traj and disp are dequantized: output scale 0, multiplier 0
+    assert_eq!(m.head.traj.q.s_out(), 0.0);
+    assert_eq!(m.head.traj.q.channel(5).mult, 0);
+    // the residual rescale of voxel.up: proj / vout = 1
+    let (am, ash) = m.blocks[2].up.q.aux();
+    assert_eq!((am, ash), (1 << 30, 1));
+}
+
+#[test]
+fn int8_blob_faults() {
+    let cfg = small_cfg();
+    let good = int8(&cfg, 5);
+    // a float tensor in an int8 blob: dtype mixing
+    let mut b = good.clone();
+    let e = entry(&b, TensorId(129));
+    b[e + 2] = 0; // f32 bias: same byte length
+    recrc(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).unwrap_err(),
+        ModelError::Tensor { id: TensorId(129), fault: TensorFault::DType(0) }
+    );
+    // int32 for a weight is refused
+    let mut b = good.clone();
+    let e = entry(&b, TensorId(128));
+    b[e + 2] = 3;
+    recrc(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).unwrap_err(),
+        ModelError::Tensor { id: TensorId(128), fault: TensorFault::DType(3) }
+    );
+    // an int8 weight whose record is too short, or has a negative weight scale
+    let mut b = good.clone();
+    let e = entry(&b, TensorId(130));
+    let len = u32::from_le_bytes(b[e + 28..e + 32].try_into().unwrap());
+    b[e + 28..e + 32].copy_from_slice(&(len - 20).to_le_bytes());
+    recrc(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).unwrap_err(),
+        ModelError::Tensor { id: TensorId(130), fault: TensorFault::Reserved }
+    );
+    let mut b = good.clone();
+    let qo = u32::from_le_bytes(b[e + 24..e + 28].try_into().unwrap()) as usize;
+    b[qo + 16..qo + 20].copy_from_slice(&(-1.0f32).to_le_bytes());
+    recrc(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).unwrap_err(),
+        ModelError::Tensor { id: TensorId(130), fault: TensorFault::Reserved }
+    );
+    // a shift outside -31..=31
+    let mut b = good.clone();
+    b[qo + 16 + 8..qo + 16 + 12].copy_from_slice(&40i32.to_le_bytes());
+    recrc(&mut b);
+    assert!(Model::from_bytes(&b).is_err());
+    // record misaligned / out of bounds
+    let mut b = good.clone();
+    b[e + 24..e + 28].copy_from_slice(&((qo + 4) as u32).to_le_bytes());
+    recrc(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).unwrap_err(),
+        ModelError::Tensor { id: TensorId(130), fault: TensorFault::Misaligned }
+    );
+    let mut b = good.clone();
+    b[e + 24..e + 28].copy_from_slice(&((good.len() - 64) as u32).to_le_bytes());
+    recrc(&mut b);
+    assert_eq!(
+        Model::from_bytes(&b).unwrap_err(),
+        ModelError::Tensor { id: TensorId(130), fault: TensorFault::OutOfBounds }
+    );
+    // bad activation scales are refused by the writer
+    let t = random_weights(&cfg, 5);
+    let mut buf = vec![0u8; blob::encoded_len_int8(&cfg)];
+    let mut s = scales(&cfg, 0.05);
+    s.blocks[1].mil[2] = f32::NAN;
+    assert_eq!(blob::write_int8(&cfg, &t, &s, &mut buf), Err(blob::BAD_SCALES));
+    s.blocks[1].mil[2] = 0.0;
+    assert_eq!(blob::write_int8(&cfg, &t, &s, &mut buf), Err(blob::BAD_SCALES));
+}
