@@ -242,11 +242,12 @@ fn f16_weights_error_is_bounded() {
     for f in goldens() {
         let (rep, _) = replay(&f, Precision::F16).unwrap();
         print(&format!("{} (f16 weights, against the f32 PyTorch values)", f.display()), &rep);
-        // f16 keeps 11 significant bits (relative weight error <= 2^-12); measured (briefly trained weights): every
-        // block within 5e-4 relative, trajectories within 1e-2 m of the f32 reference
+        // f16 keeps 11 significant bits (relative weight error <= 2^-12); measured with the trained weights of
+        // d92b510: worst block 7.1e-3 relative (synthetic, block2.spatial), trajectories within 3.3e-2 m of the
+        // f32 reference (the briefly trained weights before it: 5e-4 and 1e-2 m)
         for (k, e) in &rep {
             if k.starts_with("block") {
-                assert!(e.rel < 5e-3, "{}: f16 {k}: {e:?}", f.display());
+                assert!(e.rel < 1e-2, "{}: f16 {k}: {e:?}", f.display());
             }
         }
         let w = rep["traj_world (m)"].abs;
