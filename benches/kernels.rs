@@ -1,5 +1,5 @@
 //! The dot-product kernels and this machine's attainable multiply-accumulate rate (docs/PERFORMANCE.md).
-//! `cargo bench -p tpcn --features std --bench kernels`; throughput is reported in elements = MACs.
+//! `cargo bench -p tpcn-benches --bench kernels`; throughput is reported in elements = MACs.
 //!
 //! - `engine_f32/RxC`, `engine_f16/RxC`: the core's `Kernel::matvec_add` (weights decoded from little-endian blob
 //!   bytes) on the layer shapes of the default model: 64x64 (point layer, to_point, MIL inputs), 32x64 (down,

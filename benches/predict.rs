@@ -1,6 +1,6 @@
 //! End-to-end forecasts (`Engine::predict`, scene copy included) for every model precision on the committed AV1
 //! and synthetic fixture scenes and on tiled synthetic scenes of about 1x, 2x, 4x and 8x the points
-//! (docs/PERFORMANCE.md). `cargo bench -p tpcn --features std --bench predict`.
+//! (docs/PERFORMANCE.md). `cargo bench -p tpcn-benches --bench predict`.
 
 mod common;
 

@@ -1,4 +1,4 @@
-//! Each stage of a forecast on its own (docs/PERFORMANCE.md). `cargo bench -p tpcn --features std --bench stages`.
+//! Each stage of a forecast on its own (docs/PERFORMANCE.md). `cargo bench -p tpcn-benches --bench stages`.
 //!
 //! - `preprocess`, `ball_query` (grid build + query of every point, per block radius) and `voxel_hash` (table
 //!   build + slot of every point + scatter mean of the input features) call the stage's public function directly.

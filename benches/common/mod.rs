@@ -15,9 +15,9 @@ use tpcn_tools::dataset::{self, Kind, Scene as DScene};
 /// The engine of the benches (default capacities): a static, never the stack (docs/ENGINE.md).
 pub static ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
 
-/// The repository root.
+/// The repository root (this package lives in `benches/`).
 pub fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }
 
 /// `(label, blob)`: f32, f16 and, when `models/default.tpcn` exists, its precision.
