@@ -1,7 +1,6 @@
 //! `tpcn-tools eval`: Argoverse metrics of a model (or the constant-velocity baseline) on a dataset file or a
 //! directory of Argoverse 1 CSV files (docs/EVAL.md).
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use crate::dataset::{self, Scene};
@@ -27,6 +26,13 @@ pub struct Args {
     /// Print exactly one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Draw the best, median and worst scenes by the target's minFDE6 into this directory (created if missing) as
+    /// `best_<rank>_scene<id>.png`, `median_<rank>_scene<id>.png`, `worst_<rank>_scene<id>.png`.
+    #[arg(long)]
+    pub plot_dir: Option<PathBuf>,
+    /// With `--plot-dir`: how many scenes of each group (best, median, worst).
+    #[arg(long, default_value_t = 3, requires = "plot_dir", value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub plot_n: u64,
 }
 
 /// The scenes to evaluate and how many files a CSV import skipped.
@@ -64,6 +70,15 @@ pub(crate) fn flat(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
+/// The result of [`evaluate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// The dataset-level metrics.
+    pub metrics: Metrics,
+    /// The target's minFDE6 of each scene, in scene order, m.
+    pub min_fde6: Vec<f64>,
+}
+
 /// Forecast every scene and compute the metrics. `progress` is called after each scene.
 ///
 /// Errors name the file (`label`), the scene index and id, and what is wrong.
@@ -72,8 +87,9 @@ pub fn evaluate(
     scenes: &[Scene],
     label: &str,
     mut progress: impl FnMut(),
-) -> anyhow::Result<Metrics> {
+) -> anyhow::Result<Evaluation> {
     let mut acc = Accumulator::default();
+    let mut min_fde6 = Vec::with_capacity(scenes.len());
     for (si, scene) in scenes.iter().enumerate() {
         let at = || format!("{label}: scene {si} (id {})", scene.id);
         let target = scene.target().ok_or_else(|| anyhow::anyhow!("{}: no single target", at()))?;
@@ -82,9 +98,67 @@ pub fn evaluate(
         let modes: Vec<&[[f64; 2]]> = t.modes.iter().map(|m| m.trajectory.as_slice()).collect();
         let m = metrics::scene_metrics(&modes, target).map_err(|e| anyhow::anyhow!("{}: {e}", at()))?;
         acc.add(&m);
+        min_fde6.push(m.at[1].min_fde);
         progress();
     }
-    acc.finish().ok_or_else(|| anyhow::anyhow!("{label}: no scene to evaluate"))
+    let metrics = acc.finish().ok_or_else(|| anyhow::anyhow!("{label}: no scene to evaluate"))?;
+    Ok(Evaluation { metrics, min_fde6 })
+}
+
+/// One picture of `eval --plot-dir`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Plot {
+    /// `best`, `median` or `worst`.
+    pub group: &'static str,
+    /// 1-based rank within the group: best 1 is the lowest minFDE6, worst 1 the highest, median 1..N in
+    /// ascending order around the middle.
+    pub rank: usize,
+    /// Index of the scene in the data.
+    pub index: usize,
+    /// The scene's id.
+    pub scene_id: i64,
+    /// The target's minFDE6, m.
+    pub min_fde6: f64,
+    /// The PNG file written.
+    pub file: String,
+}
+
+/// Which scenes `--plot-dir` draws: the `n` best, `n` median and `n` worst by `min_fde6` (ascending, ties by
+/// index), as (group, rank, scene index). With fewer than `3 n` scenes the groups overlap; every group still has
+/// `min(n, scenes)` entries.
+pub fn plot_selection(min_fde6: &[f64], n: usize) -> Vec<(&'static str, usize, usize)> {
+    let mut order: Vec<usize> = (0..min_fde6.len()).collect();
+    order.sort_by(|&a, &b| min_fde6[a].total_cmp(&min_fde6[b]).then(a.cmp(&b)));
+    let len = order.len();
+    let n = n.min(len);
+    let mid = (len - n) / 2;
+    let mut out = Vec::with_capacity(3 * n);
+    out.extend(order.iter().take(n).enumerate().map(|(r, &i)| ("best", r + 1, i)));
+    out.extend(order.iter().skip(mid).take(n).enumerate().map(|(r, &i)| ("median", r + 1, i)));
+    out.extend(order.iter().rev().take(n).enumerate().map(|(r, &i)| ("worst", r + 1, i)));
+    out
+}
+
+/// Draw the selected scenes ([`plot_selection`]) into `dir` (created if missing).
+fn plots(fc: &mut Forecaster, scenes: &[Scene], ev: &Evaluation, dir: &Path, n: usize) -> anyhow::Result<Vec<Plot>> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("{}: cannot create the directory: {e}", dir.display()))?;
+    let mut out = Vec::new();
+    for (group, rank, index) in plot_selection(&ev.min_fde6, n) {
+        let scene = &scenes[index];
+        let file = dir.join(format!("{group}_{rank}_scene{}.png", scene.id));
+        // `evaluate` forecast every scene already; the same forecaster gives the same forecast again
+        let forecast = fc.forecast(scene).map_err(|e| anyhow::anyhow!("scene {index} (id {}): {e}", scene.id))?;
+        crate::plot::draw(&file, scene, &forecast)?;
+        out.push(Plot {
+            group,
+            rank,
+            index,
+            scene_id: scene.id,
+            min_fde6: ev.min_fde6[index],
+            file: file.display().to_string(),
+        });
+    }
+    Ok(out)
 }
 
 /// The JSON output of `eval`.
@@ -97,29 +171,26 @@ struct JsonOut {
     split: &'static str,
     precision: &'static str,
     skipped_files: usize,
+    /// The pictures of `--plot-dir` (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    plots: Option<Vec<Plot>>,
 }
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    crate::progress::set_quiet(args.json);
     let mut fc = Forecaster::open(args.model.as_deref(), args.baseline)?;
     let data = load(&args.data, args.split)?;
     let label = args.data.display().to_string();
-    let bar = (!args.json && std::io::stderr().is_terminal()).then(|| {
-        let b = indicatif::ProgressBar::new(data.scenes.len() as u64);
-        if let Ok(style) = indicatif::ProgressStyle::with_template("eval {bar:40} {pos}/{len} scenes ({eta})") {
-            b.set_style(style);
-        }
-        b
-    });
-    let result = evaluate(&mut fc, &data.scenes, &label, || {
-        if let Some(b) = &bar {
-            b.inc(1);
-        }
-    });
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    let m = result?;
+    let bar = crate::progress::bar(data.scenes.len() as u64, "eval", "scenes", args.json);
+    let result = evaluate(&mut fc, &data.scenes, &label, || bar.inc(1));
+    bar.finish_and_clear();
+    let ev = result?;
+    let plots = match &args.plot_dir {
+        Some(dir) => Some(plots(&mut fc, &data.scenes, &ev, dir, args.plot_n as usize)?),
+        None => None,
+    };
+    let m = ev.metrics;
     if args.json {
         let out = JsonOut {
             metrics: m,
@@ -128,6 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             split: args.split.name(),
             precision: fc.precision(),
             skipped_files: data.skipped,
+            plots,
         };
         println!("{}", serde_json::to_string(&out)?);
         return Ok(());
@@ -147,5 +219,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("{:<8} {:>10.4} {:>10.4}", "minADE", m.min_ade1, m.min_ade6);
     println!("{:<8} {:>10.4} {:>10.4}", "minFDE", m.min_fde1, m.min_fde6);
     println!("{:<8} {:>10.4} {:>10.4}", "MR", m.mr1, m.mr6);
+    for p in plots.iter().flatten() {
+        println!(
+            "wrote {} ({} {}: scene {} (id {}), minFDE6 {:.3} m)",
+            p.file, p.group, p.rank, p.index, p.scene_id, p.min_fde6
+        );
+    }
     Ok(())
 }

@@ -87,7 +87,7 @@ impl SceneForecast {
 
 /// The engine and the scene buffer of the model path. Both are large (docs/ENGINE.md) and `const`-constructible,
 /// so they live in statics (`.bss`), never on the stack; one forecast runs at a time.
-static ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
+pub(crate) static ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
 static SCENE: Mutex<tpcn::Scene> = Mutex::new(tpcn::Scene::new());
 
 /// Something that forecasts scenes.

@@ -47,7 +47,20 @@ pub fn scene(seed: u64, index: u64) -> Result<Scene, String> {
 
 /// Scenes `0..n` of `seed` (in parallel, in index order).
 pub fn generate(seed: u64, n: usize) -> Result<Dataset, String> {
-    let scenes = (0..n as u64).into_par_iter().map(|i| scene(seed, i)).collect::<Result<Vec<_>, _>>()?;
+    generate_with_progress(seed, n, &indicatif::ProgressBar::hidden())
+}
+
+/// [`generate`], advancing `bar` by one per scene (from the rayon workers; the order of the steps is not the
+/// index order, the result is).
+pub fn generate_with_progress(seed: u64, n: usize, bar: &indicatif::ProgressBar) -> Result<Dataset, String> {
+    let scenes = (0..n as u64)
+        .into_par_iter()
+        .map(|i| {
+            let s = scene(seed, i);
+            bar.inc(1);
+            s
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     Ok(Dataset { scenes, source: format!("tpcn-tools synth --scenes {n} --seed {seed} (generator v1)") })
 }
 
@@ -69,7 +82,10 @@ pub fn counts(ds: &Dataset) -> ([usize; 3], [usize; 3], usize) {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let ds = generate(args.seed, args.scenes).map_err(anyhow::Error::msg)?;
+    let bar = crate::progress::bar(args.scenes as u64, "synth", "scenes", false);
+    let ds = generate_with_progress(args.seed, args.scenes, &bar);
+    bar.finish_and_clear();
+    let ds = ds.map_err(anyhow::Error::msg)?;
     crate::dataset::write(&args.out, &ds)?;
     let (inst, pts, fut) = counts(&ds);
     println!(

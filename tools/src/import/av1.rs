@@ -16,7 +16,6 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 
@@ -425,24 +424,16 @@ pub fn read_dir(dir: &Path, split: Split) -> Result<(Vec<Scene>, Report), Import
     }
     let selected = &numbered[split.range(numbered.len())];
     report.selected = selected.len();
-    let bar = progress_bar(selected.len() as u64);
-    let done = AtomicUsize::new(0);
+    let bar = crate::progress::bar(selected.len() as u64, "importing", "files", false);
     let results: Vec<Result<(Scene, FileStats), ImportError>> = selected
         .par_iter()
         .map(|(_, p)| {
             let r = read_file_stats(p);
-            if let Some(b) = &bar {
-                let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                if n % 16 == 0 || n == selected.len() {
-                    b.set_position(n as u64);
-                }
-            }
+            bar.inc(1);
             r
         })
         .collect();
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
+    bar.finish_and_clear();
     let mut scenes = Vec::with_capacity(results.len());
     for ((_, p), r) in selected.iter().zip(results) {
         match r {
@@ -458,18 +449,6 @@ pub fn read_dir(dir: &Path, split: Split) -> Result<(Vec<Scene>, Report), Import
         }
     }
     Ok((scenes, report))
-}
-
-fn progress_bar(len: u64) -> Option<indicatif::ProgressBar> {
-    use std::io::IsTerminal;
-    if !std::io::stderr().is_terminal() {
-        return None;
-    }
-    let bar = indicatif::ProgressBar::new(len);
-    if let Ok(style) = indicatif::ProgressStyle::with_template("importing {bar:40} {pos}/{len} files ({eta})") {
-        bar.set_style(style);
-    }
-    Some(bar)
 }
 
 #[cfg(test)]

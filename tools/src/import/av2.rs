@@ -62,7 +62,18 @@ pub fn list_scenarios(dir: &Path) -> Result<Vec<PathBuf>, ImportError> {
 
 /// Read scenario folders; scene `k` gets id `k`. The first failing folder is the error.
 pub fn read_scenarios(folders: &[PathBuf]) -> Result<Vec<Scene>, ImportError> {
-    folders.iter().enumerate().map(|(k, f)| read_scenario(f, k as i64).map(|(s, _)| s)).collect()
+    let bar = crate::progress::bar(folders.len() as u64, "importing", "scenarios", folders.len() < 2);
+    let scenes = folders
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let r = read_scenario(f, k as i64).map(|(s, _)| s);
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    scenes
 }
 
 fn find_one(dir: &Path, prefix: &str, suffix: &str) -> Result<PathBuf, ImportError> {

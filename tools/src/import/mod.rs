@@ -158,8 +158,17 @@ pub fn import_av1(inputs: &[PathBuf], split: Option<av1::Split>) -> anyhow::Resu
     if split.is_some() {
         anyhow::bail!("--split applies to a directory of CSV files, not to a list of files");
     }
-    let scenes = inputs.iter().map(|p| av1::read_file(p)).collect::<Result<Vec<Scene>, _>>()?;
-    Ok((Dataset { scenes, source }, None))
+    let bar = crate::progress::bar(inputs.len() as u64, "importing", "files", inputs.len() < 2);
+    let scenes = inputs
+        .iter()
+        .map(|p| {
+            let r = av1::read_file(p);
+            bar.inc(1);
+            r
+        })
+        .collect::<Result<Vec<Scene>, _>>();
+    bar.finish_and_clear();
+    Ok((Dataset { scenes: scenes?, source }, None))
 }
 
 /// Import Argoverse 2 input as [`run`] does: scenario folders, or one directory of scenario folders.
