@@ -15,7 +15,7 @@ Example:
 const EX_IMPORT: &str = "\
 Examples:
   tpcn-tools import av1 --in tests/fixtures/av1/3463.csv --in tests/fixtures/av1/3553.csv --out av1_val.tpcnd
-  tpcn-tools import av1 --in tests/fixtures/av1 --split train --out av1_train.tpcnd
+  tpcn-tools import av1 --in tests/fixtures/av1 --out av1_all.tpcnd
   tpcn-tools import av2 --in tests/fixtures/av2/0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca --out av2.tpcnd";
 const EX_EVAL: &str = "\
 Examples:
