@@ -128,8 +128,14 @@ def augment(
     scale=(0.8, 1.25),
     keep: float = 0.9,
     noise: float = 0.2,
+    mirror: bool = False,
 ) -> Scene:
-    """The paper's augmentation (module docstring); returns a new scene, ``scene`` is unchanged."""
+    """The paper's augmentation (module docstring); returns a new scene, ``scene`` is unchanged.
+
+    With ``mirror`` (not in the paper; issue 12's lever), half of the scenes are also reflected about the horizontal
+    world line through the target's t = 19 point (y -> 2 o_y - y, observed and future points, map included): a
+    left-hand-traffic copy of the scene. The draw comes after the paper's draws, so ``mirror=False`` reproduces
+    earlier runs exactly."""
     ti = scene.target()
     txy, tfr = scene.observed_of(ti)
     k_now = int(np.nonzero(tfr == M.NOW)[0][0])
@@ -142,6 +148,10 @@ def augment(
     xy[now_index] = o
     kp = rng.random(len(xy)) < keep
     kp[now_index] = True
+    if mirror and rng.random() < 0.5:
+        xy[:, 1] = 2.0 * o[1] - xy[:, 1]
+        fxy = fxy.copy()
+        fxy[:, 1] = 2.0 * o[1] - fxy[:, 1]
     inst_of = np.repeat(np.arange(len(scene.kind)), np.diff(scene.point_offsets))
     counts = np.bincount(inst_of[kp], minlength=len(scene.kind))
     po = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -154,25 +164,39 @@ class Sample:
 
     inp: M.SceneInput
     gt: np.ndarray  # [A, T, 2] f32, local frame, relative to each agent's anchor
-    mask: np.ndarray  # [A] bool, all 30 future frames known
+    mask: np.ndarray  # [A] bool, supervised: all 30 future frames known (or, with ``partial``, at least one)
     is_target: np.ndarray  # [A] bool
-    gt_world: np.ndarray  # [A, T, 2] f64 (zeros where mask is false)
+    gt_world: np.ndarray  # [A, T, 2] f64 (zeros where ``full`` is false)
+    full: np.ndarray = None  # [A] bool, all 30 future frames known (the metrics use only these)
+    fmask: np.ndarray = None  # [A, T] bool, future frame known (gt is zero elsewhere)
 
 
-def make_sample(scene: Scene, crop: float = 48.0) -> Sample:
-    """Preprocess ``scene`` (MODEL.md section 2) and attach the supervision."""
+def make_sample(scene: Scene, crop: float = 48.0, partial: bool = False) -> Sample:
+    """Preprocess ``scene`` (MODEL.md section 2) and attach the supervision.
+
+    With ``partial`` (issue 12's lever) an agent with only some of the 30 future frames is supervised too, on the
+    frames it has (``fmask``); without it only agents with all 30 frames are (MODEL.md section 4)."""
     inp = M.preprocess(scene, crop)
     a = len(inp.agent_instance)
     gt = np.zeros((a, T_FUTURE, 2), dtype=np.float32)
     gtw = np.zeros((a, T_FUTURE, 2), dtype=np.float64)
-    mask = np.zeros(a, dtype=bool)
+    full = np.zeros(a, dtype=bool)
+    fmask = np.zeros((a, T_FUTURE), dtype=bool)
     for k, ins in enumerate(inp.agent_instance):
         src = int(inp.instance_source[ins])
         fxy, ffr = scene.future_of(src)
         if len(ffr) == T_FUTURE and np.array_equal(ffr, FUTURE_FRAMES):
-            mask[k] = True
+            full[k] = True
+            fmask[k] = True
             gtw[k] = fxy
             gt[k] = M.to_local(fxy, inp.origin, inp.rotation) - inp.anchor[k][None, :]
+        elif partial and len(ffr):
+            ok = (ffr >= FUTURE_FRAMES[0]) & (ffr <= FUTURE_FRAMES[-1])
+            if ok.any():
+                t = ffr[ok] - FUTURE_FRAMES[0]
+                fmask[k, t] = True
+                gt[k, t] = M.to_local(fxy[ok], inp.origin, inp.rotation) - inp.anchor[k][None, :]
+    mask = fmask.any(axis=1) if partial else full.copy()
     is_target = np.zeros(a, dtype=bool)
     is_target[0] = True
-    return Sample(inp=inp, gt=gt, mask=mask, is_target=is_target, gt_world=gtw)
+    return Sample(inp=inp, gt=gt, mask=mask, is_target=is_target, gt_world=gtw, full=full, fmask=fmask)

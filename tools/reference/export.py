@@ -74,6 +74,9 @@ def main(argv=None):
     p.add_argument("out")
     a = p.parse_args(argv)
     ck = torch.load(a.checkpoint, map_location="cpu", weights_only=False)
+    if ck.get("ablate"):
+        raise SystemExit(f"{a.checkpoint}: an ablation run ({','.join(ck['ablate'])}) is not the MODEL.md network; "
+                         "evaluate it with evaluate.py on the checkpoint instead")
     model = M.TPCN(ck["config"])
     model.load_state_dict(ck["model"], strict=True)
     st = ck.get("state", {})

@@ -431,33 +431,45 @@ class VoxelBranch(nn.Module):
         return torch.relu(self.to_point(torch.cat([v2[inv], e], 1)))
 
 
+ABLATIONS = ("no_point", "no_voxel", "no_mil", "no_pool")
+"""Training-only ablations of the paper's component table (``TPCN(cfg, ablate=...)``; never exported):
+``no_point`` / ``no_voxel`` replace that branch's output by zeros before the fusion; ``no_mil`` replaces multi-interval
+learning by the plain per-point layer ``Ft0 = ReLU(Linear_0(S))``, ``O = [Ft0 ; Ft0]`` (same widths, no instance-time
+grouping); ``no_pool`` replaces the instance max-pool ``Q`` by zeros."""
+
+
 class Temporal(nn.Module):
     """MODEL.md 3.3: multi-interval learning, instance max pooling, output Linear(4Cm -> C)."""
 
-    def __init__(self, c: int, cm: int, intervals: list[int]):
+    def __init__(self, c: int, cm: int, intervals: list[int], ablate=frozenset()):
         super().__init__()
+        self.no_mil, self.no_pool = "no_mil" in ablate, "no_pool" in ablate
         self.intervals = list(intervals)
         self.mil = nn.ModuleList([nn.Linear(c if j == 0 else 2 * cm, cm) for j in range(len(intervals))])
         self.out = nn.Linear(4 * cm, c)
 
     def forward(self, s, ins, kt, n_ins):
         o = s
-        for lin, t in zip(self.mil, self.intervals):
+        if self.no_mil:
+            ft = torch.relu(self.mil[0](s))
+            o = torch.cat([ft, ft], 1)
+        for lin, t in zip(self.mil if not self.no_mil else [], self.intervals):
             ft = torch.relu(lin(o))
             key = ins * 4096 + torch.div(kt, t, rounding_mode="floor")
             _, grp = torch.unique(key, return_inverse=True)
             ng = int(grp.max()) + 1 if grp.numel() else 0
             g = scatter_mean(ft, grp, ng)
             o = torch.cat([g[grp], ft], 1)
-        q = scatter_max(o, ins, n_ins)
+        q = scatter_max(o, ins, n_ins) if not self.no_pool else o.new_zeros(n_ins, o.shape[1])
         return torch.relu(self.out(torch.cat([q[ins], o], 1)))
 
 
 class Block(nn.Module):
     """One TPCN block: spatial module (point + voxel branch, fusion) then temporal module."""
 
-    def __init__(self, cin: int, cfg: dict, b: int):
+    def __init__(self, cin: int, cfg: dict, b: int, ablate=frozenset()):
         super().__init__()
+        self.no_point, self.no_voxel = "no_point" in ablate, "no_voxel" in ablate
         c, cb, cm = cfg["width"], cfg["bottleneck"], cfg["temporal"]
         self.radius = float(cfg["radii"][b])
         self.voxel_size = float(cfg["voxel_sizes"][b])
@@ -465,7 +477,7 @@ class Block(nn.Module):
         self.point = nn.Linear(2 + cin, c)
         self.voxel = VoxelBranch(cin, c, cb)
         self.fuse = nn.Linear(2 * c, c)
-        self.temporal = Temporal(c, cm, cfg["intervals"])
+        self.temporal = Temporal(c, cm, cfg["intervals"], ablate)
 
     def point_branch(self, f, P, nbr):
         n, ns = nbr.shape
@@ -483,6 +495,10 @@ class Block(nn.Module):
         nbr, inv, keys, e = geo
         pt = self.point_branch(f, x["positions"], nbr)
         vx = self.voxel(f, inv, keys, e)
+        if self.no_point:
+            pt = torch.zeros_like(pt)
+        if self.no_voxel:
+            vx = torch.zeros_like(vx)
         s = torch.relu(self.fuse(torch.cat([pt, vx], 1)))
         out = self.temporal(s, x["instance"], x["key_frame"], x["n_instances"])
         return s, out
@@ -508,12 +524,16 @@ class Head(nn.Module):
 class TPCN(nn.Module):
     """The network of MODEL.md section 3 on a collated batch (:func:`collate`)."""
 
-    def __init__(self, cfg: dict):
+    def __init__(self, cfg: dict, ablate=()):
         super().__init__()
         check_config(cfg)
+        bad = [x for x in ablate if x not in ABLATIONS]
+        if bad:
+            raise ValueError(f"unknown ablation(s) {bad}; known: {list(ABLATIONS)}")
+        self.ablate = frozenset(ablate)
         self.cfg = json.loads(json.dumps(cfg))
         c = cfg["width"]
-        self.blocks = nn.ModuleList([Block(8 if b == 0 else c, cfg, b) for b in range(4)])
+        self.blocks = nn.ModuleList([Block(8 if b == 0 else c, cfg, b, self.ablate) for b in range(4)])
         self.head = Head(cfg)
         self.reset_parameters()
 
@@ -598,6 +618,6 @@ def load_weights(path: str, device="cpu") -> TPCN:
         model.load_state_dict(sd, strict=True)
     else:
         ck = torch.load(path, map_location="cpu", weights_only=False)
-        model = TPCN(ck["config"])
+        model = TPCN(ck["config"], ablate=ck.get("ablate", ()))
         model.load_state_dict(ck["model"], strict=True)
     return model.to(device).eval()

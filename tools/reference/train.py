@@ -35,22 +35,33 @@ import metrics  # noqa: E402
 import model as M  # noqa: E402
 
 
-def loss_fn(traj, disp, gt, mask, is_target, target_weight: float):
-    """MODEL.md section 4 loss; returns (total, reg, disp) as weighted means over supervised agents."""
+def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None):
+    """MODEL.md section 4 loss; returns (total, reg, disp) as weighted means over supervised agents.
+
+    ``fmask`` [A, T] (which future frames are known) and ``full`` [A] (all 30 known) extend it to partial futures
+    (``--partial``): ``k*`` by the error at the agent's last known frame, L_reg averaged over its known frames, L_disp
+    only on agents with all 30 frames (its target is the error at frame 49). Without them every supervised agent is
+    fully observed and this is exactly the section 4 loss."""
     sel = mask
     if int(sel.sum()) == 0:
         z = traj.sum() * 0.0
         return z, z.detach(), z.detach()
     tr, dp, g = traj[sel], disp[sel], gt[sel]  # [A, K, T, 2], [A, K], [A, T, 2]
+    n, t_len = g.shape[0], g.shape[1]
+    fm = torch.ones(n, t_len, dtype=torch.bool, device=g.device) if fmask is None else fmask[sel]
+    fu = torch.ones(n, dtype=torch.bool, device=g.device) if full is None else full[sel]
     w = torch.where(is_target[sel], torch.full_like(dp[:, 0], target_weight), torch.ones_like(dp[:, 0]))
-    end = torch.linalg.norm(tr[:, :, -1, :] - g[:, None, -1, :], dim=-1)  # [A, K]
+    ar = torch.arange(n, device=tr.device)
+    last = (fm * torch.arange(t_len, device=g.device)[None, :]).argmax(1)  # last known frame per agent
+    end = torch.linalg.norm(tr[ar, :, last, :] - g[ar, last][:, None, :], dim=-1)  # [A, K]
     kstar = torch.argmin(end, dim=1)
-    best = tr[torch.arange(tr.shape[0], device=tr.device), kstar]  # [A, T, 2]
-    reg = Fn.smooth_l1_loss(best, g, beta=1.0, reduction="none").sum(-1).mean(-1)  # [A]
+    best = tr[ar, kstar]  # [A, T, 2]
+    fmf = fm.to(best.dtype)
+    reg = (Fn.smooth_l1_loss(best, g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)  # [A]
     ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
-    wsum = w.sum()
-    reg_m = (w * reg).sum() / wsum
-    disp_m = (w * ld).sum() / wsum
+    reg_m = (w * reg).sum() / w.sum()
+    wd = w * fu.to(w.dtype)
+    disp_m = (wd * ld).sum() / wd.sum().clamp_min(1e-12)
     return reg_m + 1.0 * disp_m, reg_m.detach(), disp_m.detach()
 
 
@@ -60,6 +71,13 @@ def batch_tensors(samples: list[D.Sample], device):
     mask = torch.from_numpy(np.concatenate([s.mask for s in samples])).to(device)
     tgt = torch.from_numpy(np.concatenate([s.is_target for s in samples])).to(device)
     return x, gt, mask, tgt
+
+
+def batch_masks(samples: list[D.Sample], device):
+    """Per-frame and full-future masks of a batch (for ``--partial``)."""
+    fm = torch.from_numpy(np.concatenate([s.fmask for s in samples])).to(device)
+    fu = torch.from_numpy(np.concatenate([s.full for s in samples])).to(device)
+    return fm, fu
 
 
 @torch.no_grad()
@@ -104,6 +122,12 @@ def parse_args(argv=None):
     p.add_argument("--clip", type=float, default=40.0,
                    help="clip the gradient norm (0: off); typical norms are 10-40, rare outlier batches reach 1e7")
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--mirror", action="store_true", help="also mirror half of the scenes (augmentation; not the paper's)")
+    p.add_argument("--partial", action="store_true",
+                   help="also supervise agents with partial futures, on the frames they have (masked loss)")
+    p.add_argument("--ablate", default="",
+                   help="comma list of components to remove (training-only ablations, not exportable): "
+                   + ",".join(M.ABLATIONS))
     p.add_argument("--minutes", type=float, default=0.0,
                    help="wall-time budget: the run ends (and the lr milestones fall) at the earlier of --epochs and this")
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
@@ -146,6 +170,7 @@ def save_checkpoint(path, model, opt, cfg, state, args):
             "state": state,
             "args": vars(args),
             "torch_rng": torch.get_rng_state(),
+            "ablate": sorted(model.ablate),
         },
         tmp,
     )
@@ -172,7 +197,8 @@ def main(argv=None):
         cfg = config_from_args(a)
         state = {"step": 0, "epoch": 0, "order": None, "pos": 0, "wall_s": 0.0, "history": []}
         torch.manual_seed(a.seed)
-    model = M.TPCN(cfg).to(a.device)
+    ablate = ck.get("ablate", []) if a.resume else [x for x in a.ablate.split(",") if x]
+    model = M.TPCN(cfg, ablate=ablate).to(a.device)
     head_out = [p for n, p in model.named_parameters() if n.startswith(("head.traj.", "head.disp."))]
     rest = [p for n, p in model.named_parameters() if not n.startswith(("head.traj.", "head.disp."))]
     opt = torch.optim.Adam([{"params": rest, "mult": 1.0}, {"params": head_out, "mult": a.head_lr_mult}], lr=a.lr)
@@ -194,7 +220,7 @@ def main(argv=None):
         return p
 
     n_params = sum(p.numel() for p in model.parameters())
-    print(f"config {json.dumps(cfg)}\nparameters {n_params}, {n_scenes} scenes, {total_steps} steps", flush=True)
+    print(f"config {json.dumps(cfg)} ablate {sorted(model.ablate)}\nparameters {n_params}, {n_scenes} scenes, {total_steps} steps", flush=True)
     log = open(os.path.join(a.out, "log.jsonl"), "a")
     ckpt = os.path.join(a.out, "last.pt")
     t_start = time.time() - state["wall_s"]
@@ -213,14 +239,15 @@ def main(argv=None):
             for i in idx:
                 sc = ds.scene(int(i))
                 if not a.no_augment:
-                    sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]))
-                samples.append(D.make_sample(sc, cfg["crop"]))
+                    sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]), mirror=a.mirror)
+                samples.append(D.make_sample(sc, cfg["crop"], partial=a.partial))
             x, gt, mask, tgt = batch_tensors(samples, a.device)
+            fm, fu = batch_masks(samples, a.device) if a.partial else (None, None)
             lr = a.lr * a.gamma ** sum(1 for m in miles if progress() >= m)
             for g in opt.param_groups:
                 g["lr"] = lr * g["mult"]
             traj, disp = model(x)
-            loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight)
+            loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if a.clip > 0:
