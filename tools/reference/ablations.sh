@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The ablation, lever and learning-curve runs of docs/ACCURACY.md (issue 12): AV1 train split, one short schedule
+# (4 epochs; the learning-curve runs take the same number of steps), small widths (32/16/16, head 128), one run at a
+# time on one CPU thread, each followed by evaluate.py on the whole validation split. Re-running skips finished runs.
+#   tools/reference/ablations.sh [RUNS_DIR]    (TPCN_AV1_TRAIN, TPCN_AV1_VAL: the splits; PYTHON: the venv's python)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+R="${1:-/work/runs/abl}"
+P="${PYTHON:-python}"
+TRAIN="${TPCN_AV1_TRAIN:-/work/data/av1_train.tpcnd}"
+VAL="${TPCN_AV1_VAL:-/work/data/av1_val.tpcnd}"
+mkdir -p "$R"
+COMMON=(--data "$TRAIN" --val "$VAL" --val-scenes 200 --batch 8 --threads 1 --seed 1 --clip 5 --head-lr-mult 1
+  --target-weight 4 --width 32 --bottleneck 16 --temporal 16 --head 128)
+run() {
+  local name=$1; shift
+  [ -f "$R/$name/done" ] && return 0
+  "$P" tools/reference/train.py "${COMMON[@]}" --out "$R/$name" "$@" > "$R/$name.log" 2>&1
+  "$P" tools/reference/evaluate.py "$R/$name/last.pt" "$VAL" --out "$R/$name/eval.json" > /dev/null
+  touch "$R/$name/done"
+}
+E=(--epochs 4)
+run full "${E[@]}"                                                   # point + voxel + MIL + pooling + augmentation
+run point "${E[@]}" --ablate no_voxel,no_mil,no_pool --no-augment   # point branch only
+run voxel "${E[@]}" --ablate no_point,no_mil,no_pool --no-augment   # voxel branch only
+run both "${E[@]}" --ablate no_mil,no_pool --no-augment             # both branches
+run mil "${E[@]}" --ablate no_pool --no-augment                     # + multi-interval learning
+run pool "${E[@]}" --no-augment                                     # + instance pooling (no augmentation)
+run partial "${E[@]}" --partial                                     # lever: partial futures in the loss
+run mirror "${E[@]}" --mirror                                       # lever: mirroring
+run lc25 --epochs 16 --limit 625                                    # learning curve: 25 % of the scenes
+run lc50 --epochs 8 --limit 1250                                    # 50 %
+run int2 "${E[@]}" --intervals 2                                    # intervals [2] (full: [2,4,6,8,16])
