@@ -496,6 +496,73 @@ def test_dataset_round_trip_supervision_and_augmentation():
         assert a1.point_offsets[-1] == len(a1.xy)
 
 
+def test_partial_loss_and_mirror():
+    """--partial: restricted to fully observed agents the masked loss is the section 4 loss; a partial agent's
+    loss counts only its known frames. --mirror reflects y about the target's t = 19 point."""
+    import train as T
+
+    rng = np.random.default_rng(11)
+    scenes = [random_scene(rng, sid=20 + k) for k in range(3)]
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "t.tpcnd")
+        write_tpcnd(path, scenes)
+        ds = D.Dataset(path)
+        torch.manual_seed(0)
+        m = M.TPCN(M.make_config(width=16, bottleneck=8, temporal=8, head=32))
+        full = [D.make_sample(ds.scene(i)) for i in range(3)]
+        part = [D.make_sample(ds.scene(i), partial=True) for i in range(3)]
+        x, gt, mask, tgt = T.batch_tensors(full, "cpu")
+        traj, disp = m(x)
+        want = T.loss_fn(traj, disp, gt, mask, tgt, 4.0)
+        _, gt2, _, tgt2 = T.batch_tensors(part, "cpu")
+        fm, fu = T.batch_masks(part, "cpu")
+        got = T.loss_fn(traj, disp, gt2, fu, tgt2, 4.0, fm, fu)
+        assert_close(float(got[0]), float(want[0]), 1e-6, 1e-6)
+        # one agent with frames 20..29 only: its reg term is the mean over those 10 frames of the best mode there
+        a = int(np.nonzero(fu.numpy())[0][-1])
+        fm1 = torch.zeros_like(fm[a : a + 1])
+        fm1[0, :10] = True
+        one = T.loss_fn(traj[a : a + 1], disp[a : a + 1], gt2[a : a + 1], torch.ones(1, dtype=torch.bool),
+                        torch.zeros(1, dtype=torch.bool), 4.0, fm1, torch.zeros(1, dtype=torch.bool))
+        tr, g = traj[a].detach().numpy(), gt2[a].numpy()
+        k = int(np.argmin(np.linalg.norm(tr[:, 9] - g[9][None], axis=-1)))
+        e = np.abs(tr[k, :10] - g[:10])
+        sl1 = np.where(e < 1.0, 0.5 * e * e, e - 0.5).sum(-1).mean()
+        assert_close(float(one[1]), sl1, 1e-5, 1e-5)
+        assert float(one[2]) == 0.0  # no disp term without frame 49
+        # mirroring: with a generator that mirrors, y is reflected about the origin's y, x unchanged
+        s0 = ds.scene(0)
+        for seed in range(20):
+            a0 = D.augment(s0, np.random.default_rng(seed), keep=1.0, noise=0.0, scale=(1.0, 1.0), mirror=True)
+            if not np.allclose(a0.xy[:, 1], s0.xy[:, 1]):
+                o = D.make_sample(s0).inp.origin
+                assert np.allclose(a0.xy[:, 1], 2 * o[1] - s0.xy[:, 1]) and np.allclose(a0.xy[:, 0], s0.xy[:, 0])
+                assert np.allclose(a0.future_xy[:, 1], 2 * o[1] - s0.future_xy[:, 1])
+                break
+        else:
+            raise AssertionError("no mirrored draw in 20 seeds")
+
+
+def test_ablations_change_the_network():
+    cfg = M.make_config(width=16, bottleneck=8, temporal=8, head=32)
+    torch.manual_seed(0)
+    base = M.TPCN(cfg)
+    rng = np.random.default_rng(3)
+    x = M.collate([M.preprocess(random_scene(rng, sid=1))])
+    want = base(x)[0]
+    for abl in M.ABLATIONS:
+        m = M.TPCN(cfg, ablate=[abl])
+        m.load_state_dict(base.state_dict())
+        got = m(x)[0]
+        assert not torch.allclose(got, want), abl
+    try:
+        M.TPCN(cfg, ablate=["no_head"])
+    except ValueError as e:
+        assert "no_head" in str(e)
+    else:
+        raise AssertionError("unknown ablation accepted")
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]
