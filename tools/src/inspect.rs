@@ -572,14 +572,15 @@ mod tests {
             }
         }
         fn small() -> Config {
-            let mut c = Config::default();
-            c.width = 16;
-            c.bottleneck = 8;
-            c.temporal = 8;
-            c.head = 16;
-            c.n_intervals = 2;
-            c.intervals = [3, 5, 0, 0, 0, 0, 0, 0];
-            c
+            Config {
+                width: 16,
+                bottleneck: 8,
+                temporal: 8,
+                head: 16,
+                n_intervals: 2,
+                intervals: [3, 5, 0, 0, 0, 0, 0, 0],
+                ..Config::default()
+            }
         }
         let cfg = small();
         let mut buf = vec![0u8; blob::encoded_len(&cfg, blob::Precision::F16)];
