@@ -263,6 +263,104 @@ pub trait Kernel {
     fn matvec_i8(&self, w: &Matrix<'_>, parts: &[&[i8]], acc: &mut [i32]) {
         matvec_i8_scalar(w, parts, acc);
     }
+
+    /// The int8 tile product of `N` input rows (widened to i16) by the columns `k0 .. k0 + kp` of `W`, as
+    /// [`tile_i8_portable`] (which documents the layout); exact, so every implementation gives the same sums.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    fn tile_i8<const N: usize>(
+        &self,
+        w: &Matrix<'_>,
+        k0: usize,
+        x: &[i16],
+        xstride: usize,
+        kp: usize,
+        acc: &mut [i32],
+        astride: usize,
+        rows: usize,
+    ) where
+        Self: Sized,
+    {
+        tile_i8_portable::<N>(w, k0, x, xstride, kp, acc, astride, rows);
+    }
+}
+
+/// Rows (points or voxels) per int8 tile: each weight row is read and widened once per tile.
+pub const TILE: usize = 4;
+
+/// Input columns of a widened int8 tile are padded (with zeros) to a multiple of this (one 256-bit register of
+/// i16, two 128-bit ones).
+pub const KSTEP: usize = 16;
+
+/// `n` rounded up to a multiple of [`KSTEP`].
+#[inline]
+pub const fn padded(n: usize) -> usize {
+    n.div_ceil(KSTEP) * KSTEP
+}
+
+/// The portable int8 tile product behind [`Kernel::tile_i8`]: for `p < N` and `o < rows`,
+/// `acc[p * astride + o] += sum_{k < kp} W[o, k0 + k] * x[p * xstride + k]`, exact in i32. `x` holds the `N`
+/// input rows, int8 values widened to i16, each `kp` long (a multiple of [`KSTEP`]; columns past the matrix or
+/// past the layer's inputs must be zero in `x`). Each weight row is widened once per tile and used for all `N`
+/// rows; the inner loop is pairs of i16 products summed into i32 lanes (SSE2 `pmaddwd`, NEON `smlal`/`sadalp`).
+/// Out-of-range pieces (a short `x` or `acc`) contribute nothing; nothing panics.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn tile_i8_portable<const N: usize>(
+    w: &Matrix<'_>,
+    k0: usize,
+    x: &[i16],
+    xstride: usize,
+    kp: usize,
+    acc: &mut [i32],
+    astride: usize,
+    rows: usize,
+) {
+    /// Weight columns widened per pass (a stack buffer; wider inputs take several passes).
+    const KB: usize = 256;
+    let mut wb = [0i16; KB];
+    let mut kb = 0;
+    while kb < kp {
+        let len = (kp - kb).min(KB);
+        let xr: [&[i16]; N] = core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+        let wbk = wb.get_mut(..len).unwrap_or(&mut []);
+        for o in 0..rows {
+            let row = w.row_i8(o).get(k0 + kb..).unwrap_or(&[]);
+            let row = row.get(..len).unwrap_or(row);
+            let (real, pad) = wbk.split_at_mut(row.len().min(len));
+            for (d, &s) in real.iter_mut().zip(row) {
+                *d = s as i8 as i16;
+            }
+            pad.fill(0);
+            for (p, xp) in xr.iter().enumerate() {
+                if let Some(a) = acc.get_mut(p * astride + o) {
+                    *a += dot_i16(wbk, xp);
+                }
+            }
+        }
+        kb += len;
+    }
+}
+
+/// `sum w[k] x[k]` over the common length: whole [`KSTEP`]-chunks into [`KSTEP`] i32 lanes (LLVM turns the
+/// lane sums of i16 products into `pmaddwd` on x86-64 SSE2 and `smlal` on aarch64), then the remainder one by
+/// one; exact. Not inlined: inlined into the tile loop, LLVM keeps the 16 lanes apart (`pmullw`/`pmulhw`) instead
+/// of forming `pmaddwd`, and runs at half the rate (measured, docs/PERFORMANCE.md).
+#[inline(never)]
+fn dot_i16(w: &[i16], x: &[i16]) -> i32 {
+    let mut acc = [0i32; KSTEP];
+    let mut wc = w.chunks_exact(KSTEP);
+    let mut xc = x.chunks_exact(KSTEP);
+    for (wc, xc) in wc.by_ref().zip(xc.by_ref()) {
+        for ((a, &wv), &xv) in acc.iter_mut().zip(wc).zip(xc) {
+            *a += wv as i32 * xv as i32;
+        }
+    }
+    let mut s: i32 = acc.iter().sum();
+    for (&wv, &xv) in wc.remainder().iter().zip(xc.remainder()) {
+        s += wv as i32 * xv as i32;
+    }
+    s
 }
 
 /// The portable int8 matrix-vector product behind [`Kernel::matvec_i8`].

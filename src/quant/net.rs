@@ -19,7 +19,7 @@ use crate::blob::{input_feature_scale, BlockWeights, Model};
 use crate::config::{Config, BLOCKS, HORIZON, IN_FEATURES, MAX_MODES, NOW};
 use crate::error::{Error, Resource};
 use crate::head::{agents, finish};
-use crate::kernels::{Kernel, Layer};
+use crate::kernels::{padded, Kernel, Layer, Matrix, TILE};
 use crate::observer::{Observer, Tap};
 use crate::output::{AgentForecast, Counters};
 use crate::preprocess::{self, raw_feature, Frame, Instance, Points};
@@ -217,6 +217,143 @@ struct Geo<'a, const P: usize, const V: usize> {
     vorder: &'a mut [u32; P],
 }
 
+/// A tile of rows (points or voxels) for the int8 tile kernel: each row's input widened to i16 (up to `2 W`
+/// values, at stride `2 W`), and the int32 accumulators (stride `W`).
+struct Tile<const W: usize> {
+    x: [[i16; W]; 2 * TILE],
+    acc: [[i32; W]; TILE],
+}
+
+impl<const W: usize> Tile<W> {
+    fn new() -> Self {
+        Tile { x: [[0; W]; 2 * TILE], acc: [[0; W]; TILE] }
+    }
+
+    /// Widens the concatenation of `parts` into input row `p` and returns the columns to multiply: the inputs,
+    /// zero padded to a multiple of [`KSTEP`](crate::kernels::KSTEP) where the row has room.
+    #[inline]
+    fn put(&mut self, p: usize, parts: &[&[i8]]) -> usize {
+        let stride = 2 * W;
+        let Some(row) = self.x.as_flattened_mut().get_mut(p * stride..(p + 1) * stride) else { return 0 };
+        let mut k = 0;
+        for part in parts {
+            for (d, &v) in row.iter_mut().skip(k).zip(part.iter()) {
+                *d = v as i16;
+            }
+            k += part.len();
+        }
+        let k = k.min(stride);
+        let kp = padded(k).min(stride);
+        for d in row.iter_mut().take(kp).skip(k) {
+            *d = 0;
+        }
+        kp
+    }
+
+    /// `acc[p][..rows] += W[.., k0 .. k0 + kp] x[p]` for rows `p < m` of the tile (exact).
+    #[inline]
+    fn mul<K: Kernel>(&mut self, kernel: &K, w: &Matrix<'_>, k0: usize, kp: usize, m: usize, rows: usize) {
+        let (xs, acc) = (self.x.as_flattened(), self.acc.as_flattened_mut());
+        let rows = rows.min(W);
+        if m == TILE {
+            kernel.tile_i8::<TILE>(w, k0, xs, 2 * W, kp, acc, W, rows);
+        } else {
+            for p in 0..m {
+                let x = xs.get(p * 2 * W..).unwrap_or(&[]);
+                let a = acc.get_mut(p * W..).unwrap_or(&mut []);
+                kernel.tile_i8::<1>(w, k0, x, 2 * W, kp, a, W, rows);
+            }
+        }
+    }
+
+    /// `acc[p][..rows] = W[.., k0 .. k0 + kp] x[p] + b` (saturating bias add) for rows `p < m`.
+    #[inline]
+    fn dense<K: Kernel>(&mut self, kernel: &K, l: &Layer<'_>, pre: &Pre<W>, kp: usize, m: usize, rows: usize) {
+        for a in self.acc.iter_mut().take(m) {
+            a.fill(0);
+        }
+        self.mul(kernel, &l.weight, 0, kp, m, rows);
+        self.bias(pre, m, rows);
+    }
+
+    /// Adds the bias to the first `m` accumulator rows (saturating).
+    #[inline]
+    fn bias(&mut self, pre: &Pre<W>, m: usize, rows: usize) {
+        for a in self.acc.iter_mut().take(m) {
+            for (x, &b) in a.iter_mut().zip(pre.bias.iter()).take(rows) {
+                *x = x.saturating_add(b);
+            }
+        }
+    }
+
+    /// Accumulator row `p`, its first `rows` values.
+    #[inline]
+    fn acc(&self, p: usize, rows: usize) -> &[i32] {
+        self.acc.get(p).and_then(|a| a.get(..rows)).unwrap_or(&[])
+    }
+}
+
+/// A layer's per-output-channel integers, decoded from the blob once per block: bias, multiplier, shift.
+struct Pre<const W: usize> {
+    bias: [i32; W],
+    mult: [i32; W],
+    shift: [i32; W],
+}
+
+impl<const W: usize> Pre<W> {
+    fn of(l: &Layer<'_>) -> Self {
+        let mut p = Pre { bias: [0; W], mult: [0; W], shift: [0; W] };
+        for (o, ((b, m), s)) in p.bias.iter_mut().zip(p.mult.iter_mut()).zip(p.shift.iter_mut()).enumerate() {
+            let ch = l.q.channel(o);
+            (*b, *m, *s) = (l.bias.get_i32(o), ch.mult, ch.shift);
+        }
+        p
+    }
+
+    /// `out = ReLU(requant(acc))` as int8.
+    #[inline]
+    fn relu_out(&self, acc: &[i32], out: &mut [i8]) {
+        for (((d, &a), &m), &s) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.shift.iter()) {
+            *d = relu_i8(requantize(a, m, s));
+        }
+    }
+}
+
+/// The point layer's feature part `Wp[:, 2:] F_j` of every point, computed once per point and kept in slots
+/// laid over the free end of a row buffer (4 bytes per value, little-endian; a slot starts with its tag, the
+/// point index + 1). With room for every point all are computed up front, tile by tile; otherwise the slots are
+/// a direct-mapped cache filled on demand (and without room for one slot, the part is recomputed per neighbour).
+/// In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot holds the part
+/// plus the bias; otherwise the part alone, and the bias is added in i64 as before.
+struct Parts<'s> {
+    slots: &'s mut [i8],
+    size: usize,
+    count: usize,
+}
+
+impl Parts<'_> {
+    #[inline]
+    fn slot(&mut self, j: usize) -> Option<&mut [i8]> {
+        let k = j.checked_rem(self.count)?;
+        self.slots.get_mut(k * self.size..(k + 1) * self.size)
+    }
+}
+
+#[inline]
+fn put_i32(d: &mut [i8], v: i32) {
+    for (d, b) in d.iter_mut().zip(v.to_le_bytes()) {
+        *d = b as i8;
+    }
+}
+
+#[inline]
+fn get_i32(c: &[i8]) -> i32 {
+    match *c {
+        [a, b, d, e, ..] => i32::from_le_bytes([a as u8, b as u8, d as u8, e as u8]),
+        _ => 0,
+    }
+}
+
 /// The spatial module of block `b`: `F` in `f`, `S_b` into `g`; returns (voxels, kept neighbours).
 #[allow(clippy::too_many_arguments)]
 fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
@@ -237,10 +374,9 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let radius = cfg.radii.get(b).copied().unwrap_or(1.0);
     let vsize = cfg.voxel_sizes.get(b).copied().unwrap_or(1.0);
     let pos = geo.pos.get(..n).unwrap_or(&[]);
-    let mut acc = [0i32; W];
-    let mut acc2 = [0i32; W];
+    let mut t: Tile<W> = Tile::new();
+    let mut sum = [0i32; W];
     let mut r0 = [0i8; W];
-    let mut r1 = [0i8; W];
 
     // ---- voxels: hash, points grouped by voxel (counting sort), means ----
     geo.vtable.clear();
@@ -275,115 +411,236 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         }
     }
     let (proj, down, conv, up) = (&w.proj, &w.down, &w.conv, &w.up);
+    let (pproj, pdown, pconv, pup) = (Pre::<W>::of(proj), Pre::<W>::of(down), Pre::<W>::of(conv), Pre::<W>::of(up));
     let s_f = proj.q.s_in();
-    for v in 0..nv {
-        let start = vc.get(v).copied().unwrap_or(0) as usize;
-        let end = vc.get(v + 1).map_or(n, |&e| e as usize);
-        let sum = acc.get_mut(..cin).unwrap_or(&mut []);
-        sum.fill(0);
-        for &i in geo.vorder.get(start..end).unwrap_or(&[]) {
-            if let Some(row) = f.get(i as usize) {
-                for (s, &x) in sum.iter_mut().zip(row) {
-                    *s += x as i32;
+    for v0 in (0..nv).step_by(TILE) {
+        let m = (nv - v0).min(TILE);
+        let mut kp = 0;
+        for p in 0..m {
+            let v = v0 + p;
+            let start = vc.get(v).copied().unwrap_or(0) as usize;
+            let end = vc.get(v + 1).map_or(n, |&e| e as usize);
+            let s = sum.get_mut(..cin).unwrap_or(&mut []);
+            s.fill(0);
+            for &i in geo.vorder.get(start..end).unwrap_or(&[]) {
+                if let Some(row) = f.get(i as usize) {
+                    for (s, &x) in s.iter_mut().zip(row) {
+                        *s += x as i32;
+                    }
                 }
             }
+            let cnt = (end - start) as u32;
+            for (d, &s) in r0.iter_mut().zip(s.iter()) {
+                *d = sat_i8(div_round(s, cnt));
+            }
+            tap::<O, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f);
+            kp = t.put(p, &[head(&r0, cin)]);
         }
-        let cnt = (end - start) as u32;
-        for (d, &s) in r0.iter_mut().zip(sum.iter()) {
-            *d = sat_i8(div_round(s, cnt));
+        t.dense(kernel, proj, &pproj, kp, m, c);
+        for p in 0..m {
+            let Some(x) = xv.get_mut(v0 + p) else { continue };
+            pproj.relu_out(t.acc(p, c), x.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::VoxelProj(bt), v0 + p, head(x, c), proj.q.s_out());
+            kp = t.put(p, &[head(x, c)]);
         }
-        tap::<O, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f);
-        let a = acc.get_mut(..c).unwrap_or(&mut []);
-        affine(kernel, proj, &[head(&r0, cin)], a);
-        let Some(x) = xv.get_mut(v) else { continue };
-        relu_out(proj, a, x.get_mut(..c).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::VoxelProj(bt), v, head(x, c), proj.q.s_out());
-        let a = acc.get_mut(..cb).unwrap_or(&mut []);
-        affine(kernel, down, &[head(x, c)], a);
-        let Some(u) = g.get_mut(v) else { continue };
-        relu_out(down, a, u.get_mut(..cb).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::VoxelDown(bt), v, head(u, cb), down.q.s_out());
+        t.dense(kernel, down, &pdown, kp, m, cb);
+        for p in 0..m {
+            let Some(u) = g.get_mut(v0 + p) else { continue };
+            pdown.relu_out(t.acc(p, cb), u.get_mut(..cb).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::VoxelDown(bt), v0 + p, head(u, cb), down.q.s_out());
+        }
     }
     // ---- submanifold conv and residual, per voxel ----
     let (am, ash) = up.q.aux();
-    for v in 0..nv {
-        let a = acc.get_mut(..cb).unwrap_or(&mut []);
-        a.fill(0);
-        let key = geo.vtable.key(v as u32).unwrap_or([0, 0]);
-        for (k, o) in CONV_OFFSETS.iter().enumerate() {
-            let nkey = [key[0].wrapping_add(o[0]), key[1].wrapping_add(o[1])];
-            let Some(nbv) = geo.vtable.get(nkey) else { continue };
-            let Some(u) = g.get(nbv as usize) else { continue };
-            kernel.matvec_i8(&conv.weight.row_block(k * cb, cb), &[head(u, cb)], a);
+    for v0 in (0..nv).step_by(TILE) {
+        let m = (nv - v0).min(TILE);
+        let mut kp = 0;
+        for p in 0..m {
+            let v = v0 + p;
+            if let Some(a) = t.acc.get_mut(p) {
+                a.fill(0);
+            }
+            let key = geo.vtable.key(v as u32).unwrap_or([0, 0]);
+            for (k, o) in CONV_OFFSETS.iter().enumerate() {
+                let nkey = [key[0].wrapping_add(o[0]), key[1].wrapping_add(o[1])];
+                let Some(nbv) = geo.vtable.get(nkey) else { continue };
+                let Some(u) = g.get(nbv as usize) else { continue };
+                let kq = t.put(p, &[head(u, cb)]);
+                let xs = t.x.as_flattened().get(p * 2 * W..).unwrap_or(&[]);
+                let a = t.acc.as_flattened_mut().get_mut(p * W..).unwrap_or(&mut []);
+                kernel.tile_i8::<1>(&conv.weight.row_block(k * cb, cb), 0, xs, 2 * W, kq, a, W, cb);
+            }
         }
-        for (o, x) in a.iter_mut().enumerate() {
-            *x = x.saturating_add(conv.bias.get_i32(o));
+        t.bias(&pconv, m, cb);
+        for p in 0..m {
+            pconv.relu_out(t.acc(p, cb), r0.get_mut(..cb).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::VoxelConv(bt), v0 + p, head(&r0, cb), conv.q.s_out());
+            kp = t.put(p, &[head(&r0, cb)]);
         }
-        relu_out(conv, a, r1.get_mut(..cb).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::VoxelConv(bt), v, head(&r1, cb), conv.q.s_out());
-        let z = acc2.get_mut(..c).unwrap_or(&mut []);
-        affine(kernel, up, &[head(&r1, cb)], z);
-        let Some(x) = xv.get_mut(v) else { continue };
-        for (o, (d, &zz)) in x.iter_mut().zip(z.iter()).enumerate() {
-            let res = requantize(*d as i32, am, ash);
-            *d = relu_i8(rq(up, o, zz).saturating_add(res));
+        t.dense(kernel, up, &pup, kp, m, c);
+        for p in 0..m {
+            let Some(x) = xv.get_mut(v0 + p) else { continue };
+            let z = t.acc(p, c);
+            for (((d, &zz), &mm), &ss) in x.iter_mut().zip(z.iter()).zip(pup.mult.iter()).zip(pup.shift.iter()) {
+                let res = requantize(*d as i32, am, ash);
+                *d = relu_i8(requantize(zz, mm, ss).saturating_add(res));
+            }
+            tap::<O, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
         }
-        tap::<O, W>(obs, Tap::VoxelOut(bt), v, head(x, c), up.q.s_out());
     }
 
-    // ---- point branch, voxel -> point, fusion (per point) ----
+    // ---- point branch: the feature part once per point, then the max over neighbours ----
     geo.grid.build(pos, radius).map_err(|e| Error::Capacity {
         resource: Resource::Points,
         capacity: e.capacity,
         needed: e.capacity + 1,
     })?;
     let (pl, tp, fu) = (&w.point, &w.to_point, &w.fuse);
+    let (ppl, ptp, pfu) = (Pre::<W>::of(pl), Pre::<W>::of(tp), Pre::<W>::of(fu));
     let s_pv = pl.q.s_out();
+    // the point layer's geometry weights; fast: every sum fits i32 (|part| <= 2^14 cin <= 2^22,
+    // |bias| <= 2^28, |geo| < 2^15 so |geo * offset| < 2^22)
+    let mut pgeo = [[0i32; 2]; W];
+    let mut fast = cin <= 256;
+    for (o, gw) in pgeo.iter_mut().enumerate().take(c) {
+        let ch = pl.q.channel(o);
+        *gw = ch.geo;
+        let small = |x: i32| (-(1 << 15) < x) && (x < (1 << 15));
+        fast &= small(ch.geo[0]) && small(ch.geo[1]) && ppl.bias.get(o).is_some_and(|b| b.unsigned_abs() <= 1 << 28);
+    }
+    let pgeo16: [[i16; 2]; W] = core::array::from_fn(|o| pgeo.get(o).map_or([0; 2], |g| g.map(|v| v as i16)));
+    // S_b's rows hold the point branch's output first; the rows past the points are free for the parts
+    let (pts, free) = g.split_at_mut(n.min(P));
+    let size = 4 + 4 * c;
+    let free = free.as_flattened_mut();
+    let count = free.len() / size;
+    let mut parts = Parts { slots: free, size, count };
+    let kp_pl = padded(cin);
+    let part_bias = |t: &mut Tile<W>, m: usize| {
+        if fast {
+            t.bias(&ppl, m, c);
+        }
+    };
+    if count >= n {
+        for j0 in (0..n).step_by(TILE) {
+            let m = (n - j0).min(TILE);
+            for p in 0..m {
+                t.put(p, &[f.get(j0 + p).map_or(&[][..], |r| head(r, cin))]);
+            }
+            for a in t.acc.iter_mut().take(m) {
+                a.fill(0);
+            }
+            t.mul(kernel, &pl.weight, 2, kp_pl, m, c);
+            part_bias(&mut t, m);
+            for p in 0..m {
+                let Some(s) = parts.slot(j0 + p) else { continue };
+                put_i32(s, (j0 + p + 1) as i32);
+                for (d, &v) in s.get_mut(4..).unwrap_or(&mut []).chunks_exact_mut(4).zip(t.acc(p, c)) {
+                    put_i32(d, v);
+                }
+            }
+        }
+    } else {
+        for k in 0..count {
+            if let Some(s) = parts.slot(k) {
+                put_i32(s, 0);
+            }
+        }
+    }
     let mut nb: Neighbours<NS> = Neighbours::new();
     let mut kept = 0;
-    let mut pt = [0i8; W];
-    let mut vx = [0i8; W];
-    // the point layer's bias and geometry weights, decoded once per block
-    let mut pgeo = [[0i64; 3]; W];
-    for (o, g) in pgeo.iter_mut().enumerate().take(c) {
-        let ch = pl.q.channel(o);
-        *g = [pl.bias.get_i32(o) as i64, ch.geo[0] as i64, ch.geo[1] as i64];
-    }
+    let mut amax = [0i32; W];
+    let mut part = [0i32; W];
     for i in 0..n {
         geo.grid.query(pos, i, cfg.nsample, &mut nb);
         kept += nb.as_slice().len();
-        let amax = acc2.get_mut(..c).unwrap_or(&mut []);
+        let amax = amax.get_mut(..c).unwrap_or(&mut []);
         amax.fill(i32::MIN);
         for q in nb.as_slice() {
             // MODEL.md 3.1's offset `e / r` (f32), quantized at 1/127
-            let qo = [quantize_geo(q.e[0] / radius) as i64, quantize_geo(q.e[1] / radius) as i64];
-            let fj = f.get(q.j as usize).map_or(&[][..], |r| head(r, cin));
-            let a = acc.get_mut(..c).unwrap_or(&mut []);
-            a.fill(0);
-            kernel.matvec_i8(&pl.weight, &[&[0, 0], fj], a);
-            for ((m, &x), g) in amax.iter_mut().zip(a.iter()).zip(pgeo.iter()) {
-                let v = x as i64 + g[0] + g[1] * qo[0] + g[2] * qo[1];
-                *m = (*m).max(sat32(v));
+            let qo = [quantize_geo(q.e[0] / radius), quantize_geo(q.e[1] / radius)];
+            let j = q.j as usize;
+            let cached = parts.slot(j).filter(|s| get_i32(s) == j as i32 + 1);
+            let vals: &[i8] = match cached {
+                Some(s) => s,
+                None => {
+                    t.put(0, &[f.get(j).map_or(&[][..], |r| head(r, cin))]);
+                    if let Some(a) = t.acc.get_mut(0) {
+                        a.fill(0);
+                    }
+                    t.mul(kernel, &pl.weight, 2, kp_pl, 1, c);
+                    part_bias(&mut t, 1);
+                    match parts.slot(j) {
+                        Some(s) => {
+                            put_i32(s, j as i32 + 1);
+                            for (d, &v) in s.get_mut(4..).unwrap_or(&mut []).chunks_exact_mut(4).zip(t.acc(0, c)) {
+                                put_i32(d, v);
+                            }
+                            s
+                        }
+                        None => {
+                            // no slot at all: use the accumulator directly
+                            for (d, &v) in part.iter_mut().zip(t.acc(0, c)) {
+                                *d = v;
+                            }
+                            &[]
+                        }
+                    }
+                }
+            };
+            if !vals.is_empty() {
+                for (d, c4) in part.iter_mut().zip(vals.get(4..).unwrap_or(&[]).chunks_exact(4)) {
+                    *d = get_i32(c4);
+                }
+            }
+            let part = part.get(..c).unwrap_or(&[]);
+            if fast {
+                let (q0, q1) = (qo[0] as i16 as i32, qo[1] as i16 as i32);
+                for ((m, &x), gw) in amax.iter_mut().zip(part).zip(pgeo16.iter()) {
+                    let v = x + (gw[0] as i32 * q0 + gw[1] as i32 * q1);
+                    *m = (*m).max(v);
+                }
+            } else {
+                for (((m, &x), gw), &bias) in amax.iter_mut().zip(part).zip(pgeo.iter()).zip(ppl.bias.iter()) {
+                    let v = x as i64 + bias as i64 + gw[0] as i64 * qo[0] as i64 + gw[1] as i64 * qo[1] as i64;
+                    *m = (*m).max(sat32(v));
+                }
             }
         }
-        relu_out(pl, amax, pt.get_mut(..c).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::PointBranch(bt), i, head(&pt, c), s_pv);
-        let (_, e) = voxel_of(pos.get(i).copied().unwrap_or([0.0; 2]), vsize);
-        let qe = [quantize_geo(e[0]) as i64, quantize_geo(e[1]) as i64];
-        let v2 = vox_of.get(i).and_then(|&v| xv.get(v as usize)).map_or(&[][..], |r| head(r, c));
-        let a = acc.get_mut(..c).unwrap_or(&mut []);
-        affine(kernel, tp, &[v2, &[0, 0]], a);
-        for (o, x) in a.iter_mut().enumerate() {
-            let ch = tp.q.channel(o);
-            *x = sat32(*x as i64 + ch.geo[0] as i64 * qe[0] + ch.geo[1] as i64 * qe[1]);
+        let Some(pt) = pts.get_mut(i) else { continue };
+        ppl.relu_out(amax, pt.get_mut(..c).unwrap_or(&mut []));
+        tap::<O, W>(obs, Tap::PointBranch(bt), i, head(pt, c), s_pv);
+    }
+
+    // ---- voxel -> point, fusion, tile by tile ----
+    let mut vx = [[0i8; W]; TILE];
+    for i0 in (0..n).step_by(TILE) {
+        let m = (n - i0).min(TILE);
+        let mut kp = 0;
+        for p in 0..m {
+            let v2 = vox_of.get(i0 + p).and_then(|&v| xv.get(v as usize)).map_or(&[][..], |r| head(r, c));
+            kp = t.put(p, &[v2]);
         }
-        relu_out(tp, a, vx.get_mut(..c).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::VoxelToPoint(bt), i, head(&vx, c), s_pv);
-        let a = acc.get_mut(..c).unwrap_or(&mut []);
-        affine(kernel, fu, &[head(&pt, c), head(&vx, c)], a);
-        let Some(s) = g.get_mut(i) else { continue };
-        relu_out(fu, a, s.get_mut(..c).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::Spatial(bt), i, head(s, c), fu.q.s_out());
+        t.dense(kernel, tp, &ptp, kp, m, c);
+        for (p, vxp) in vx.iter_mut().enumerate().take(m) {
+            let i = i0 + p;
+            let (_, e) = voxel_of(pos.get(i).copied().unwrap_or([0.0; 2]), vsize);
+            let qe = [quantize_geo(e[0]) as i64, quantize_geo(e[1]) as i64];
+            let Some(a) = t.acc.get_mut(p) else { continue };
+            for (o, x) in a.iter_mut().enumerate().take(c) {
+                let ch = tp.q.channel(o);
+                *x = sat32(*x as i64 + ch.geo[0] as i64 * qe[0] + ch.geo[1] as i64 * qe[1]);
+            }
+            ptp.relu_out(t.acc(p, c), vxp.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::VoxelToPoint(bt), i, head(vxp, c), s_pv);
+            kp = t.put(p, &[pts.get(i).map_or(&[][..], |r| head(r, c)), head(vxp, c)]);
+        }
+        t.dense(kernel, fu, &pfu, kp, m, c);
+        for p in 0..m {
+            let Some(s) = pts.get_mut(i0 + p) else { continue };
+            pfu.relu_out(t.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::Spatial(bt), i0 + p, head(s, c), fu.q.s_out());
+        }
     }
     Ok((nv, kept))
 }
@@ -405,29 +662,36 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
 ) {
     let bt = b as u8;
     let (c, cm) = (cfg.width, cfg.temporal);
+    let mut t: Tile<W> = Tile::new();
     let mut acc = [0i32; W];
     let mut ft = [0i8; W];
     let o = o.get_mut(..n).unwrap_or(&mut []);
     let mut s_last = 1.0;
-    for (j, (&t, layer)) in cfg.intervals().iter().zip(w.mil.iter()).enumerate() {
+    for (j, (&iv, layer)) in cfg.intervals().iter().zip(w.mil.iter()).enumerate() {
         s_last = layer.q.s_out();
-        for (i, row) in o.iter_mut().enumerate() {
-            let a = acc.get_mut(..cm).unwrap_or(&mut []);
-            if j == 0 {
-                affine(kernel, layer, &[s.get(i).map_or(&[][..], |r| head(r, c))], a);
-            } else {
-                affine(kernel, layer, &[head(row, 2 * cm)], a);
+        let pre = Pre::<W>::of(layer);
+        for i0 in (0..n).step_by(TILE) {
+            let m = (n - i0).min(TILE);
+            let mut kp = 0;
+            for p in 0..m {
+                let i = i0 + p;
+                kp = if j == 0 {
+                    t.put(p, &[s.get(i).map_or(&[][..], |r| head(r, c))])
+                } else {
+                    t.put(p, &[o.get(i).map_or(&[][..], |r| head(r, 2 * cm))])
+                };
             }
-            relu_out(layer, a, ft.get_mut(..cm).unwrap_or(&mut []));
-            for (d, &v) in row.iter_mut().skip(cm).zip(head(&ft, cm)) {
-                *d = v;
+            t.dense(kernel, layer, &pre, kp, m, cm);
+            for p in 0..m {
+                let Some(row) = o.get_mut(i0 + p) else { continue };
+                pre.relu_out(t.acc(p, cm), row.get_mut(cm..2 * cm).unwrap_or(&mut []));
+                tap::<O, W>(obs, Tap::Mil(bt, j as u8), i0 + p, row.get(cm..2 * cm).unwrap_or(&[]), s_last);
             }
-            tap::<O, W>(obs, Tap::Mil(bt, j as u8), i, head(&ft, cm), s_last);
         }
-        let t = t.max(1);
+        let iv = iv.max(1);
         let key = |i: usize| {
             let ins = ins.get(i).copied().unwrap_or(0) as u64;
-            let k = kt.get(i).copied().unwrap_or(0) as u32 / t;
+            let k = kt.get(i).copied().unwrap_or(0) as u32 / iv;
             (ins << 32) | k as u64
         };
         for_each_run(n, key, |a0, e| {
@@ -452,24 +716,43 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     }
     let mut pool = [0i8; W];
     let out = &w.out;
+    let pout = Pre::<W>::of(out);
+    // points go into the tile in instance order; a tile may span instances (each row carries its own pool)
+    let mut pending = [0usize; TILE];
+    let mut m = 0;
+    let mut kp = 0;
+    let flush = |t: &mut Tile<W>, pending: &[usize], kp: usize, s: &mut [[i8; W]], obs: &mut O| {
+        t.dense(kernel, out, &pout, kp, pending.len(), c);
+        for (p, &i) in pending.iter().enumerate() {
+            let Some(d) = s.get_mut(i) else { continue };
+            pout.relu_out(t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::Temporal(bt), i, head(d, c), out.q.s_out());
+        }
+    };
     for (q, ins) in inst.iter().enumerate() {
         let rows = o.get(ins.range()).unwrap_or(&[]);
-        let p = pool.get_mut(..2 * cm).unwrap_or(&mut []);
-        p.fill(i8::MIN);
+        let pl = pool.get_mut(..2 * cm).unwrap_or(&mut []);
+        pl.fill(i8::MIN);
         for row in rows {
-            for (d, &x) in p.iter_mut().zip(row.iter()) {
+            for (d, &x) in pl.iter_mut().zip(row.iter()) {
                 *d = (*d).max(x);
             }
         }
-        tap::<O, W>(obs, Tap::Pool(bt), q, p, s_last);
+        tap::<O, W>(obs, Tap::Pool(bt), q, pl, s_last);
         for (k, row) in rows.iter().enumerate() {
-            let i = ins.start as usize + k;
-            let a = acc.get_mut(..c).unwrap_or(&mut []);
-            affine(kernel, out, &[head(&pool, 2 * cm), head(row, 2 * cm)], a);
-            let Some(d) = s.get_mut(i) else { continue };
-            relu_out(out, a, d.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::Temporal(bt), i, head(d, c), out.q.s_out());
+            kp = t.put(m, &[head(&pool, 2 * cm), head(row, 2 * cm)]);
+            if let Some(d) = pending.get_mut(m) {
+                *d = ins.start as usize + k;
+            }
+            m += 1;
+            if m == TILE {
+                flush(&mut t, &pending, kp, s, obs);
+                m = 0;
+            }
         }
+    }
+    if m > 0 {
+        flush(&mut t, pending.get(..m).unwrap_or(&[]), kp, s, obs);
     }
 }
 
