@@ -13,7 +13,12 @@ use tpcn::blob::{ActScales, TensorSource};
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
 use tpcn::{Config, Model, Observer, Tap};
 
+use crate::convert::{to_blob, Tensors};
 use crate::dataset::{Kind, Scene};
+
+pub mod equalize;
+
+pub use equalize::EqOptions;
 
 /// How a scale is chosen from the histogram of `|x|` of its group.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -272,23 +277,61 @@ pub struct Candidate {
     pub deviation: f64,
 }
 
+/// What [`calibrate`] does besides choosing scales.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    /// The scale rule (`Auto` builds every rule and keeps the best).
+    pub method: Method,
+    /// Cross-layer equalization before the scales are chosen ([`equalize::equalize`]); `None` leaves the weights.
+    pub equalize: Option<EqOptions>,
+    /// Rounds of empirical bias correction ([`equalize::mean_errors`]) per candidate; 0 for none.
+    pub bias_rounds: usize,
+    /// Fraction of the measured mean error subtracted per round.
+    pub bias_gain: f64,
+    /// Calibration scenes (the first ones) that measure the bias errors.
+    pub bias_scenes: usize,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options { method: Method::Auto, equalize: None, bias_rounds: 0, bias_gain: 1.0, bias_scenes: 16 }
+    }
+}
+
 /// Calibrates and writes int8 candidates: scales from `calib` scenes, deviation on `held_out` scenes. Returns every
-/// candidate built (one for a fixed method, three for `Auto`) and the index of the chosen one.
+/// candidate built (one for a fixed method, three for `Auto`), the index of the chosen one, and the f32 blob of the
+/// (equalized) weights the candidates quantize, whose activations are the ones the int8 activations approximate.
 pub fn calibrate(
     cfg: &Config,
-    tensors: &dyn TensorSource,
+    tensors: &Tensors,
     f32_blob: &[u8],
     calib: &[Scene],
     held_out: &[Scene],
-    method: Method,
-) -> Result<(Vec<Candidate>, usize)> {
+    opt: &Options,
+) -> Result<(Vec<Candidate>, usize, Vec<u8>)> {
     let f32_model = Model::from_bytes(f32_blob).map_err(|e| anyhow!("{e}"))?;
+    let eq_tensors = match opt.equalize {
+        Some(eo) => {
+            let ranges = equalize::channel_ranges(&f32_model, calib)?;
+            Some(equalize::equalize(cfg, tensors, &ranges, eo)?)
+        }
+        None => None,
+    };
+    let base = eq_tensors.as_ref().unwrap_or(tensors);
+    let base_blob = to_blob(cfg, base, tpcn::blob::Precision::F32)?;
+    let base_model = Model::from_bytes(&base_blob).map_err(|e| anyhow!("{e}"))?;
     let methods: Vec<Method> =
-        if method == Method::Auto { vec![Method::Max, Method::Percentile, Method::Mse] } else { vec![method] };
-    let sc = scales(&f32_model, calib, &methods)?;
+        if opt.method == Method::Auto { vec![Method::Max, Method::Percentile, Method::Mse] } else { vec![opt.method] };
+    let sc = scales(&base_model, calib, &methods)?;
+    let bias_scenes = &calib[..opt.bias_scenes.min(calib.len())];
     let mut out = Vec::new();
     for (m, s) in methods.iter().zip(&sc) {
-        let blob = int8_blob(cfg, tensors, s)?;
+        let mut t = Tensors(base.0.clone());
+        let write = |t: &Tensors| int8_blob(cfg, t, s);
+        let mut blob = write(&t)?;
+        for _ in 0..opt.bias_rounds {
+            blob = equalize::bias_correct(cfg, &base_model, &mut t, bias_scenes, opt.bias_gain, &write)?;
+        }
         let q = Model::from_bytes(&blob).map_err(|e| anyhow!("{e}"))?;
         let deviation = deviation(&f32_model, &q, held_out)?;
         out.push(Candidate { method: *m, blob, deviation });
@@ -299,7 +342,7 @@ pub fn calibrate(
         .enumerate()
         .min_by(|a, b| a.1.deviation.total_cmp(&b.1.deviation).then(a.0.cmp(&b.0)))
         .map_or(0, |(i, _)| i);
-    Ok((out, best))
+    Ok((out, best, base_blob))
 }
 
 /// Per scale group, the signal-to-quantization-noise ratio (dB) of the int8 model's activations against the f32

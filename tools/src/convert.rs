@@ -50,6 +50,21 @@ pub struct Args {
     /// int8: how scales are chosen (`auto` builds max, percentile and mse and keeps the closest to f32).
     #[arg(long, value_enum, default_value_t = Method::Auto)]
     pub calib_method: Method,
+    /// int8: cross-layer equalization strength `alpha` in `0..=1` (docs/QUANTIZATION.md); 0 turns it off.
+    #[arg(long, default_value_t = 0.0)]
+    pub equalize: f64,
+    /// int8: smallest equalization factor (a channel is amplified at most `1 / F` times).
+    #[arg(long, default_value_t = 1.0 / 64.0)]
+    pub equalize_min: f64,
+    /// int8: rounds of empirical bias correction on the calibration scenes; 0 turns it off.
+    #[arg(long, default_value_t = 0)]
+    pub bias_correct: usize,
+    /// int8: fraction of the measured mean error corrected per bias-correction round.
+    #[arg(long, default_value_t = 1.0)]
+    pub bias_gain: f64,
+    /// int8: calibration scenes (the first ones) that measure the mean errors of bias correction.
+    #[arg(long, default_value_t = 16)]
+    pub bias_scenes: usize,
     /// int8: also print the per-activation SQNR (dB) of the chosen model against f32 on the held-out scenes.
     #[arg(long)]
     pub calib_report: bool,
@@ -238,7 +253,17 @@ fn run_int8(a: &Args) -> Result<()> {
     let calib_scenes = &ds.scenes[..n];
     let held = &ds.scenes[n..(n + (n / 2).clamp(1, 128)).min(ds.scenes.len())];
     let held = if held.is_empty() { calib_scenes } else { held };
-    let (cands, best) = calib::calibrate(&cfg, &tensors, &f32_blob, calib_scenes, held, a.calib_method)?;
+    if !(0.0..=1.0).contains(&a.equalize) || !(a.equalize_min > 0.0 && a.equalize_min <= 1.0) {
+        bail!("--equalize must be in 0..=1 and --equalize-min in (0, 1]");
+    }
+    let opt = calib::Options {
+        method: a.calib_method,
+        equalize: (a.equalize > 0.0).then_some(calib::EqOptions { alpha: a.equalize, min_factor: a.equalize_min }),
+        bias_rounds: a.bias_correct,
+        bias_gain: a.bias_gain,
+        bias_scenes: a.bias_scenes,
+    };
+    let (cands, best, reference) = calib::calibrate(&cfg, &tensors, &f32_blob, calib_scenes, held, &opt)?;
     eprintln!(
         "calibration: {} scenes of {}, candidates measured on {} held-out scenes (mean target deviation from f32)",
         n,
@@ -255,7 +280,7 @@ fn run_int8(a: &Args) -> Result<()> {
     }
     let chosen = &cands[best];
     if a.calib_report {
-        let f = Model::from_bytes(&f32_blob).map_err(|e| anyhow!("{e}"))?;
+        let f = Model::from_bytes(&reference).map_err(|e| anyhow!("{e}"))?;
         let q = Model::from_bytes(&chosen.blob).map_err(|e| anyhow!("{e}"))?;
         for (tap, db) in calib::sqnr(&f, &q, held)? {
             eprintln!("  sqnr {tap:<18} {db:7.2} dB");
