@@ -21,13 +21,13 @@ run() {
 }
 E=(--epochs 4)
 run full "${E[@]}"                                                   # point + voxel + MIL + pooling + augmentation
+run lc25 --epochs 16 --limit 625                                    # learning curve: 25 % of the scenes
+run lc50 --epochs 8 --limit 1250                                    # 50 %
+run partial "${E[@]}" --partial                                     # lever: partial futures in the loss
 run point "${E[@]}" --ablate no_voxel,no_mil,no_pool --no-augment   # point branch only
 run voxel "${E[@]}" --ablate no_point,no_mil,no_pool --no-augment   # voxel branch only
 run both "${E[@]}" --ablate no_mil,no_pool --no-augment             # both branches
 run mil "${E[@]}" --ablate no_pool --no-augment                     # + multi-interval learning
 run pool "${E[@]}" --no-augment                                     # + instance pooling (no augmentation)
-run partial "${E[@]}" --partial                                     # lever: partial futures in the loss
 run mirror "${E[@]}" --mirror                                       # lever: mirroring
-run lc25 --epochs 16 --limit 625                                    # learning curve: 25 % of the scenes
-run lc50 --epochs 8 --limit 1250                                    # 50 %
 run int2 "${E[@]}" --intervals 2                                    # intervals [2] (full: [2,4,6,8,16])
