@@ -23,6 +23,7 @@ E=(--epochs 4)
 run full "${E[@]}"                                                   # point + voxel + MIL + pooling + augmentation
 run lc25 --epochs 16 --limit 625                                    # learning curve: 25 % of the scenes
 run lc50 --epochs 8 --limit 1250                                    # 50 %
+run top1 "${E[@]}" --top1-weight 0.5                               # lever: regress the top-ranked mode too (K = 1)
 run partial "${E[@]}" --partial                                     # lever: partial futures in the loss
 run point "${E[@]}" --ablate no_voxel,no_mil,no_pool --no-augment   # point branch only
 run voxel "${E[@]}" --ablate no_point,no_mil,no_pool --no-augment   # voxel branch only

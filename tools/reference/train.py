@@ -35,13 +35,17 @@ import metrics  # noqa: E402
 import model as M  # noqa: E402
 
 
-def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None):
+def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None, top1_weight: float = 0.0):
     """MODEL.md section 4 loss; returns (total, reg, disp) as weighted means over supervised agents.
 
     ``fmask`` [A, T] (which future frames are known) and ``full`` [A] (all 30 known) extend it to partial futures
     (``--partial``): ``k*`` by the error at the agent's last known frame, L_reg averaged over its known frames, L_disp
     only on agents with all 30 frames (its target is the error at frame 49). Without them every supervised agent is
-    fully observed and this is exactly the section 4 loss."""
+    fully observed and this is exactly the section 4 loss.
+
+    ``top1_weight`` (``--top1-weight``, not the paper's): adds that weight times the same smooth-L1 regression on the
+    mode that the ranking puts first (the lowest ``disp``, chosen without gradient), so that the mode a K = 1 user
+    gets is trained as a hedge, not only the best of K. 0 (the default) is the section 4 loss."""
     sel = mask
     if int(sel.sum()) == 0:
         z = traj.sum() * 0.0
@@ -60,6 +64,10 @@ def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, f
     reg = (Fn.smooth_l1_loss(best, g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)  # [A]
     ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
     reg_m = (w * reg).sum() / w.sum()
+    if top1_weight > 0:
+        top = tr[ar, dp.detach().argmin(1)]
+        reg1 = (Fn.smooth_l1_loss(top, g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)
+        reg_m = reg_m + top1_weight * (w * reg1).sum() / w.sum()
     wd = w * fu.to(w.dtype)
     disp_m = (wd * ld).sum() / wd.sum().clamp_min(1e-12)
     return reg_m + 1.0 * disp_m, reg_m.detach(), disp_m.detach()
@@ -125,6 +133,8 @@ def parse_args(argv=None):
     p.add_argument("--mirror", action="store_true", help="also mirror half of the scenes (augmentation; not the paper's)")
     p.add_argument("--partial", action="store_true",
                    help="also supervise agents with partial futures, on the frames they have (masked loss)")
+    p.add_argument("--top1-weight", type=float, default=0.0,
+                   help="also regress the lowest-disp mode with this weight (K = 1 hedge; 0: the paper's loss)")
     p.add_argument("--ablate", default="",
                    help="comma list of components to remove (training-only ablations, not exportable): "
                    + ",".join(M.ABLATIONS))
@@ -247,7 +257,7 @@ def main(argv=None):
             for g in opt.param_groups:
                 g["lr"] = lr * g["mult"]
             traj, disp = model(x)
-            loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu)
+            loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if a.clip > 0:
