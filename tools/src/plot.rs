@@ -258,12 +258,20 @@ fn draw_inner(path: &Path, scene: &Scene, forecast: &SceneForecast) -> Result<()
     );
     let scale = if 16 * title.chars().count() as i32 <= SIZE as i32 - 20 { 2 } else { 1 };
     text(&root, 10, 4, &title, &BLACK, scale).map_err(de)?;
-    let note = format!("view {:.0} m x {:.0} m, grid 10 m, +x = target heading, +y = its left", 2.0 * half, 2.0 * half);
+    // Argoverse 1 CSV files carry no map: say so rather than leave the reader looking for lanes.
+    let has_lanes = scene.instances.iter().any(|i| i.kind == Kind::Lane);
+    let note = format!(
+        "view {:.0} m x {:.0} m, grid 10 m, +x = target heading, +y = its left{}",
+        2.0 * half,
+        2.0 * half,
+        if has_lanes { "" } else { "; no lanes in this scene" }
+    );
     text(&root, 10, 24, &note, &BLACK, 1).map_err(de)?;
     // Legend: a swatch and a label each; the target's modes as "modes" and one swatch per rank, best first.
     let mut x = 10;
     let base = [("lane", lane), ("agents", history), ("target", BLACK), ("truth", truth)];
-    let mut legend: Vec<(String, RGBColor)> = base.iter().map(|(l, c)| (l.to_string(), *c)).collect();
+    let mut legend: Vec<(String, RGBColor)> =
+        base.iter().filter(|(l, _)| has_lanes || *l != "lane").map(|(l, c)| (l.to_string(), *c)).collect();
     if k > 0 {
         legend.push(("modes:".to_string(), WHITE));
         legend.extend((0..k).map(|r| ((r + 1).to_string(), mode_colour(r, k))));
