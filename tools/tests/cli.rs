@@ -262,6 +262,15 @@ fn usage_errors_exit_2_and_runtime_errors_exit_1_naming_the_file() {
     let o = run(&["info", "no/such/data.tpcnd"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(error_line(&o).contains("no/such/data.tpcnd"));
+    // An empty split names the directory; the import summary and warning come before the error line.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.tpcnd");
+    let o = run(&["import", "av1", "--in", "tests/fixtures/av1", "--split", "train", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    let last = e.lines().last().unwrap();
+    assert!(last.starts_with("error: tests/fixtures/av1: --split train selects no file"), "{e}");
+    assert!(!out.exists());
     let o = run(&["inspect", "tests/fixtures/av1_val.tpcnd"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(error_line(&o).contains("not a model blob"));

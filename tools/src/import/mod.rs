@@ -199,7 +199,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if let Some(r) = &report {
                 eprintln!("{}", r.summary(5));
                 if r.imported == 0 {
-                    anyhow::bail!("no file imported");
+                    let what = args.input.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+                    if r.selected == 0 {
+                        anyhow::bail!(
+                            "{what}: --split {} selects no file (train = all but the last 500 numbered files, \
+                             val = the last 500)",
+                            args.split.unwrap_or(av1::Split::All).name()
+                        );
+                    }
+                    anyhow::bail!("{what}: no file imported (every selected file was skipped, see above)");
                 }
             }
             ds
