@@ -265,7 +265,8 @@ pub trait Kernel {
     }
 
     /// The int8 tile product of `N` input rows (widened to i16) by the columns `k0 .. k0 + kp` of `W`, as
-    /// [`tile_i8_portable`] (which documents the layout); exact, so every implementation gives the same sums.
+    /// [`tile_i8_portable`] (which documents the layout; the default is [`tile_i8_fast`]); exact, so every
+    /// implementation gives the same sums.
     #[allow(clippy::too_many_arguments)]
     #[inline]
     fn tile_i8<const N: usize>(
@@ -281,7 +282,7 @@ pub trait Kernel {
     ) where
         Self: Sized,
     {
-        tile_i8_portable::<N>(w, k0, x, xstride, kp, acc, astride, rows);
+        tile_i8_fast::<N>(w, k0, x, xstride, kp, acc, astride, rows);
     }
 }
 
@@ -298,15 +299,47 @@ pub const fn padded(n: usize) -> usize {
     n.div_ceil(KSTEP) * KSTEP
 }
 
-/// The portable int8 tile product behind [`Kernel::tile_i8`]: for `p < N` and `o < rows`,
+/// The portable int8 tile product: for `p < N` and `o < rows`,
 /// `acc[p * astride + o] += sum_{k < kp} W[o, k0 + k] * x[p * xstride + k]`, exact in i32. `x` holds the `N`
-/// input rows, int8 values widened to i16, each `kp` long (a multiple of [`KSTEP`]; columns past the matrix or
-/// past the layer's inputs must be zero in `x`). Each weight row is widened once per tile and used for all `N`
-/// rows; the inner loop is pairs of i16 products summed into i32 lanes (SSE2 `pmaddwd`, NEON `smlal`/`sadalp`).
+/// input rows, int8 values widened to i16, each `kp` long (columns past the matrix or past the layer's inputs must
+/// be zero in `x`; `kp` a multiple of [`KSTEP`] is fastest). Each weight row is widened once per tile and used for
+/// all `N` rows; the inner loop is i16 products summed into i32 lanes (SSE2 `pmaddwd`, NEON `smlal`).
 /// Out-of-range pieces (a short `x` or `acc`) contribute nothing; nothing panics.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn tile_i8_portable<const N: usize>(
+    w: &Matrix<'_>,
+    k0: usize,
+    x: &[i16],
+    xstride: usize,
+    kp: usize,
+    acc: &mut [i32],
+    astride: usize,
+    rows: usize,
+) {
+    tile_core::<N, false>(w, k0, x, xstride, kp, acc, astride, rows);
+}
+
+/// [`tile_i8_portable`] with the target's SIMD dot products where there are any (x86-64: SSE2 `pmaddwd` with
+/// the weight chunk kept in a register across the `N` rows, [`simd`]); the same sums, bit for bit (tested).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn tile_i8_fast<const N: usize>(
+    w: &Matrix<'_>,
+    k0: usize,
+    x: &[i16],
+    xstride: usize,
+    kp: usize,
+    acc: &mut [i32],
+    astride: usize,
+    rows: usize,
+) {
+    tile_core::<N, true>(w, k0, x, xstride, kp, acc, astride, rows);
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn tile_core<const N: usize, const SIMD: bool>(
     w: &Matrix<'_>,
     k0: usize,
     x: &[i16],
@@ -332,13 +365,74 @@ pub fn tile_i8_portable<const N: usize>(
                 *d = s as i8 as i16;
             }
             pad.fill(0);
-            for (p, xp) in xr.iter().enumerate() {
-                if let Some(a) = acc.get_mut(p * astride + o) {
-                    *a += dot_i16(wbk, xp);
+            let sums = if SIMD { simd::dots::<N>(wbk, &xr) } else { None };
+            match sums {
+                Some(sums) => {
+                    for (p, s) in sums.iter().enumerate() {
+                        if let Some(a) = acc.get_mut(p * astride + o) {
+                            *a += s;
+                        }
+                    }
+                }
+                None => {
+                    for (p, xp) in xr.iter().enumerate() {
+                        if let Some(a) = acc.get_mut(p * astride + o) {
+                            *a += dot_i16(wbk, xp);
+                        }
+                    }
                 }
             }
         }
         kb += len;
+    }
+}
+
+/// SIMD dot products of one widened weight row with `N` input rows (`None`: not available for this target or
+/// these lengths; the caller then takes the portable loop).
+mod simd {
+    /// `[sum_k w[k] x_p[k] for p < N]` over `k < w.len()` with SSE2 (`pmaddwd`, baseline on every x86-64, so no
+    /// run-time detection); `None` unless `w.len()` is a multiple of 8 and every `x_p` is at least as long.
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    pub(super) fn dots<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+        use core::arch::x86_64::{
+            __m128i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_loadu_si128, _mm_madd_epi16, _mm_setzero_si128,
+            _mm_shuffle_epi32,
+        };
+        let len = w.len();
+        if len % 8 != 0 || xs.iter().any(|x| x.len() < len) {
+            return None;
+        }
+        let mut out = [0i32; N];
+        // SAFETY: SSE2 is part of the x86-64 baseline, so the intrinsics are available on every target this
+        // compiles for. Every load reads 8 i16 (16 bytes, unaligned load) at offset `c` with `c + 8 <= len`,
+        // inside `w` (length `len`) and inside each `x_p` (length >= `len`, checked above).
+        unsafe {
+            let mut acc: [__m128i; N] = [_mm_setzero_si128(); N];
+            let mut c = 0;
+            while c + 8 <= len {
+                let wv = _mm_loadu_si128(w.as_ptr().add(c).cast::<__m128i>());
+                for (a, xp) in acc.iter_mut().zip(xs.iter()) {
+                    let xv = _mm_loadu_si128(xp.as_ptr().add(c).cast::<__m128i>());
+                    *a = _mm_add_epi32(*a, _mm_madd_epi16(wv, xv));
+                }
+                c += 8;
+            }
+            for (o, a) in out.iter_mut().zip(acc.iter()) {
+                let s = _mm_add_epi32(*a, _mm_shuffle_epi32::<0x4e>(*a));
+                let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0xb1>(s));
+                *o = _mm_cvtsi128_si32(s);
+            }
+        }
+        Some(out)
+    }
+
+    /// No SIMD dot products for this target: the portable loop runs.
+    #[cfg(not(target_arch = "x86_64"))]
+    #[inline(always)]
+    pub(super) fn dots<const N: usize>(_w: &[i16], _xs: &[&[i16]; N]) -> Option<[i32; N]> {
+        None
     }
 }
 
@@ -506,6 +600,59 @@ mod tests {
         assert_eq!(out, [0.0, 0.0]);
         assert_eq!(layer.weight.get(1, 2), 4.0);
         assert_eq!(layer.weight.row_block(1, 1).get(0, 0), -1.0);
+    }
+
+    #[test]
+    fn int8_tile_kernels_are_exact() {
+        // pseudo-random int8 matrices and inputs (full range, -128 included), shapes around the chunk sizes;
+        // the portable and the SIMD tile products against a naive i64 sum, for N = 1 and N = TILE rows
+        let mut s = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        for &(rows, cols, k0) in &[(1usize, 8usize, 0usize), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)] {
+            let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
+            let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
+            let k = cols - k0;
+            for kp in [k, padded(k)] {
+                let stride = kp + 3;
+                let mut x = std::vec![0i16; TILE * stride];
+                for p in 0..TILE {
+                    for j in 0..k {
+                        x[p * stride + j] = next() as u8 as i8 as i16;
+                    }
+                }
+                let naive = |p: usize, o: usize| -> i64 {
+                    (0..k).map(|j| (w[o * cols + k0 + j] as i8 as i64) * x[p * stride + j] as i64).sum()
+                };
+                let mut a = std::vec![7i32; TILE * rows];
+                let mut b = a.clone();
+                let mut c1 = a.clone();
+                tile_i8_portable::<TILE>(&m, k0, &x, stride, kp, &mut a, rows, rows);
+                tile_i8_fast::<TILE>(&m, k0, &x, stride, kp, &mut b, rows, rows);
+                for p in 0..TILE {
+                    tile_i8_fast::<1>(&m, k0, &x[p * stride..], stride, kp, &mut c1[p * rows..], rows, rows);
+                }
+                for p in 0..TILE {
+                    for o in 0..rows {
+                        let want = 7 + naive(p, o);
+                        assert_eq!(a[p * rows + o] as i64, want, "portable rows {rows} cols {cols} kp {kp}");
+                        assert_eq!(b[p * rows + o] as i64, want, "fast rows {rows} cols {cols} kp {kp}");
+                        assert_eq!(c1[p * rows + o] as i64, want, "fast N=1 rows {rows} cols {cols} kp {kp}");
+                    }
+                }
+            }
+        }
+        // the extreme products: -128 * -128 over 256 columns
+        let w = [0x80u8; 256];
+        let m = Matrix::new(DType::I8, 1, 256, &w).unwrap();
+        let x = [-128i16; 256];
+        let mut a = [0i32; 1];
+        tile_i8_fast::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
+        assert_eq!(a[0], 256 * 16_384);
     }
 
     #[test]

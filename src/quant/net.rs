@@ -55,11 +55,29 @@ fn head<const W: usize>(r: &[i8; W], n: usize) -> &[i8] {
     r.get(..n).unwrap_or(&[])
 }
 
+/// Widest input [`affine`] widens on the stack (the head's layers: `C`, `H`).
+const AFFINE_MAX: usize = 512;
+
 /// `acc = W x + b` (int32, saturating bias add) for the first `acc.len()` outputs; geometry terms added by the caller.
 #[inline]
+/// Inputs up to [`AFFINE_MAX`] go through the tile kernel (one row), wider ones through [`Kernel::matvec_i8`].
 fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[i8]], acc: &mut [i32]) {
     acc.fill(0);
-    kernel.matvec_i8(&l.weight, parts, acc);
+    let total: usize = parts.iter().map(|p| p.len()).sum();
+    if total <= AFFINE_MAX {
+        let mut x = [0i16; AFFINE_MAX];
+        let mut k = 0;
+        for part in parts {
+            for (d, &v) in x.iter_mut().skip(k).zip(part.iter()) {
+                *d = v as i16;
+            }
+            k += part.len();
+        }
+        let rows = acc.len();
+        kernel.tile_i8::<1>(&l.weight, 0, &x, AFFINE_MAX, padded(total), acc, rows, rows);
+    } else {
+        kernel.matvec_i8(&l.weight, parts, acc);
+    }
     for (o, a) in acc.iter_mut().enumerate() {
         *a = a.saturating_add(l.bias.get_i32(o));
     }
@@ -293,30 +311,72 @@ impl<const W: usize> Tile<W> {
     }
 }
 
-/// A layer's per-output-channel integers, decoded from the blob once per block: bias, multiplier, shift.
+/// A layer's per-output-channel integers, decoded from the blob once per block: bias, multiplier, shift, and
+/// whether every channel takes [`requantize_right`] (multiplier `>= 0`, shift `<= 0`: the blob's validation
+/// allows only multipliers `>= 0`, and the converter's shifts are right shifts for every layer of a trained model).
 struct Pre<const W: usize> {
     bias: [i32; W],
     mult: [i32; W],
     shift: [i32; W],
+    /// `-shift` where `right`.
+    e: [u32; W],
+    right: bool,
 }
 
 impl<const W: usize> Pre<W> {
     fn of(l: &Layer<'_>) -> Self {
-        let mut p = Pre { bias: [0; W], mult: [0; W], shift: [0; W] };
-        for (o, ((b, m), s)) in p.bias.iter_mut().zip(p.mult.iter_mut()).zip(p.shift.iter_mut()).enumerate() {
+        let mut p = Pre { bias: [0; W], mult: [0; W], shift: [0; W], e: [0; W], right: true };
+        for (o, (((b, m), s), e)) in
+            p.bias.iter_mut().zip(p.mult.iter_mut()).zip(p.shift.iter_mut()).zip(p.e.iter_mut()).enumerate()
+        {
             let ch = l.q.channel(o);
-            (*b, *m, *s) = (l.bias.get_i32(o), ch.mult, ch.shift);
+            (*b, *m, *s) = (l.bias.get_i32(o), ch.mult, ch.shift.clamp(-31, 31));
+            *e = (*s).min(0).unsigned_abs();
+            p.right &= *m >= 0 && *s <= 0;
         }
         p
+    }
+
+    /// Requantizes `acc` channel by channel into `out` (as [`requantize`]).
+    #[inline]
+    fn rq(&self, acc: &[i32], out: &mut [i32]) {
+        if self.right {
+            for (((d, &a), &m), &e) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.e.iter()) {
+                *d = requantize_right(a, m, e);
+            }
+        } else {
+            for (((d, &a), &m), &s) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.shift.iter()) {
+                *d = requantize(a, m, s);
+            }
+        }
     }
 
     /// `out = ReLU(requant(acc))` as int8.
     #[inline]
     fn relu_out(&self, acc: &[i32], out: &mut [i8]) {
-        for (((d, &a), &m), &s) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.shift.iter()) {
-            *d = relu_i8(requantize(a, m, s));
+        let mut r = [0i32; W];
+        self.rq(acc, &mut r);
+        for (d, &v) in out.iter_mut().zip(r.iter()).take(acc.len()) {
+            *d = relu_i8(v);
         }
     }
+}
+
+/// [`requantize`]`(x, mult, -(e as i32))` for `mult >= 0` and `e <= 31`, bit for bit, written without branches so
+/// that the per-channel loop vectorises: the high multiply with its nudge, the division by `2^31` toward zero,
+/// then the rounding right shift by `e` (ties away from zero). `mult >= 0` rules out `srdhm`'s one saturating
+/// case (`i32::MIN * i32::MIN`). Tested against [`requantize`] in this module's tests.
+#[inline(always)]
+fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
+    let e = e.min(31);
+    let ab = x as i64 * mult as i64;
+    let neg = ab >> 63; // 0 or -1
+    let t = ab + ((1i64 << 30) + (neg & (1 - (1i64 << 31))));
+    let hi = ((t + ((t >> 63) & ((1i64 << 31) - 1))) >> 31) as i32;
+    let mask = ((1i64 << e) - 1) as i32;
+    let rem = hi & mask;
+    let thr = (mask >> 1) + ((hi >> 31) & 1);
+    (hi >> e) + i32::from(rem > thr)
 }
 
 /// The point layer's feature part `Wp[:, 2:] F_j` of every point, computed once per point and kept in slots
@@ -351,6 +411,28 @@ fn get_i32(c: &[i8]) -> i32 {
     match *c {
         [a, b, d, e, ..] => i32::from_le_bytes([a as u8, b as u8, d as u8, e as u8]),
         _ => 0,
+    }
+}
+
+/// One neighbour's term of the point branch's max, MODEL.md 3.1:
+/// `m[o] = max(m[o], sat32(part[o] + bias[o] + geo[o][0] qo[0] + geo[o][1] qo[1]))`, in i64.
+#[inline]
+fn neighbour_max(m: &mut [i32], part: &[i32], geo: &[[i32; 2]], bias: &[i32], qo: [i32; 2]) {
+    for (((m, &x), gw), &b) in m.iter_mut().zip(part).zip(geo).zip(bias) {
+        let v = x as i64 + b as i64 + gw[0] as i64 * qo[0] as i64 + gw[1] as i64 * qo[1] as i64;
+        *m = (*m).max(sat32(v));
+    }
+}
+
+/// [`neighbour_max`] when no sum can leave i32 (`part` already holds the bias, `|part| < 2^29`, the geometry
+/// weights fit i16, `|qo| <= 127`): the same values in i32 arithmetic, which vectorises (`pmaddwd` for the two
+/// geometry products).
+#[inline]
+fn neighbour_max_fast(m: &mut [i32], part: &[i32], geo: &[[i16; 2]], qo: [i32; 2]) {
+    let (q0, q1) = (qo[0] as i16 as i32, qo[1] as i16 as i32);
+    for ((m, &x), gw) in m.iter_mut().zip(part).zip(geo) {
+        let v = x + (gw[0] as i32 * q0 + gw[1] as i32 * q1);
+        *m = (*m).max(v);
     }
 }
 
@@ -452,6 +534,8 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     }
     // ---- submanifold conv and residual, per voxel ----
     let (am, ash) = up.q.aux();
+    let ash = ash.clamp(-31, 31);
+    let aux_right = am >= 0 && ash <= 0;
     for v0 in (0..nv).step_by(TILE) {
         let m = (nv - v0).min(TILE);
         let mut kp = 0;
@@ -480,10 +564,11 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         t.dense(kernel, up, &pup, kp, m, c);
         for p in 0..m {
             let Some(x) = xv.get_mut(v0 + p) else { continue };
-            let z = t.acc(p, c);
-            for (((d, &zz), &mm), &ss) in x.iter_mut().zip(z.iter()).zip(pup.mult.iter()).zip(pup.shift.iter()) {
-                let res = requantize(*d as i32, am, ash);
-                *d = relu_i8(requantize(zz, mm, ss).saturating_add(res));
+            let mut z = [0i32; W];
+            pup.rq(t.acc(p, c), &mut z);
+            for (d, &zz) in x.iter_mut().zip(z.iter()).take(c) {
+                let res = if aux_right { requantize_right(*d as i32, am, ash.unsigned_abs()) } else { requantize(*d as i32, am, ash) };
+                *d = relu_i8(zz.saturating_add(res));
             }
             tap::<O, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
         }
@@ -595,16 +680,9 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             }
             let part = part.get(..c).unwrap_or(&[]);
             if fast {
-                let (q0, q1) = (qo[0] as i16 as i32, qo[1] as i16 as i32);
-                for ((m, &x), gw) in amax.iter_mut().zip(part).zip(pgeo16.iter()) {
-                    let v = x + (gw[0] as i32 * q0 + gw[1] as i32 * q1);
-                    *m = (*m).max(v);
-                }
+                neighbour_max_fast(amax, part, &pgeo16, qo);
             } else {
-                for (((m, &x), gw), &bias) in amax.iter_mut().zip(part).zip(pgeo.iter()).zip(ppl.bias.iter()) {
-                    let v = x as i64 + bias as i64 + gw[0] as i64 * qo[0] as i64 + gw[1] as i64 * qo[1] as i64;
-                    *m = (*m).max(sat32(v));
-                }
+                neighbour_max(amax, part, &pgeo, &ppl.bias, qo);
             }
         }
         let Some(pt) = pts.get_mut(i) else { continue };
@@ -612,35 +690,63 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         tap::<O, W>(obs, Tap::PointBranch(bt), i, head(pt, c), s_pv);
     }
 
-    // ---- voxel -> point, fusion, tile by tile ----
-    let mut vx = [[0i8; W]; TILE];
-    for i0 in (0..n).step_by(TILE) {
-        let m = (n - i0).min(TILE);
+    // ---- voxel -> point once per voxel (its geometry term per point), fusion per point, tile by tile ----
+    // `to_point`'s product `W [V2_v; 0]` is the same for every point of voxel v: computed per voxel (a tile of
+    // voxels), then each point of the voxel (in `vorder`) adds its in-voxel offset term and goes into the tile
+    // `tf` of the fusion, which runs whenever it is full.
+    let mut tf: Tile<W> = Tile::new();
+    let mut vx = [0i8; W];
+    let mut pending = [0usize; TILE];
+    let mut m_f = 0;
+    let mut kp_f = 0;
+    let flush = |tf: &mut Tile<W>, pending: &[usize], kp: usize, pts: &mut [[i8; W]], obs: &mut O| {
+        tf.dense(kernel, fu, &pfu, kp, pending.len(), c);
+        for (p, &i) in pending.iter().enumerate() {
+            let Some(s) = pts.get_mut(i) else { continue };
+            pfu.relu_out(tf.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, W>(obs, Tap::Spatial(bt), i, head(s, c), fu.q.s_out());
+        }
+    };
+    let mut tgeo = [[0i64; 2]; W];
+    for (o, gw) in tgeo.iter_mut().enumerate().take(c) {
+        let ch = tp.q.channel(o);
+        *gw = [ch.geo[0] as i64, ch.geo[1] as i64];
+    }
+    for v0 in (0..nv).step_by(TILE) {
+        let m = (nv - v0).min(TILE);
         let mut kp = 0;
         for p in 0..m {
-            let v2 = vox_of.get(i0 + p).and_then(|&v| xv.get(v as usize)).map_or(&[][..], |r| head(r, c));
-            kp = t.put(p, &[v2]);
+            kp = t.put(p, &[xv.get(v0 + p).map_or(&[][..], |r| head(r, c))]);
         }
         t.dense(kernel, tp, &ptp, kp, m, c);
-        for (p, vxp) in vx.iter_mut().enumerate().take(m) {
-            let i = i0 + p;
-            let (_, e) = voxel_of(pos.get(i).copied().unwrap_or([0.0; 2]), vsize);
-            let qe = [quantize_geo(e[0]) as i64, quantize_geo(e[1]) as i64];
-            let Some(a) = t.acc.get_mut(p) else { continue };
-            for (o, x) in a.iter_mut().enumerate().take(c) {
-                let ch = tp.q.channel(o);
-                *x = sat32(*x as i64 + ch.geo[0] as i64 * qe[0] + ch.geo[1] as i64 * qe[1]);
-            }
-            ptp.relu_out(t.acc(p, c), vxp.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::VoxelToPoint(bt), i, head(vxp, c), s_pv);
-            kp = t.put(p, &[pts.get(i).map_or(&[][..], |r| head(r, c)), head(vxp, c)]);
-        }
-        t.dense(kernel, fu, &pfu, kp, m, c);
         for p in 0..m {
-            let Some(s) = pts.get_mut(i0 + p) else { continue };
-            pfu.relu_out(t.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::Spatial(bt), i0 + p, head(s, c), fu.q.s_out());
+            let v = v0 + p;
+            let start = vc.get(v).copied().unwrap_or(0) as usize;
+            let end = vc.get(v + 1).map_or(n, |&e| e as usize);
+            for &i in geo.vorder.get(start..end).unwrap_or(&[]) {
+                let i = i as usize;
+                let (_, e) = voxel_of(pos.get(i).copied().unwrap_or([0.0; 2]), vsize);
+                let qe = [quantize_geo(e[0]) as i64, quantize_geo(e[1]) as i64];
+                let mut a = [0i32; W];
+                for ((d, &x), gw) in a.iter_mut().zip(t.acc(p, c)).zip(tgeo.iter()) {
+                    *d = sat32(x as i64 + gw[0] * qe[0] + gw[1] * qe[1]);
+                }
+                ptp.relu_out(a.get(..c).unwrap_or(&[]), vx.get_mut(..c).unwrap_or(&mut []));
+                tap::<O, W>(obs, Tap::VoxelToPoint(bt), i, head(&vx, c), s_pv);
+                kp_f = tf.put(m_f, &[pts.get(i).map_or(&[][..], |r| head(r, c)), head(&vx, c)]);
+                if let Some(d) = pending.get_mut(m_f) {
+                    *d = i;
+                }
+                m_f += 1;
+                if m_f == TILE {
+                    flush(&mut tf, &pending, kp_f, pts, obs);
+                    m_f = 0;
+                }
+            }
         }
+    }
+    if m_f > 0 {
+        flush(&mut tf, pending.get(..m_f).unwrap_or(&[]), kp_f, pts, obs);
     }
     Ok((nv, kept))
 }
@@ -717,12 +823,20 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     let mut pool = [0i8; W];
     let out = &w.out;
     let pout = Pre::<W>::of(out);
-    // points go into the tile in instance order; a tile may span instances (each row carries its own pool)
+    // `out`'s product with the pooled half of its input, `W[:, :2 Cm] pool`, once per instance (row 0 of `tp`);
+    // each point's own half goes into the tile `t` (which may span instances: each row keeps its pool term)
+    let mut tp: Tile<W> = Tile::new();
+    let mut pterm = [[0i32; W]; TILE];
     let mut pending = [0usize; TILE];
     let mut m = 0;
     let mut kp = 0;
-    let flush = |t: &mut Tile<W>, pending: &[usize], kp: usize, s: &mut [[i8; W]], obs: &mut O| {
-        t.dense(kernel, out, &pout, kp, pending.len(), c);
+    let k0 = 2 * cm;
+    let flush = |t: &mut Tile<W>, pterm: &[[i32; W]], pending: &[usize], kp: usize, s: &mut [[i8; W]], obs: &mut O| {
+        for (a, pt) in t.acc.iter_mut().zip(pterm).take(pending.len()) {
+            a.copy_from_slice(pt);
+        }
+        t.mul(kernel, &out.weight, k0, kp, pending.len(), c);
+        t.bias(&pout, pending.len(), c);
         for (p, &i) in pending.iter().enumerate() {
             let Some(d) = s.get_mut(i) else { continue };
             pout.relu_out(t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
@@ -739,20 +853,27 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
             }
         }
         tap::<O, W>(obs, Tap::Pool(bt), q, pl, s_last);
+        // the pool's columns (the padding past 2 Cm is zero in the input, so the point's columns add nothing)
+        let kq = tp.put(0, &[head(&pool, 2 * cm)]);
+        if let Some(a) = tp.acc.get_mut(0) {
+            a.fill(0);
+        }
+        tp.mul(kernel, &out.weight, 0, kq, 1, c);
         for (k, row) in rows.iter().enumerate() {
-            kp = t.put(m, &[head(&pool, 2 * cm), head(row, 2 * cm)]);
-            if let Some(d) = pending.get_mut(m) {
+            kp = t.put(m, &[head(row, 2 * cm)]);
+            if let (Some(d), Some(pt), Some(a)) = (pending.get_mut(m), pterm.get_mut(m), tp.acc.first()) {
                 *d = ins.start as usize + k;
+                pt.copy_from_slice(a);
             }
             m += 1;
             if m == TILE {
-                flush(&mut t, &pending, kp, s, obs);
+                flush(&mut t, &pterm, &pending, kp, s, obs);
                 m = 0;
             }
         }
     }
     if m > 0 {
-        flush(&mut t, pending.get(..m).unwrap_or(&[]), kp, s, obs);
+        flush(&mut t, &pterm, pending.get(..m).unwrap_or(&[]), kp, s, obs);
     }
 }
 
@@ -829,4 +950,70 @@ fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         finish(fc, q, ins, k, pos, &disp, &raw, frame);
     }
     Ok(count)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+mod tests {
+    use super::*;
+
+    /// A deterministic stream of pseudo-random 64-bit values (splitmix64).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+    }
+
+    #[test]
+    fn requantize_right_is_requantize() {
+        let edges = [i32::MIN, i32::MIN + 1, -(1 << 30), -65_536, -3, -1, 0, 1, 2, 3, 1 << 20, i32::MAX - 1, i32::MAX];
+        let mults = [0, 1, 3 << 29, 1 << 30, (1 << 30) + 12_345, i32::MAX - 1, i32::MAX];
+        for &x in &edges {
+            for &m in &mults {
+                for e in 0..=31u32 {
+                    assert_eq!(requantize_right(x, m, e), requantize(x, m, -(e as i32)), "x {x} m {m} e {e}");
+                }
+            }
+        }
+        let mut r = Rng(7);
+        for _ in 0..200_000 {
+            let x = r.next() as i32 >> (r.next() % 24);
+            let m = (r.next() as u32 >> 1) as i32;
+            let e = (r.next() % 32) as u32;
+            assert_eq!(requantize_right(x, m, e), requantize(x, m, -(e as i32)), "x {x} m {m} e {e}");
+        }
+        // shifts past 31 clamp as `requantize` clamps them
+        assert_eq!(requantize_right(1 << 30, 1 << 30, 40), requantize(1 << 30, 1 << 30, -40));
+    }
+
+    #[test]
+    fn neighbour_max_fast_is_neighbour_max() {
+        let mut r = Rng(11);
+        for _ in 0..2_000 {
+            let n = 1 + (r.next() % 64) as usize;
+            let part: std::vec::Vec<i32> = (0..n).map(|_| (r.next() % (1 << 23)) as i32 - (1 << 22)).collect();
+            let bias: std::vec::Vec<i32> = (0..n).map(|_| (r.next() % (1 << 29)) as i32 - (1 << 28)).collect();
+            let geo: std::vec::Vec<[i32; 2]> =
+                (0..n).map(|_| [(r.next() % 65_535) as i32 - 32_767, (r.next() % 65_535) as i32 - 32_767]).collect();
+            let geo16: std::vec::Vec<[i16; 2]> = geo.iter().map(|g| [g[0] as i16, g[1] as i16]).collect();
+            let with_bias: std::vec::Vec<i32> = part.iter().zip(&bias).map(|(p, b)| p + b).collect();
+            let mut a = std::vec![i32::MIN; n];
+            let mut b = std::vec![i32::MIN; n];
+            for _ in 0..8 {
+                let qo = [(r.next() % 255) as i32 - 127, (r.next() % 255) as i32 - 127];
+                neighbour_max(&mut a, &part, &geo, &bias, qo);
+                neighbour_max_fast(&mut b, &with_bias, &geo16, qo);
+            }
+            assert_eq!(a, b);
+        }
+        // saturation: only the i64 path sees it, and it clamps
+        let mut m = [i32::MIN];
+        neighbour_max(&mut m, &[i32::MAX], &[[i32::MAX, 0]], &[i32::MAX], [127, 0]);
+        assert_eq!(m, [i32::MAX]);
+    }
 }
