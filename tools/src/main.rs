@@ -122,6 +122,11 @@ fn main() {
 }
 
 fn info(file: &std::path::Path) -> anyhow::Result<()> {
+    use std::io::Read;
+    let mut magic = [0u8; 8];
+    if std::fs::File::open(file).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && magic == tpcn::blob::MAGIC {
+        anyhow::bail!("{}: a model blob, not a dataset file: `tpcn-tools inspect` describes models", file.display());
+    }
     let ds = tpcn_tools::dataset::read(file)?;
     let mut kinds = [0usize; 3];
     let mut points = [0usize; 3];

@@ -271,6 +271,9 @@ fn usage_errors_exit_2_and_runtime_errors_exit_1_naming_the_file() {
     let last = e.lines().last().unwrap();
     assert!(last.starts_with("error: tests/fixtures/av1: --split train selects no file"), "{e}");
     assert!(!out.exists());
+    let o = run(&["info", "models/default.tpcn"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(error_line(&o).contains("models/default.tpcn: a model blob, not a dataset file"));
     let o = run(&["inspect", "tests/fixtures/av1_val.tpcnd"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(error_line(&o).contains("not a model blob"));
