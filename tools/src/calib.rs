@@ -275,6 +275,8 @@ pub struct Candidate {
     pub blob: Vec<u8>,
     /// [`deviation`] from the f32 model on the held-out scenes, m.
     pub deviation: f64,
+    /// Its activation scales.
+    pub scales: ActScales,
 }
 
 /// What [`calibrate`] does besides choosing scales.
@@ -286,15 +288,21 @@ pub struct Options {
     pub equalize: Option<EqOptions>,
     /// Rounds of empirical bias correction ([`equalize::mean_errors`]) per candidate; 0 for none.
     pub bias_rounds: usize,
-    /// Fraction of the measured mean error subtracted per round.
-    pub bias_gain: f64,
+    /// How each round corrects.
+    pub bias: equalize::BcOptions,
     /// Calibration scenes (the first ones) that measure the bias errors.
     pub bias_scenes: usize,
 }
 
 impl Default for Options {
     fn default() -> Self {
-        Options { method: Method::Auto, equalize: None, bias_rounds: 0, bias_gain: 1.0, bias_scenes: 16 }
+        Options {
+            method: Method::Auto,
+            equalize: None,
+            bias_rounds: 0,
+            bias: equalize::BcOptions::default(),
+            bias_scenes: 64,
+        }
     }
 }
 
@@ -330,11 +338,11 @@ pub fn calibrate(
         let write = |t: &Tensors| int8_blob(cfg, t, s);
         let mut blob = write(&t)?;
         for _ in 0..opt.bias_rounds {
-            blob = equalize::bias_correct(cfg, &base_model, &mut t, bias_scenes, opt.bias_gain, &write)?;
+            blob = equalize::bias_correct(cfg, &base_model, &mut t, bias_scenes, opt.bias, &write)?;
         }
         let q = Model::from_bytes(&blob).map_err(|e| anyhow!("{e}"))?;
         let deviation = deviation(&f32_model, &q, held_out)?;
-        out.push(Candidate { method: *m, blob, deviation });
+        out.push(Candidate { method: *m, blob, deviation, scales: *s });
     }
     // smallest deviation; ties keep the earlier (simpler) method
     let best = out
@@ -343,6 +351,52 @@ pub fn calibrate(
         .min_by(|a, b| a.1.deviation.total_cmp(&b.1.deviation).then(a.0.cmp(&b.0)))
         .map_or(0, |(i, _)| i);
     Ok((out, best, base_blob))
+}
+
+/// The scale of group `g` in `a`.
+pub fn scale_of(a: &ActScales, g: Group) -> f32 {
+    let bs = |b: u8| a.blocks.get(b as usize).copied().unwrap_or_default();
+    match g {
+        Group::Input => a.input,
+        Group::Proj(b) => bs(b).proj,
+        Group::Down(b) => bs(b).down,
+        Group::Conv(b) => bs(b).conv,
+        Group::VoxelOut(b) => bs(b).vout,
+        Group::Pv(b) => bs(b).pv,
+        Group::Spatial(b) => bs(b).spatial,
+        Group::Mil(b, j) => bs(b).mil.get(j as usize).copied().unwrap_or(1.0),
+        Group::Out(b) => bs(b).out,
+        Group::H1 => a.h1,
+        Group::H2 => a.h2,
+    }
+}
+
+/// Per activation with its own scale, the SQNR (dB) of the f32 model's values against their own int8
+/// quantization at the scales `a` (clipping and rounding only, no error from upstream): the noise each activation
+/// adds by itself. The input uses its per-feature scales.
+pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Result<Vec<(String, f64)>> {
+    struct Obs<'s>(&'s ActScales, BTreeMap<String, (f64, f64)>);
+    impl Observer for Obs<'_> {
+        fn row(&mut self, tap: Tap, _index: usize, values: &[f32]) {
+            let Some(g) = Group::of(tap) else { return };
+            let s = scale_of(self.0, g);
+            let e = self.1.entry(format!("{tap:?}")).or_default();
+            for (k, &x) in values.iter().enumerate() {
+                let s = if g == Group::Input { tpcn::blob::input_feature_scale(k, s) } else { s };
+                let q = (x / s).round().clamp(-128.0, 127.0) * s;
+                e.0 += (x as f64).powi(2);
+                e.1 += (x as f64 - q as f64).powi(2);
+            }
+        }
+    }
+    let mut engine = F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut obs = Obs(a, BTreeMap::new());
+    for s in scenes {
+        load_core(s, &mut core)?;
+        engine.predict_observed(model, &core, &mut obs).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
+    }
+    Ok(obs.1.into_iter().map(|(k, (s, n))| (k, 10.0 * (s / n.max(1e-30)).log10())).collect())
 }
 
 /// Per scale group, the signal-to-quantization-noise ratio (dB) of the int8 model's activations against the f32

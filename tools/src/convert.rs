@@ -63,8 +63,14 @@ pub struct Args {
     #[arg(long, default_value_t = 1.0)]
     pub bias_gain: f64,
     /// int8: calibration scenes (the first ones) that measure the mean errors of bias correction.
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 64)]
     pub bias_scenes: usize,
+    /// int8: bias correction averages every row of a ReLU output (default: the rows where f32 is positive).
+    #[arg(long)]
+    pub bias_all_rows: bool,
+    /// int8: bias correction fits a gain and an offset per head output (`traj`, `disp`) instead of an offset.
+    #[arg(long)]
+    pub head_fit: bool,
     /// int8: also print the per-activation SQNR (dB) of the chosen model against f32 on the held-out scenes.
     #[arg(long)]
     pub calib_report: bool,
@@ -260,7 +266,7 @@ fn run_int8(a: &Args) -> Result<()> {
         method: a.calib_method,
         equalize: (a.equalize > 0.0).then_some(calib::EqOptions { alpha: a.equalize, min_factor: a.equalize_min }),
         bias_rounds: a.bias_correct,
-        bias_gain: a.bias_gain,
+        bias: calib::equalize::BcOptions { gain: a.bias_gain, all_rows: a.bias_all_rows, head_fit: a.head_fit },
         bias_scenes: a.bias_scenes,
     };
     let (cands, best, reference) = calib::calibrate(&cfg, &tensors, &f32_blob, calib_scenes, held, &opt)?;
@@ -282,8 +288,11 @@ fn run_int8(a: &Args) -> Result<()> {
     if a.calib_report {
         let f = Model::from_bytes(&reference).map_err(|e| anyhow!("{e}"))?;
         let q = Model::from_bytes(&chosen.blob).map_err(|e| anyhow!("{e}"))?;
+        let own: BTreeMap<String, f64> = calib::intrinsic_sqnr(&f, &chosen.scales, held)?.into_iter().collect();
+        eprintln!("  sqnr (dB)  activation          int8 vs f32   own quantization");
         for (tap, db) in calib::sqnr(&f, &q, held)? {
-            eprintln!("  sqnr {tap:<18} {db:7.2} dB");
+            let o = own.get(&tap).map_or(String::new(), |v| format!("{v:7.2}"));
+            eprintln!("  sqnr {tap:<24} {db:7.2}        {o}");
         }
     }
     std::fs::write(&a.out, &chosen.blob).with_context(|| format!("{}", a.out.display()))?;

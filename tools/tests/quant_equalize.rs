@@ -8,7 +8,9 @@ use std::sync::Mutex;
 
 use tpcn::blob::Precision;
 use tpcn::{Engine, Kind, Model, Observer, Point, Scene, Tap};
-use tpcn_tools::calib::equalize::{channel_ranges, correct_biases, equalize, mean_errors, EqOptions};
+use tpcn_tools::calib::equalize::{
+    apply_head_fit, channel_ranges, correct_biases, equalize, fit_head, mean_errors, EqOptions,
+};
 use tpcn_tools::calib::{int8_blob, scales, Method};
 use tpcn_tools::convert::{random_weights, read_weights, to_blob, Tensors};
 use tpcn_tools::dataset;
@@ -179,7 +181,7 @@ fn bias_correction_reduces_the_mean_output_error() {
     let q0 = int8_blob(&cfg, &t, &s).unwrap();
     let before = traj_mean_error(&fm, &Model::from_bytes(&q0).unwrap(), &sc);
     // the head's traj bias alone: no downstream layer, so one correction removes the mean error
-    let errs = mean_errors(&cfg, &fm, &Model::from_bytes(&q0).unwrap(), &sc, &[Tap::HeadTraj]).unwrap();
+    let errs = mean_errors(&cfg, &fm, &Model::from_bytes(&q0).unwrap(), &sc, &[Tap::HeadTraj], false).unwrap();
     assert_eq!(errs.len(), 1);
     // the traj bias's correction is the measured per-element mean error itself (no ReLU on the head output)
     assert_eq!(errs["head.traj.bias"].len(), 360);
@@ -187,4 +189,50 @@ fn bias_correction_reduces_the_mean_output_error() {
     let q1 = int8_blob(&cfg, &t, &s).unwrap();
     let after = traj_mean_error(&fm, &Model::from_bytes(&q1).unwrap(), &sc);
     assert!(after < 0.1 * before, "mean |error| of traj {before} m -> {after} m");
+}
+
+/// Mean squared error of the int8 head trajectories against f32 over the scenes (every agent, mode, element).
+fn traj_mse(f: &Model<'_>, q: &Model<'_>, sc: &[dataset::Scene]) -> f64 {
+    let mut e = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut s, mut n) = (0.0, 0usize);
+    for scene in sc {
+        load(scene, &mut core);
+        let (mut a, mut b) = (Rows::default(), Rows::default());
+        e.predict_observed(f, &core, &mut a).unwrap();
+        e.predict_observed(q, &core, &mut b).unwrap();
+        for ((_, _, x), (_, _, y)) in a.0.iter().zip(&b.0) {
+            for (u, v) in x.iter().zip(y) {
+                s += ((*v - *u) as f64).powi(2);
+                n += 1;
+            }
+        }
+    }
+    s / n.max(1) as f64
+}
+
+#[test]
+fn head_fit_removes_the_mean_error_and_lowers_the_squared_error() {
+    let st = std::fs::read(repo().join("models/av1-agents.safetensors")).unwrap();
+    let (cfg, mut t) = read_weights(&st).unwrap();
+    let sc = scenes();
+    let f = to_blob(&cfg, &t, Precision::F32).unwrap();
+    let fm = Model::from_bytes(&f).unwrap();
+    let s = scales(&fm, &sc, &[Method::Max]).unwrap().remove(0);
+    let q0 = int8_blob(&cfg, &t, &s).unwrap();
+    let qm = Model::from_bytes(&q0).unwrap();
+    let (mean0, mse0) = (traj_mean_error(&fm, &qm, &sc), traj_mse(&fm, &qm, &sc));
+    let fit = fit_head(&cfg, &fm, &qm, &sc).unwrap();
+    assert_eq!(fit["head.traj"].len(), 360);
+    assert_eq!(fit["head.disp"].len(), 6);
+    // not the identity: some element's gain moved by more than 1 %
+    assert!(fit["head.traj"].iter().any(|(a, _)| (a - 1.0).abs() > 0.01));
+    apply_head_fit(&cfg, &mut t, &fit).unwrap();
+    let q1 = int8_blob(&cfg, &t, &s).unwrap();
+    let qm1 = Model::from_bytes(&q1).unwrap();
+    let (mean1, mse1) = (traj_mean_error(&fm, &qm1, &sc), traj_mse(&fm, &qm1, &sc));
+    // the least-squares fit on these scenes: the mean error vanishes (up to the int32 bias rounding) and the
+    // squared error cannot grow
+    assert!(mean1 < 0.1 * mean0, "mean |error| {mean0} -> {mean1}");
+    assert!(mse1 <= mse0 * 1.0001, "mse {mse0} -> {mse1}");
 }

@@ -301,12 +301,15 @@ fn bias_of(t: Tap) -> Option<String> {
 
 /// The mean error per bias element of `q` (int8) against `f` (f32, same weights) over `scenes`, for the taps
 /// `only` (every tap with a bias when empty): bias name -> per-element mean of `q - f` (0 where no row counted).
+/// ReLU outputs count the rows where the f32 value is positive, or every row with `all_rows` (which also sees
+/// the rectified noise of rows that f32 leaves at 0).
 pub fn mean_errors(
     cfg: &Config,
     f: &Model<'_>,
     q: &Model<'_>,
     scenes: &[Scene],
     only: &[Tap],
+    all_rows: bool,
 ) -> Result<BTreeMap<String, Vec<f64>>> {
     let mut engine = super::F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
     let mut core = super::SCENE.lock().unwrap_or_else(|e| e.into_inner());
@@ -331,7 +334,7 @@ pub fn mean_errors(
                 e.1.resize(need, 0);
             }
             for (ch, (x, y)) in fa.iter().zip(fb).enumerate() {
-                if linear_tap(*tap) || *x > 0.0 {
+                if all_rows || linear_tap(*tap) || *x > 0.0 {
                     if let (Some(s), Some(n)) = (e.0.get_mut(off + ch), e.1.get_mut(off + ch)) {
                         *s += (*y - *x) as f64;
                         *n += 1;
@@ -372,6 +375,24 @@ pub fn correction_order(cfg: &Config) -> Vec<Vec<Tap>> {
     out
 }
 
+/// Options of [`bias_correct`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BcOptions {
+    /// Fraction of the measured mean error corrected.
+    pub gain: f64,
+    /// Mean over every row of a ReLU output, not only the rows where f32 is positive.
+    pub all_rows: bool,
+    /// The head's outputs (`traj`, `disp`, linear) get a per-element gain and offset fitted by least squares
+    /// (f32 on int8) instead of an offset only: [`fit_head`].
+    pub head_fit: bool,
+}
+
+impl Default for BcOptions {
+    fn default() -> Self {
+        BcOptions { gain: 1.0, all_rows: false, head_fit: false }
+    }
+}
+
 /// Sequential empirical bias correction: for each stage of [`correction_order`], the int8 model of `t` (written
 /// by `write`) is measured against the f32 model `f` on `scenes` and the stage's biases in `t` are corrected by
 /// `gain` times the mean error; later stages see the earlier corrections. Returns the last int8 blob.
@@ -380,17 +401,98 @@ pub fn bias_correct(
     f: &Model<'_>,
     t: &mut Tensors,
     scenes: &[Scene],
-    gain: f64,
+    opt: BcOptions,
     write: &dyn Fn(&Tensors) -> Result<Vec<u8>>,
 ) -> Result<Vec<u8>> {
     let mut blob = write(t)?;
     for stage in correction_order(cfg) {
         let q = Model::from_bytes(&blob).map_err(|e| anyhow!("{e}"))?;
-        let errs = mean_errors(cfg, f, &q, scenes, &stage)?;
-        correct_biases(cfg, t, &errs, gain)?;
+        if opt.head_fit && stage.contains(&Tap::HeadTraj) {
+            let fit = fit_head(cfg, f, &q, scenes)?;
+            apply_head_fit(cfg, t, &fit)?;
+        } else {
+            let errs = mean_errors(cfg, f, &q, scenes, &stage, opt.all_rows)?;
+            correct_biases(cfg, t, &errs, opt.gain)?;
+        }
         blob = write(t)?;
     }
     Ok(blob)
+}
+
+/// Per output element of `head.traj` and `head.disp` (layer name -> elements), the least-squares `(a, b)` of
+/// `f ~= a q + b` between the f32 model's and the int8 model's outputs over every forecast agent of `scenes`
+/// (`a = 1, b = mean(f - q)` where the int8 output barely varies; `a` clamped to `0.5..=2`).
+pub fn fit_head(
+    cfg: &Config,
+    f: &Model<'_>,
+    q: &Model<'_>,
+    scenes: &[Scene],
+) -> Result<BTreeMap<String, Vec<(f64, f64)>>> {
+    let mut engine = super::F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = super::SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let k = cfg.modes.max(1);
+    // per element: n, sum q, sum f, sum qq, sum qf
+    let mut acc: BTreeMap<&str, Vec<[f64; 5]>> = BTreeMap::new();
+    let taps = [Tap::HeadTraj, Tap::HeadDisp];
+    for s in scenes {
+        super::load_core(s, &mut core)?;
+        let (mut ra, mut rb) = (Rows(HashMap::new(), taps.to_vec()), Rows(HashMap::new(), taps.to_vec()));
+        engine.predict_observed(f, &core, &mut ra).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
+        engine.predict_observed(q, &core, &mut rb).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
+        for ((tap, i), fa) in &ra.0 {
+            let Some(fb) = rb.0.get(&(*tap, *i)) else { continue };
+            let (name, off) = if *tap == Tap::HeadTraj { ("head.traj", (i % k) * fa.len()) } else { ("head.disp", 0) };
+            let e = acc.entry(name).or_default();
+            if e.len() < off + fa.len() {
+                e.resize(off + fa.len(), [0.0; 5]);
+            }
+            for (a, (x, y)) in e.iter_mut().skip(off).zip(fa.iter().zip(fb)) {
+                let (x, y) = (*x as f64, *y as f64);
+                *a = [a[0] + 1.0, a[1] + y, a[2] + x, a[3] + y * y, a[4] + y * x];
+            }
+        }
+    }
+    Ok(acc
+        .into_iter()
+        .map(|(name, v)| {
+            let fit = v
+                .iter()
+                .map(|&[n, sq, sf, sqq, sqf]| {
+                    if n < 2.0 {
+                        return (1.0, 0.0);
+                    }
+                    let (mq, mf) = (sq / n, sf / n);
+                    let var = sqq / n - mq * mq;
+                    let cov = sqf / n - mq * mf;
+                    let a = if var > 1e-12 * (1.0 + mq * mq) { (cov / var).clamp(0.5, 2.0) } else { 1.0 };
+                    (a, mf - a * mq)
+                })
+                .collect();
+            (name.to_string(), fit)
+        })
+        .collect())
+}
+
+/// Applies [`fit_head`]'s `(a, b)`: row `e` of the layer's weight times `a`, its bias `a * bias + b`.
+pub fn apply_head_fit(cfg: &Config, t: &mut Tensors, fit: &BTreeMap<String, Vec<(f64, f64)>>) -> Result<()> {
+    let names = ids(cfg);
+    for (layer, ab) in fit {
+        let get = |n: &str| names.get(n).ok_or_else(|| anyhow!("head fit: no tensor `{n}`"));
+        let (wid, dims) = get(&format!("{layer}.weight"))?;
+        let (bid, _) = get(&format!("{layer}.bias"))?;
+        let (_, cols, _) = layout(dims);
+        let w = t.0.get_mut(wid).ok_or_else(|| anyhow!("head fit: missing `{layer}.weight`"))?;
+        for (row, &(a, _)) in w.chunks_mut(cols.max(1)).zip(ab) {
+            for x in row {
+                *x = (*x as f64 * a) as f32;
+            }
+        }
+        let b = t.0.get_mut(bid).ok_or_else(|| anyhow!("head fit: missing `{layer}.bias`"))?;
+        for (x, &(a, c)) in b.iter_mut().zip(ab) {
+            *x = (*x as f64 * a + c) as f32;
+        }
+    }
+    Ok(())
 }
 
 /// Subtracts `gain` times each measured mean error from its bias in `t`.
