@@ -99,6 +99,8 @@ enum tpcn_status
     TPCN_STATUS_MODEL_CONFIG = 25,
     // Model blob: the tensor table is malformed.
     TPCN_STATUS_MODEL_TABLE = 26,
+    // Model blob: a reserved or padding byte is not zero (`tpcn_error_info.value`: its offset).
+    TPCN_STATUS_MODEL_PADDING = 27,
     // Model blob: a tensor id names no tensor of the config.
     TPCN_STATUS_MODEL_TENSOR_UNKNOWN = 30,
     // Model blob: a tensor is listed twice.
@@ -203,7 +205,7 @@ typedef struct tpcn_error_info {
     // (`MODEL_TOO_SHORT`), supported version (`MODEL_VERSION`), stored CRC (`MODEL_CHECKSUM`).
     int64_t limit;
     // A value: needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
-    // dtype code (`MODEL_TENSOR_DTYPE`).
+    // dtype code (`MODEL_TENSOR_DTYPE`), offset of the byte (`MODEL_PADDING`).
     int64_t value;
     // The Rust API's message, NUL-terminated, ASCII (e.g. "scene: instance 3 point 7: frame 25 out of range").
     char message[160];

@@ -230,6 +230,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(miri, ignore)] // thousands of brute-force queries: over 150 s under Miri (docs/RELIABILITY.md)
     fn matches_brute_force() {
         // deterministic pseudo-random cloud with duplicates and negative coordinates
         let mut s = 12345u32;

@@ -271,6 +271,14 @@ pub enum ModelError {
         /// What is wrong.
         fault: TensorFault,
     },
+    /// A byte that the format reserves or leaves as padding is not zero: the 12 reserved header bytes, the gap
+    /// between the table and the data section, or a byte of the data section outside every tensor and
+    /// quantization record. The core never reads these bytes, but a valid writer zeroes them, so a non-zero one
+    /// means corruption the checksum did not catch (or a foreign writer).
+    Padding {
+        /// Offset of the first non-zero such byte in the blob.
+        offset: usize,
+    },
 }
 
 impl fmt::Display for ModelError {
@@ -290,6 +298,7 @@ impl fmt::Display for ModelError {
             ModelError::Config(e) => write!(f, "blob {e}"),
             ModelError::Table => write!(f, "blob tensor table malformed"),
             ModelError::Tensor { id, fault } => write!(f, "blob tensor {id}: {fault:?}"),
+            ModelError::Padding { offset } => write!(f, "blob byte {offset} is reserved or padding and is not 0"),
         }
     }
 }
@@ -565,6 +574,9 @@ impl<'a> Model<'a> {
                 return Err(ModelError::Tensor { id, fault: TensorFault::Missing });
             }
         }
+        if let Some(offset) = first_nonzero_padding(bytes, table, count, data) {
+            return Err(ModelError::Padding { offset });
+        }
         Ok(model)
     }
 
@@ -602,6 +614,55 @@ impl<'a> Model<'a> {
         }
         Some(())
     }
+}
+
+/// Bytes `HEADER_RESERVED` of the header are reserved (0).
+const HEADER_RESERVED: core::ops::Range<usize> = 148..HEADER_LEN;
+
+/// The first non-zero byte among those no field covers (validation step 8): the reserved header bytes, the gap
+/// from the table's end to `data`, and the bytes of `data..len` outside every tensor's data and quantization
+/// record (spans may overlap: a blob may share data between tensors). Called after every entry was validated, so
+/// each span lies inside the blob. No allocation: for each uncovered stretch the entries are scanned again
+/// (at most 2 spans per entry, so O(count^2) span reads, about 50,000 for the default model).
+fn first_nonzero_padding(bytes: &[u8], table: usize, count: usize, data: usize) -> Option<usize> {
+    let nonzero =
+        |from: usize, to: usize| bytes.get(from..to).and_then(|b| b.iter().position(|&v| v != 0)).map(|i| from + i);
+    if let Some(o) = nonzero(HEADER_RESERVED.start, HEADER_RESERVED.end) {
+        return Some(o);
+    }
+    if let Some(o) = nonzero(table + count * ENTRY_LEN, data) {
+        return Some(o);
+    }
+    let word = |eo: usize, o: usize| u32_at(bytes, eo + o).unwrap_or(0) as usize;
+    let spans = |e: usize| {
+        let eo = table + e * ENTRY_LEN;
+        let (o, l, qo, ql) = (word(eo, 16), word(eo, 20), word(eo, 24), word(eo, 28));
+        [(o, o.saturating_add(l)), (qo, qo.saturating_add(ql))]
+    };
+    let total = bytes.len();
+    let mut pos = data;
+    while pos < total {
+        // the farthest end of the spans covering `pos`, else the nearest start after it
+        let (mut cover, mut next) = (pos, total);
+        for e in 0..count {
+            for (s, t) in spans(e) {
+                if s < t && s <= pos && pos < t {
+                    cover = cover.max(t);
+                } else if s < t && s > pos {
+                    next = next.min(s);
+                }
+            }
+        }
+        if cover > pos {
+            pos = cover;
+        } else {
+            if let Some(o) = nonzero(pos, next) {
+                return Some(o);
+            }
+            pos = next;
+        }
+    }
+    None
 }
 
 /// Values of an int8 record the engine can use: positive finite scales (output scale 0 allowed: dequantized

@@ -121,6 +121,8 @@ pub enum TpcnStatus {
     ModelConfig = 25,
     /// Model blob: the tensor table is malformed.
     ModelTable = 26,
+    /// Model blob: a reserved or padding byte is not zero (`tpcn_error_info.value`: its offset).
+    ModelPadding = 27,
     /// Model blob: a tensor id names no tensor of the config.
     ModelTensorUnknown = 30,
     /// Model blob: a tensor is listed twice.
@@ -181,7 +183,7 @@ pub enum TpcnStatus {
 
 impl TpcnStatus {
     /// Every status, in value order (tests and `tpcn_status_str`).
-    pub const ALL: [TpcnStatus; 44] = {
+    pub const ALL: [TpcnStatus; 45] = {
         use TpcnStatus::*;
         [
             Ok,
@@ -201,6 +203,7 @@ impl TpcnStatus {
             ModelChecksum,
             ModelConfig,
             ModelTable,
+            ModelPadding,
             ModelTensorUnknown,
             ModelTensorDuplicate,
             ModelTensorMissing,
@@ -257,6 +260,7 @@ impl TpcnStatus {
             ModelChecksum => "model blob checksum mismatch (corrupted)\0",
             ModelConfig => "model blob config value invalid\0",
             ModelTable => "model blob tensor table malformed\0",
+            ModelPadding => "model blob reserved or padding byte not zero\0",
             ModelTensorUnknown => "model blob tensor id unknown\0",
             ModelTensorDuplicate => "model blob tensor listed twice\0",
             ModelTensorMissing => "model blob tensor missing\0",
@@ -332,7 +336,7 @@ pub struct TpcnErrorInfo {
     /// (`MODEL_TOO_SHORT`), supported version (`MODEL_VERSION`), stored CRC (`MODEL_CHECKSUM`).
     pub limit: i64,
     /// A value: needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
-    /// dtype code (`MODEL_TENSOR_DTYPE`).
+    /// dtype code (`MODEL_TENSOR_DTYPE`), offset of the byte (`MODEL_PADDING`).
     pub value: i64,
     /// The Rust API's message, NUL-terminated, ASCII (e.g. "scene: instance 3 point 7: frame 25 out of range").
     pub message: [c_char; 160],
@@ -616,6 +620,7 @@ fn model_info(e: &ModelError) -> TpcnErrorInfo {
         }
         ModelError::Config(_) => TpcnErrorInfo::new(S::ModelConfig),
         ModelError::Table => TpcnErrorInfo::new(S::ModelTable),
+        ModelError::Padding { offset } => TpcnErrorInfo { value: offset as i64, ..TpcnErrorInfo::new(S::ModelPadding) },
         ModelError::Tensor { id, fault } => {
             let (status, value) = match fault {
                 TensorFault::Unknown => (S::ModelTensorUnknown, -1),
@@ -1449,6 +1454,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
     fn init_rejects_bad_memory_and_models() {
         let model = blob();
         let mut mem = Mem::new();
@@ -1527,6 +1533,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
     fn handles_are_checked_before_use() {
         let model = blob();
         let mut mem = Mem::new();
@@ -1551,6 +1558,7 @@ mod tests {
     /// Every scene fault through `tpcn_scene_add` gives the status and details of the Rust `Scene::add` on the same
     /// input, and leaves the scene as the Rust scene is left.
     #[test]
+    #[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
     fn scene_add_validates_as_the_rust_api() {
         let model = blob();
         let mut mem = Mem::new();
@@ -1661,6 +1669,7 @@ mod tests {
     /// Predictions through the C ABI (both ways of giving the scene, views and copies) are the Rust API's, bit
     /// for bit; one engine is reused over many scenes; errors leave no result.
     #[test]
+    #[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
     fn predict_matches_the_rust_api_over_many_scenes() {
         let model_bytes = blob();
         let model = Model::from_bytes(&model_bytes).unwrap();
@@ -1741,6 +1750,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
     fn scene_set_validates_lengths_and_kinds() {
         let model = blob();
         let mut mem = Mem::new();

@@ -3,7 +3,9 @@
  *
  * usage: test_api MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt
  *
- * CAPACITY_DIR holds width.tpcn, nsample.tpcn and head.tpcn: models that exceed one engine capacity each.
+ * MODEL.tpcn is the shipped int8 model models/default.tpcn (any valid blob works). CAPACITY_DIR holds width.tpcn,
+ * nsample.tpcn and head.tpcn: models that exceed one engine capacity each; and f32.tpcn, a valid float model for
+ * the one fault an int8 blob cannot have (a NaN weight).
  *
  * - engine A: static storage, model read from MODEL.tpcn, scenes given with tpcn_scene_set (even scenes) or
  *   tpcn_scene_add (odd scenes), results printed from the zero-copy views to OUT_VIEWS;
@@ -141,13 +143,52 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             case 3: put_u32(e0 + 16, off0 + 4); break;             /* offset not 64-aligned */
             case 4: put_u32(e0 + 16, (uint32_t)len); break;        /* data past the end */
             case 5: put_u32(e0 + 20, len0 - 4); break;             /* one element short */
-            case 6: put_u32(e0 + 24, 1); break;                    /* reserved field set */
-            default: memcpy(bad + off0, nan_bits, 4); break;       /* a NaN weight */
+            case 6: put_u32(e0 + 28, 1); break;                    /* record length 1 (float: a reserved word) */
+            default:
+                if (e0[2] == 2) {
+                    /* int8: no weight value is invalid; a NaN scale in the quantization record is RESERVED */
+                    uint32_t q0 = (uint32_t)e0[24] | (uint32_t)e0[25] << 8 | (uint32_t)e0[26] << 16 |
+                                  (uint32_t)e0[27] << 24;
+                    memcpy(bad + q0, nan_bits, 4);
+                } else {
+                    memcpy(bad + off0, nan_bits, 4); /* a NaN weight */
+                }
+                break;
             }
             fix_crc(bad, len);
-            CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), want[fault]);
-            CHECK_STATUS(tpcn_model_check(bad, len, &info), want[fault]);
+            {
+                tpcn_status w = (fault == 7 && e0[2] == 2) ? TPCN_STATUS_MODEL_TENSOR_RESERVED : want[fault];
+                CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), w);
+                CHECK_STATUS(tpcn_model_check(bad, len, &info), w);
+            }
             CHECK(info.tensor >= 0 && strstr(info.message, "blob tensor") != NULL);
+        }
+    }
+    /* a reserved header byte (148..160) or padding byte set, checksum right */
+    memcpy(bad, model, len);
+    bad[150] = 0x5A;
+    fix_crc(bad, len);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_PADDING);
+    CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_PADDING);
+    CHECK(info.value == 150 && strstr(info.message, "padding") != NULL);
+    /* a NaN weight of a float model */
+    {
+        char path[4096];
+        size_t n = 0;
+        unsigned char *f;
+        snprintf(path, sizeof path, "%s/f32.tpcn", capacity_dir);
+        f = read_file(path, &n);
+        CHECK(f != NULL && n > 160 + 32 && f[160 + 2] == 0);
+        if (f) {
+            const unsigned char nan_bits[4] = {0x00, 0x00, 0xC0, 0x7F};
+            uint32_t off = (uint32_t)f[176] | (uint32_t)f[177] << 8 | (uint32_t)f[178] << 16 | (uint32_t)f[179] << 24;
+            CHECK_STATUS(tpcn_model_check(f, n, &info), TPCN_STATUS_OK);
+            memcpy(f + off, nan_bits, 4);
+            fix_crc(f, n);
+            CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, f, n), TPCN_STATUS_MODEL_TENSOR_NON_FINITE);
+            CHECK_STATUS(tpcn_model_check(f, n, &info), TPCN_STATUS_MODEL_TENSOR_NON_FINITE);
+            CHECK(info.tensor == (int64_t)(f[160] | (f[161] << 8)));
+            free(f);
         }
     }
     /* models that do not fit the engine's capacities */

@@ -12,7 +12,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use tpcn::blob::Precision;
-use tpcn::{Engine, Kind, Model, Point, Scene};
+use tpcn::{Engine, Int8Engine, Kind, Model, Point, Scene};
 use tpcn_tools::dataset;
 
 /// Where the model of the tests comes from.
@@ -23,9 +23,13 @@ pub enum ModelSource {
     Blob(&'static str),
 }
 
-/// The model every C/C++ test runs. When the int8 `models/default.tpcn` is committed, this becomes
-/// `ModelSource::Blob("models/default.tpcn")` (the only change needed).
-pub const MODEL: ModelSource = ModelSource::Convert("models/synthetic.safetensors");
+/// The model every C/C++ test runs: the shipped int8 model, as committed. The tests compare the C output with
+/// the Rust API's output computed at test time, never with stored numbers, so new weights need no change here.
+pub const MODEL: ModelSource = ModelSource::Blob("models/default.tpcn");
+
+/// A float model for the faults only a float blob can have (a NaN weight: `TPCN_STATUS_MODEL_TENSOR_NON_FINITE`),
+/// written as `f32.tpcn` next to the capacity blobs.
+pub const FLOAT_MODEL: ModelSource = ModelSource::Convert("models/synthetic.safetensors");
 
 /// The fixture datasets whose scenes the programs predict, in order.
 pub const FIXTURES: [&str; 3] = [
@@ -84,8 +88,13 @@ pub fn staticlib_dir() -> &'static Path {
 
 /// The model blob bytes of [`MODEL`].
 pub fn model_blob() -> Vec<u8> {
+    blob_of(&MODEL)
+}
+
+/// The blob bytes of `source`.
+pub fn blob_of(source: &ModelSource) -> Vec<u8> {
     let root = root();
-    match MODEL {
+    match *source {
         ModelSource::Convert(p) => {
             let w = std::fs::read(root.join(p)).unwrap_or_else(|e| panic!("{p}: {e}"));
             tpcn_tools::convert::convert_bytes(&w, Precision::F32).unwrap_or_else(|e| panic!("{p}: {e:#}"))
@@ -95,8 +104,15 @@ pub fn model_blob() -> Vec<u8> {
 }
 
 /// Blobs whose models exceed one engine capacity each, by file name: `width.tpcn` (C = 80 > 64), `nsample.tpcn`
-/// (40 > 32), `head.tpcn` (H = 200 > 128): `TPCN_STATUS_CAPACITY_WIDTH`, `_NSAMPLE`, `_HEAD_WIDTH` at init.
+/// (40 > 32), `head.tpcn` (H = 200 > 128): `TPCN_STATUS_CAPACITY_WIDTH`, `_NSAMPLE`, `_HEAD_WIDTH` at init; and
+/// `f32.tpcn`, the valid [`FLOAT_MODEL`].
 pub fn capacity_blobs() -> Vec<(&'static str, Vec<u8>)> {
+    let mut out = over_capacity_blobs();
+    out.push(("f32.tpcn", blob_of(&FLOAT_MODEL)));
+    out
+}
+
+fn over_capacity_blobs() -> Vec<(&'static str, Vec<u8>)> {
     let d = tpcn::Config::default();
     let cfgs = [
         ("width.tpcn", tpcn::Config { width: 80, ..d }),
@@ -186,9 +202,11 @@ pub fn expected_output(model: &[u8], scenes: &[FlatScene]) -> String {
 /// As [`expected_output`], for scenes in any order.
 pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
     static ENGINE: std::sync::Mutex<Engine> = std::sync::Mutex::new(Engine::new());
+    static INT8: std::sync::Mutex<Int8Engine> = std::sync::Mutex::new(Int8Engine::new());
     static SCENE: std::sync::Mutex<Scene> = std::sync::Mutex::new(Scene::new());
     let model = Model::from_bytes(model).unwrap_or_else(|e| panic!("model: {e}"));
     let mut engine = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut int8 = INT8.lock().unwrap_or_else(|e| e.into_inner());
     let mut scene = SCENE.lock().unwrap_or_else(|e| e.into_inner());
     let mut s = String::new();
     for sc in scenes {
@@ -197,6 +215,23 @@ pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
             scene.add(*k, *t, p).unwrap_or_else(|e| panic!("scene {}: {e}", sc.id));
         }
         let pred = engine.predict(&model, &*scene).unwrap_or_else(|e| panic!("scene {}: {e}", sc.id));
+        if model.is_int8() {
+            // the C API runs `Engine`; the int8-only `Int8Engine` must give the same bits (its documented promise)
+            let small = int8.predict(&model, &*scene).unwrap_or_else(|e| panic!("scene {}: Int8Engine: {e}", sc.id));
+            assert!(small.counters == pred.counters, "scene {}: Int8Engine counters differ", sc.id);
+            assert_eq!(small.agents.len(), pred.agents.len(), "scene {}", sc.id);
+            for (a, b) in small.agents.iter().zip(pred.agents) {
+                let same = a.track == b.track
+                    && a.disp().iter().map(|v| v.to_bits()).eq(b.disp().iter().map(|v| v.to_bits()))
+                    && a.world().iter().flatten().flatten().map(|v| v.to_bits()).eq(b
+                        .world()
+                        .iter()
+                        .flatten()
+                        .flatten()
+                        .map(|v| v.to_bits()));
+                assert!(same, "scene {} agent {}: Int8Engine differs from Engine", sc.id, a.track);
+            }
+        }
         let c = &pred.counters;
         let _ = writeln!(
             s,

@@ -7,14 +7,21 @@ use tpcn::blob::Precision;
 use tpcn::config::MAX_INTERVALS;
 use tpcn::{Config, Kind, Point, Scene};
 
-/// The model blob under test: f32, converted once from `models/synthetic.safetensors` (the int8 blob
-/// `models/default.tpcn` replaces it when it lands: `std::fs::read(root().join("models/default.tpcn")).unwrap()`).
+/// The f32 model blob under test, converted once from `models/synthetic.safetensors` (the int8 one is
+/// [`int8_blob`]).
 pub fn model_blob() -> &'static [u8] {
     static B: OnceLock<Vec<u8>> = OnceLock::new();
     B.get_or_init(|| {
         let weights = std::fs::read(root().join("models/synthetic.safetensors")).unwrap();
         tpcn_tools::convert::convert_bytes(&weights, Precision::F32).unwrap()
     })
+}
+
+/// The shipped int8 model `models/default.tpcn`, read once (committed, so present in every clone). Tests compare
+/// against values they compute, never against outputs of these particular weights (the lead may replace them).
+pub fn int8_blob() -> &'static [u8] {
+    static B: OnceLock<Vec<u8>> = OnceLock::new();
+    B.get_or_init(|| std::fs::read(root().join("models/default.tpcn")).expect("models/default.tpcn"))
 }
 
 /// The repository root.
