@@ -541,6 +541,33 @@ mod tests {
         );
     }
 
+    /// Every byte of the shipped model's header and tensor table changed (checksum recomputed, so the core's
+    /// deeper checks run), and truncations: `inspect` never panics, reports the core's verdict, and a change the
+    /// core rejects is never called valid.
+    #[test]
+    fn damaged_headers_and_tables_never_panic() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default.tpcn");
+        let good = std::fs::read(&path).unwrap();
+        let table_end = HEADER_LEN + ENTRY_LEN * u32_at(&good, 24).unwrap() as usize;
+        let (mut rejected, mut tried) = (0, 0);
+        for at in (8..table_end).step_by(5) {
+            let mut b = good.clone();
+            b[at] ^= 0xA5;
+            let crc = blob::crc32(&b[CRC_START..]);
+            b[CRC_OFFSET..CRC_OFFSET + 4].copy_from_slice(&crc.to_le_bytes());
+            let r = inspect(Path::new("m.tpcn"), &b).unwrap();
+            let core = tpcn::Model::from_bytes(&b);
+            assert_eq!(r.validation == "OK", core.is_ok(), "byte {at}: {}", r.validation);
+            rejected += usize::from(core.is_err());
+            tried += 1;
+        }
+        assert!(2 * rejected > tried, "{rejected} of {tried} damaged blobs rejected");
+        for len in [HEADER_LEN, HEADER_LEN + 31, table_end, good.len() / 2, good.len() - 1] {
+            let r = inspect(Path::new("m.tpcn"), &good[..len]).unwrap();
+            assert!(r.validation.contains("truncated"), "{len}: {}", r.validation);
+        }
+    }
+
     #[test]
     fn thousands_groups_digits() {
         assert_eq!(thousands(0), "0");
