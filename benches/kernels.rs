@@ -8,9 +8,15 @@
 //!   accumulators; i8 x i8 -> i16 products summed pairwise into 8 i32 lanes), written for the compiler's auto-vectoriser: the rate a straightforward kernel
 //!   reaches with the build's target features (baseline x86-64 = SSE2 unless `RUSTFLAGS="-C target-cpu=native"`).
 //!   Each processes a 64 x 64 matrix (4 KiB int8 / 16 KiB f32: in L1) times a vector, repeatedly.
+//! - `engine_i8_tile/RxC`, `portable_i8_tile/RxC`: the int8 path's tile product (`tpcn::kernels::tile_i8_fast`,
+//!   SSE2 `pmaddwd` on x86-64, and `tile_i8_portable`) on the same shapes, `TILE` input rows per weight read;
+//!   elements = MACs of the tile.
+//! - `attainable_i8_tile`: the ceiling of that kernel form, i.e. its inner loop alone: weights already widened
+//!   to i16 (outside the timing), `TILE` input rows, 16 i32 lanes of i16 products (`pmaddwd` after LLVM's
+//!   reduction rewrite), 64 x 64.
 
 use criterion::{black_box, BenchmarkId, Criterion, Throughput};
-use tpcn::kernels::{DType, Kernel, Matrix, Scalar};
+use tpcn::kernels::{padded, tile_i8_fast, tile_i8_portable, DType, Kernel, Matrix, Scalar, TILE};
 
 fn dot_f32(w: &[f32], x: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
@@ -30,6 +36,17 @@ fn dot_i8(w: &[i8], x: &[i8]) -> i32 {
             let p0 = i32::from(i16::from(wc[2 * l]) * i16::from(xc[2 * l]));
             let p1 = i32::from(i16::from(wc[2 * l + 1]) * i16::from(xc[2 * l + 1]));
             acc[l] += p0 + p1;
+        }
+    }
+    acc.iter().sum()
+}
+
+#[inline(never)]
+fn dot_i16(w: &[i16], x: &[i16]) -> i32 {
+    let mut acc = [0i32; 16];
+    for (wc, xc) in w.chunks_exact(16).zip(x.chunks_exact(16)) {
+        for ((a, &wv), &xv) in acc.iter_mut().zip(wc).zip(xc) {
+            *a += i32::from(wv) * i32::from(xv);
         }
     }
     acc.iter().sum()
@@ -57,7 +74,42 @@ fn main() {
             });
         }
     }
+    for (rows, cols) in [(64usize, 64usize), (32, 64), (64, 128), (128, 128), (360, 128)] {
+        let n = rows * cols;
+        let w: Vec<u8> = (0..n).map(|i| (i * 37 % 255) as u8).collect();
+        let m = Matrix::new(DType::I8, rows, cols, &w).expect("matrix");
+        let kp = padded(cols);
+        let x: Vec<i16> = (0..TILE * kp).map(|i| (i * 13 % 251) as i32 as i8 as i16).collect();
+        let mut acc = vec![0i32; TILE * rows];
+        g.throughput(Throughput::Elements((TILE * n) as u64));
+        g.bench_function(BenchmarkId::new("engine_i8_tile", format!("{rows}x{cols}")), |b| {
+            b.iter(|| {
+                tile_i8_fast::<TILE>(&m, 0, black_box(&x), kp, kp, &mut acc, rows, rows);
+                acc[0]
+            })
+        });
+        g.bench_function(BenchmarkId::new("portable_i8_tile", format!("{rows}x{cols}")), |b| {
+            b.iter(|| {
+                tile_i8_portable::<TILE>(&m, 0, black_box(&x), kp, kp, &mut acc, rows, rows);
+                acc[0]
+            })
+        });
+    }
     let (rows, cols) = (64usize, 64usize);
+    let w16: Vec<i16> = (0..rows * cols).map(|i| (i * 37 % 255) as i32 as i8 as i16).collect();
+    let x16: Vec<i16> = (0..TILE * cols).map(|i| (i * 13 % 251) as i32 as i8 as i16).collect();
+    let mut acc = vec![0i32; TILE * rows];
+    g.throughput(Throughput::Elements((TILE * rows * cols) as u64));
+    g.bench_function(BenchmarkId::new("attainable_i8_tile", "64x64"), |b| {
+        b.iter(|| {
+            for (o, row) in w16.chunks_exact(cols).enumerate() {
+                for (p, xp) in black_box(&x16).chunks_exact(cols).enumerate() {
+                    acc[p * rows + o] = dot_i16(row, xp);
+                }
+            }
+            acc[0]
+        })
+    });
     let wf: Vec<f32> = (0..rows * cols).map(|i| ((i * 37 % 101) as f32 - 50.0) / 400.0).collect();
     let xf: Vec<f32> = (0..cols).map(|i| ((i * 13 % 17) as f32 - 8.0) / 8.0).collect();
     let wi: Vec<i8> = (0..rows * cols).map(|i| (i * 37 % 255) as i32 as i8).collect();

@@ -287,7 +287,7 @@ pub trait Kernel {
 }
 
 /// Rows (points or voxels) per int8 tile: each weight row is read and widened once per tile.
-pub const TILE: usize = 4;
+pub const TILE: usize = 8;
 
 /// Input columns of a widened int8 tile are padded (with zeros) to a multiple of this (one 256-bit register of
 /// i16, two 128-bit ones).

@@ -16,8 +16,10 @@ use super::net::{self, Work};
 
 /// Default voxel capacity of the int8 engine (per block; a block has at most as many voxels as points).
 pub const INT8_DEFAULT_VOXELS: usize = 4096;
-/// Default forecast agent capacity of the int8 engine.
-pub const INT8_DEFAULT_AGENTS: usize = 32;
+/// Default forecast agent capacity of the int8 engine: 56, above the 54 forecast agents of the densest AV1
+/// validation scene, and the most that keeps the engine under 2 MiB at the other defaults (each agent's forecast
+/// is 4,384 bytes; 56 leaves 216 bytes).
+pub const INT8_DEFAULT_AGENTS: usize = 56;
 
 /// The int8 path's rows: two per-point arrays and one per-voxel array (int8), and the points of each voxel.
 /// Part of [`Int8Engine`]; [`crate::Engine`] holds one too, so that it runs int8 models as well.
@@ -101,7 +103,7 @@ pub(crate) fn run<
 }
 
 /// An engine for int8 models (docs/QUANTIZATION.md) whose buffers are int8: at the Argoverse capacity (8192
-/// points, 1024 instances, 4096 voxels, 32 agents) it is under 2 MiB ([`Int8Engine::MEMORY_BYTES`],
+/// points, 1024 instances, 4096 voxels, 56 agents) it is under 2 MiB ([`Int8Engine::MEMORY_BYTES`],
 /// docs/ENGINE.md). Capacities as [`crate::Engine`]'s. Its results are bit-identical to [`crate::Engine`]'s on
 /// the same int8 model. A float model is refused (`Error::Capacity { resource: Precision }`).
 #[derive(Clone, Debug)]

@@ -212,14 +212,14 @@ fn int8_close_to_f32() {
 
 #[test]
 fn int8_engine_memory() {
-    type Argo = Int8Engine<8192, 1024, 4096, 32, 32, 64, 128>;
+    type Argo = Int8Engine<8192, 1024, 4096, 56, 32, 64, 128>;
     let m = Argo::MEMORY_BYTES;
-    println!("Int8Engine<8192, 1024, 4096, 32, 32, 64, 128>: {m} bytes");
+    println!("Int8Engine<8192, 1024, 4096, 56, 32, 64, 128>: {m} bytes");
     assert!(m <= 2 << 20, "{m} bytes > 2 MiB");
     assert_eq!(m, std::mem::size_of::<Int8Engine>());
     // docs/ENGINE.md's formula for a 64-bit host: 2 W P + W V int8 rows, 53 P + 20 V + 24 I of geometry and tables,
     // 4384 A of outputs, under 64 bytes of padding and counters
-    let (p, i, v, a, w) = (8192, 1024, 4096, 32, 64);
+    let (p, i, v, a, w) = (8192, 1024, 4096, 56, 64);
     let formula = 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4384 * a;
     assert!(m >= formula && m < formula + 64, "{m} vs formula {formula}");
 }
