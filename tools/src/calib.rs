@@ -373,19 +373,28 @@ pub fn scale_of(a: &ActScales, g: Group) -> f32 {
 
 /// Per activation with its own scale, the SQNR (dB) of the f32 model's values against their own int8
 /// quantization at the scales `a` (clipping and rounding only, no error from upstream): the noise each activation
-/// adds by itself. The input uses its per-feature scales.
-pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Result<Vec<(String, f64)>> {
-    struct Obs<'s>(&'s ActScales, BTreeMap<String, (f64, f64)>);
+/// adds by itself, `(int8, uint8)`. The second value simulates an unsigned 8-bit format for the ReLU outputs
+/// (`0..=255` at half the scale, the same clip), which the core does not have: the gain such a format would bring.
+/// The input uses its per-feature scales (and has no unsigned variant: it is signed).
+pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Result<Vec<(String, f64, f64)>> {
+    struct Obs<'s>(&'s ActScales, BTreeMap<String, [f64; 3]>);
     impl Observer for Obs<'_> {
         fn row(&mut self, tap: Tap, _index: usize, values: &[f32]) {
             let Some(g) = Group::of(tap) else { return };
             let s = scale_of(self.0, g);
             let e = self.1.entry(format!("{tap:?}")).or_default();
             for (k, &x) in values.iter().enumerate() {
-                let s = if g == Group::Input { tpcn::blob::input_feature_scale(k, s) } else { s };
-                let q = (x / s).round().clamp(-128.0, 127.0) * s;
-                e.0 += (x as f64).powi(2);
-                e.1 += (x as f64 - q as f64).powi(2);
+                let (q, u) = if g == Group::Input {
+                    let s = tpcn::blob::input_feature_scale(k, s);
+                    let q = (x / s).round().clamp(-128.0, 127.0) * s;
+                    (q, q)
+                } else {
+                    let h = s / 2.0;
+                    ((x / s).round().clamp(-128.0, 127.0) * s, (x / h).round().clamp(0.0, 255.0) * h)
+                };
+                e[0] += (x as f64).powi(2);
+                e[1] += (x as f64 - q as f64).powi(2);
+                e[2] += (x as f64 - u as f64).powi(2);
             }
         }
     }
@@ -396,7 +405,8 @@ pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Res
         load_core(s, &mut core)?;
         engine.predict_observed(model, &core, &mut obs).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
     }
-    Ok(obs.1.into_iter().map(|(k, (s, n))| (k, 10.0 * (s / n.max(1e-30)).log10())).collect())
+    let db = |s: f64, n: f64| 10.0 * (s / n.max(1e-30)).log10();
+    Ok(obs.1.into_iter().map(|(k, [s, n, u])| (k, db(s, n), db(s, u))).collect())
 }
 
 /// Per scale group, the signal-to-quantization-noise ratio (dB) of the int8 model's activations against the f32

@@ -262,14 +262,30 @@ pub fn equalize(cfg: &Config, t: &Tensors, ranges: &ChannelStats, opt: EqOptions
 #[derive(Default)]
 struct ErrAcc(HashMap<Tap, (Vec<f64>, Vec<u64>)>);
 
-/// The rows of the taps in `.1` (all taps with a bias when empty).
+/// The rows of the taps in `taps` (all taps with a bias when empty), in the order the engine reports them (so
+/// that every sum over them is deterministic), with an index by `(tap, row)`.
 #[derive(Default)]
-struct Rows(HashMap<(Tap, usize), Vec<f32>>, Vec<Tap>);
+struct Rows {
+    taps: Vec<Tap>,
+    rows: Vec<((Tap, usize), Vec<f32>)>,
+    at: HashMap<(Tap, usize), usize>,
+}
+
+impl Rows {
+    fn new(taps: &[Tap]) -> Rows {
+        Rows { taps: taps.to_vec(), ..Rows::default() }
+    }
+
+    fn get(&self, key: &(Tap, usize)) -> Option<&Vec<f32>> {
+        self.at.get(key).and_then(|&k| self.rows.get(k)).map(|r| &r.1)
+    }
+}
 
 impl Observer for Rows {
     fn row(&mut self, tap: Tap, index: usize, values: &[f32]) {
-        if (self.1.is_empty() && bias_of(tap).is_some()) || self.1.contains(&tap) {
-            self.0.insert((tap, index), values.to_vec());
+        if (self.taps.is_empty() && bias_of(tap).is_some()) || self.taps.contains(&tap) {
+            self.at.insert((tap, index), self.rows.len());
+            self.rows.push(((tap, index), values.to_vec()));
         }
     }
 }
@@ -317,14 +333,14 @@ pub fn mean_errors(
     let k = cfg.modes;
     for s in scenes {
         super::load_core(s, &mut core)?;
-        let (mut ra, mut rb) = (Rows(HashMap::new(), only.to_vec()), Rows(HashMap::new(), only.to_vec()));
+        let (mut ra, mut rb) = (Rows::new(only), Rows::new(only));
         engine.predict_observed(f, &core, &mut ra).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
         engine.predict_observed(q, &core, &mut rb).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
-        for ((tap, i), fa) in &ra.0 {
+        for ((tap, i), fa) in &ra.rows {
             if bias_of(*tap).is_none() {
                 continue;
             }
-            let Some(fb) = rb.0.get(&(*tap, *i)) else { continue };
+            let Some(fb) = rb.get(&(*tap, *i)) else { continue };
             // HeadTraj row `agent * K + m` holds bias elements m * 2T ..
             let off = if *tap == Tap::HeadTraj { (i % k.max(1)) * fa.len() } else { 0 };
             let e = acc.0.entry(*tap).or_default();
@@ -436,11 +452,11 @@ pub fn fit_head(
     let taps = [Tap::HeadTraj, Tap::HeadDisp];
     for s in scenes {
         super::load_core(s, &mut core)?;
-        let (mut ra, mut rb) = (Rows(HashMap::new(), taps.to_vec()), Rows(HashMap::new(), taps.to_vec()));
+        let (mut ra, mut rb) = (Rows::new(&taps), Rows::new(&taps));
         engine.predict_observed(f, &core, &mut ra).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
         engine.predict_observed(q, &core, &mut rb).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
-        for ((tap, i), fa) in &ra.0 {
-            let Some(fb) = rb.0.get(&(*tap, *i)) else { continue };
+        for ((tap, i), fa) in &ra.rows {
+            let Some(fb) = rb.get(&(*tap, *i)) else { continue };
             let (name, off) = if *tap == Tap::HeadTraj { ("head.traj", (i % k) * fa.len()) } else { ("head.disp", 0) };
             let e = acc.entry(name).or_default();
             if e.len() < off + fa.len() {
