@@ -613,7 +613,9 @@ mod tests {
             s ^= s << 17;
             s
         };
-        for &(rows, cols, k0) in &[(1usize, 8usize, 0usize), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)] {
+        for &(rows, cols, k0) in
+            &[(1usize, 8usize, 0usize), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)]
+        {
             let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
             let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
             let k = cols - k0;

@@ -567,7 +567,11 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             let mut z = [0i32; W];
             pup.rq(t.acc(p, c), &mut z);
             for (d, &zz) in x.iter_mut().zip(z.iter()).take(c) {
-                let res = if aux_right { requantize_right(*d as i32, am, ash.unsigned_abs()) } else { requantize(*d as i32, am, ash) };
+                let res = if aux_right {
+                    requantize_right(*d as i32, am, ash.unsigned_abs())
+                } else {
+                    requantize(*d as i32, am, ash)
+                };
                 *d = relu_i8(zz.saturating_add(res));
             }
             tap::<O, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
