@@ -5,8 +5,8 @@
 #
 #   tools/quant_table.sh [-a AV1.safetensors] [-s SYNTH.safetensors] [-o OUTDIR] [-x] [-- INT8 CONVERT FLAGS...]
 #
-#   -a  the AV1 model       (default models/av1-agents.safetensors), calibrated on $TPCN_AV1_TRAIN
-#   -s  the synthetic model (default models/synthetic.safetensors),  calibrated on $TPCN_SYNTH_TRAIN
+#   -a  the AV1 model       (default models/av1-agents.safetensors), calibrated on $TPCN_AV1_TRAIN; `-a -` skips it
+#   -s  the synthetic model (default models/synthetic.safetensors),  calibrated on $TPCN_SYNTH_TRAIN; `-s -` skips it
 #   -o  where the blobs, logs and JSON results go (default a new temporary directory)
 #   -x  in-domain rows only (AV1 model on $TPCN_AV1_VAL, synthetic model on $TPCN_SYNTH_TEST); without it the
 #       cross-domain rows are added too
@@ -41,9 +41,16 @@ av1_train="${TPCN_AV1_TRAIN:-/work/data/av1_train.tpcnd}"
 av1_val="${TPCN_AV1_VAL:-/work/data/av1_val.tpcnd}"
 syn_train="${TPCN_SYNTH_TRAIN:-/work/data/synth_train.tpcnd}"
 syn_test="${TPCN_SYNTH_TEST:-/work/data/synth_test.tpcnd}"
-for f in "$av1" "$syn" "$av1_train" "$av1_val" "$syn_train" "$syn_test"; do
+models=()
+[ "$av1" != - ] && models+=(av1)
+[ "$syn" != - ] && models+=(syn)
+for f in "$av1_train" "$av1_val" "$syn_train" "$syn_test"; do
   [ -f "$f" ] || { echo "quant_table.sh: $f does not exist" >&2; exit 1; }
 done
+for f in "$av1" "$syn"; do
+  [ "$f" = - ] || [ -f "$f" ] || { echo "quant_table.sh: $f does not exist" >&2; exit 1; }
+done
+sha() { if [ "$1" = - ]; then echo skipped; else sha256sum "$1" | cut -c1-12; fi; }
 [ -n "$out" ] || out="$(mktemp -d /tmp/quant_table.XXXXXX)"
 mkdir -p "$out"
 bin="${TPCN_TOOLS:-}"
@@ -51,10 +58,10 @@ if [ -z "$bin" ]; then
   (cd "$root" && nice -n 10 cargo build --release -q -p tpcn-tools)
   bin="$root/target/release/tpcn-tools"
 fi
-echo "weights: $av1 ($(sha256sum "$av1" | cut -c1-12)), $syn ($(sha256sum "$syn" | cut -c1-12)); int8 flags: ${INT8_FLAGS[*]}; results in $out" >&2
+echo "weights: $av1 ($(sha "$av1")), $syn ($(sha "$syn")); int8 flags: ${INT8_FLAGS[*]}; results in $out" >&2
 
 rows=()
-for m in av1 syn; do
+for m in "${models[@]}"; do
   if [ $m = av1 ]; then w="$av1"; name=av1-agents; calib="$av1_train"; else w="$syn"; name=synthetic; calib="$syn_train"; fi
   for p in f32 f16; do
     nice -n 10 "$bin" convert --weights "$w" --out "$out/$name.$p.tpcn" --precision $p >/dev/null

@@ -259,7 +259,7 @@ fn run_int8(a: &Args) -> Result<()> {
     let calib_scenes = &ds.scenes[..n];
     let held = &ds.scenes[n..(n + (n / 2).clamp(1, 128)).min(ds.scenes.len())];
     let held = if held.is_empty() { calib_scenes } else { held };
-    if !(0.0..=1.0).contains(&a.equalize) || !(a.equalize_min > 0.0 && a.equalize_min <= 1.0) {
+    if !((0.0..=1.0).contains(&a.equalize) && a.equalize_min > 0.0 && a.equalize_min <= 1.0) {
         bail!("--equalize must be in 0..=1 and --equalize-min in (0, 1]");
     }
     let opt = calib::Options {
