@@ -602,7 +602,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let (pts, free) = g.split_at_mut(n.min(P));
     let size = 4 + 4 * c;
     let free = free.as_flattened_mut();
-    let count = free.len() / size;
+    let count = free.len().checked_div(size).unwrap_or(0);
     let mut parts = Parts { slots: free, size, count };
     let kp_pl = padded(cin);
     let part_bias = |t: &mut Tile<W>, m: usize| {
