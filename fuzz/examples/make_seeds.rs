@@ -4,7 +4,7 @@
 use std::fs;
 use std::path::Path;
 
-use tpcn::blob::{self, Precision, TensorSource};
+use tpcn::blob::{self, ActScales, BlockScales, Precision, TensorSource};
 use tpcn::{Config, TensorId};
 use tpcn_tools::dataset::{self, Kind};
 
@@ -74,6 +74,17 @@ fn main() {
     mode1.extend(&half[..n]);
     fs::write(corpus.join("blob/tiny_f16_fixup"), &mode1).unwrap();
     fs::write(corpus.join("blob/tiny_truncated"), &mode0[..mode0.len() / 2]).unwrap();
+    // the same tiny model in int8 (the shipped precision): int8 weights, int32 biases, quantization records
+    let v = 0.05;
+    let mut bs = BlockScales { proj: v, down: v, conv: v, vout: v, pv: v, spatial: v, out: v, ..Default::default() };
+    bs.mil.iter_mut().take(cfg.n_intervals).for_each(|m| *m = v);
+    let act = ActScales { input: v, blocks: [bs; 4], h1: v, h2: v };
+    let mut b8 = vec![0u8; blob::encoded_len_int8(&cfg)];
+    let n = blob::write_int8(&cfg, &Tiny(cfg), &act, &mut b8).unwrap();
+    tpcn::Model::from_bytes(&b8[..n]).expect("the tiny int8 seed model is valid");
+    let mut mode8 = vec![0u8];
+    mode8.extend(&b8[..n]);
+    fs::write(corpus.join("blob/tiny_int8"), &mode8).unwrap();
 
     // scene: the first scene of each fixture dataset
     for (name, file, flags, max) in [

@@ -59,6 +59,8 @@ fn engine_status(e: &Error) -> TpcnStatus {
             Resource::Nsample => S::CapacityNsample,
             Resource::Width => S::CapacityWidth,
             Resource::HeadWidth => S::CapacityHeadWidth,
+            // the C API's engine (and this shadow) is `Engine`, which runs every precision
+            Resource::Precision => panic!("Engine reported a precision capacity error: only Int8Engine does"),
         },
     }
 }
@@ -138,7 +140,8 @@ fuzz_target!(|data: &[u8]| {
         let sel = r.u8();
         let (handle, target_live): (*mut TpcnEngine, Result<bool, TpcnStatus>) = match sel % 8 {
             0 => (ptr::null_mut(), Err(TpcnStatus::NullPointer)),
-            1 => (unsafe { mem.add(1 + (sel as usize >> 4)) }.cast(), Err(TpcnStatus::Misaligned)),
+            // 1..=15 bytes past an aligned address (16 would be aligned again: harness finding H3)
+            1 => (unsafe { mem.add(1 + (sel as usize >> 4) % 15) }.cast(), Err(TpcnStatus::Misaligned)),
             2 => (blank.cast(), Ok(false)),
             _ => (mem.cast(), Ok(sh.live)),
         };

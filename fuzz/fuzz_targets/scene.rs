@@ -2,19 +2,26 @@
 //! capacities (so the fuzzer reaches every capacity error) or the default one. Oracles: `Scene::add` returns the
 //! error an independent re-statement of the rules (docs: MODEL.md 1, scene.rs) predicts and leaves the scene
 //! unchanged on error; a forecast satisfies `check_prediction`; a second forecast (after another scene) is
-//! bit-identical; the tiny engine and the default engine agree bit for bit when both succeed.
+//! bit-identical; the tiny engine and the default engine agree bit for bit when both succeed. The model is the
+//! shipped int8 one, so also: `Int8Engine` (int8 buffers) of the same capacities gives exactly `Engine`'s result
+//! (the same forecast bits or the same error), and the default `Int8Engine` (fewer agents and voxels) gives the
+//! default `Engine`'s forecast or a capacity error.
 #![no_main]
 
 use std::sync::Mutex;
 
 use libfuzzer_sys::fuzz_target;
-use tpcn::{Engine, Error, Kind, Point, Resource, Scene, SceneError};
+use tpcn::{Engine, Error, Int8Engine, Kind, Point, Resource, Scene, SceneError};
 use tpcn_fuzz::{check_prediction, fingerprint, instances, model, Reader};
 
 type SmallEngine = Engine<48, 12, 40, 6, 32, 64, 128>;
 type SmallScene = Scene<64, 16>;
 
+type SmallInt8 = Int8Engine<48, 12, 40, 6, 32, 64, 128>;
+
 static SMALL: Mutex<SmallEngine> = Mutex::new(Engine::new());
+static SMALL8: Mutex<SmallInt8> = Mutex::new(Int8Engine::new());
+static BIG8: Mutex<Int8Engine> = Mutex::new(Int8Engine::new());
 static BIG: Mutex<Engine> = Mutex::new(Engine::new());
 static SCENE_S: Mutex<SmallScene> = Mutex::new(Scene::new());
 static SCENE_B: Mutex<Scene> = Mutex::new(Scene::new());
@@ -115,11 +122,17 @@ fuzz_target!(|data: &[u8]| {
     if flags & 1 == 0 {
         let mut scene = SCENE_S.lock().unwrap();
         build(&mut scene, &raw);
-        let first = match small.predict(model, &scene) {
-            Ok(p) => {
-                check_prediction(&scene, model, &p);
-                fingerprint(&p)
-            }
+        let got = small.predict(model, &scene).map(|p| {
+            check_prediction(&scene, model, &p);
+            fingerprint(&p)
+        });
+        if model.is_int8() {
+            let mut small8 = SMALL8.lock().unwrap();
+            let got8 = small8.predict(model, &scene).map(|p| fingerprint(&p));
+            assert!(got8 == got, "Int8Engine and Engine of the same capacities disagree");
+        }
+        let first = match got {
+            Ok(f) => f,
             Err(e) => {
                 check_error(&e, &scene);
                 return;
@@ -142,9 +155,25 @@ fuzz_target!(|data: &[u8]| {
     } else {
         let mut scene = SCENE_B.lock().unwrap();
         build(&mut scene, &raw);
-        match big.predict(model, &scene) {
-            Ok(p) => check_prediction(&scene, model, &p),
-            Err(e) => check_error(&e, &scene),
+        let got = match big.predict(model, &scene) {
+            Ok(p) => {
+                check_prediction(&scene, model, &p);
+                Some(fingerprint(&p))
+            }
+            Err(e) => {
+                check_error(&e, &scene);
+                None
+            }
+        };
+        if let (true, Some(want)) = (model.is_int8(), got) {
+            let mut big8 = BIG8.lock().unwrap();
+            match big8.predict(model, &scene) {
+                Ok(p) => assert!(fingerprint(&p) == want, "the default Int8Engine and Engine disagree"),
+                Err(Error::Capacity { resource, capacity, needed }) => {
+                    assert!(needed > capacity && matches!(resource, Resource::Agents | Resource::Voxels))
+                }
+                Err(e) => panic!("the default Int8Engine fails where Engine forecasts: {e:?}"),
+            }
         }
     }
 });

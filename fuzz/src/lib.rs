@@ -6,15 +6,10 @@ use std::sync::OnceLock;
 
 use tpcn::{Kind, Point};
 
-/// The model blob every target runs: f32, converted once from `models/synthetic.safetensors` until the int8 blob
-/// `models/default.tpcn` exists. To switch, replace the body with
-/// `include_bytes!("../../models/default.tpcn")`.
+/// The model blob every core target runs: the shipped int8 model `models/default.tpcn`, embedded (the f32 path
+/// was fuzzed with a converted `models/synthetic.safetensors` until it landed; docs/RELIABILITY.md).
 pub fn model_blob() -> &'static [u8] {
-    static BLOB: OnceLock<Vec<u8>> = OnceLock::new();
-    BLOB.get_or_init(|| {
-        let weights = include_bytes!("../../models/synthetic.safetensors");
-        tpcn_tools::convert::convert_bytes(weights, tpcn::Precision::F32).unwrap_or_default()
-    })
+    include_bytes!("../../models/default.tpcn")
 }
 
 /// The validated model of [`model_blob`].
