@@ -262,7 +262,8 @@ typedef struct tpcn_agent_view {
     // Trajectories in world coordinates, `modes * horizon * 2` doubles: mode `k`, step `t` is
     // `world[(k * horizon + t) * 2]` (x) and `[... + 1]` (y). Modes are sorted by `disp`, best first.
     const double *world;
-    // Predicted displacement of each mode, `modes` floats, ascending.
+    // Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
+    // and the true one; may be slightly negative), `modes` floats, ascending: best mode first.
     const float *disp;
 } tpcn_agent_view;
 
@@ -274,7 +275,8 @@ typedef struct tpcn_forecast {
     uint32_t instance;
     // Number of modes K; entries past K are 0.
     uint32_t modes;
-    // Predicted displacement of each mode, ascending.
+    // Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
+    // and the true one; may be slightly negative), ascending: best mode first.
     float disp[TPCN_MAX_MODES];
     // Trajectories in world coordinates, `[mode][t][x, y]`, modes sorted by `disp`.
     double world[TPCN_MAX_MODES][TPCN_HORIZON][2];

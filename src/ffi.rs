@@ -466,7 +466,8 @@ pub struct TpcnAgentView {
     /// Trajectories in world coordinates, `modes * horizon * 2` doubles: mode `k`, step `t` is
     /// `world[(k * horizon + t) * 2]` (x) and `[... + 1]` (y). Modes are sorted by `disp`, best first.
     pub world: *const f64,
-    /// Predicted displacement of each mode, `modes` floats, ascending.
+    /// Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
+    /// and the true one; may be slightly negative), `modes` floats, ascending: best mode first.
     pub disp: *const f32,
 }
 
@@ -480,7 +481,8 @@ pub struct TpcnForecast {
     pub instance: u32,
     /// Number of modes K; entries past K are 0.
     pub modes: u32,
-    /// Predicted displacement of each mode, ascending.
+    /// Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
+    /// and the true one; may be slightly negative), ascending: best mode first.
     pub disp: [f32; TPCN_MAX_MODES],
     /// Trajectories in world coordinates, `[mode][t][x, y]`, modes sorted by `disp`.
     pub world: [[[f64; 2]; TPCN_HORIZON]; TPCN_MAX_MODES],

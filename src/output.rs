@@ -17,7 +17,10 @@ pub struct AgentForecast {
     pub anchor: [f32; 2],
     /// Number of modes K (the first K entries of the arrays are used).
     pub modes: usize,
-    /// Predicted displacement per mode, sorted ascending.
+    /// Each mode's **expected endpoint error** in metres, sorted ascending (best mode first): the head's `disp`
+    /// output, trained to predict the distance between the mode's endpoint (t = 3 s) and the true one (MODEL.md
+    /// section 3). A raw regression output: it may be slightly negative; how well it predicts the real error is
+    /// measured in docs/ACCURACY.md.
     pub disp: [f32; MAX_MODES],
     /// Mode index in the head's output of each sorted entry.
     pub order: [u8; MAX_MODES],
@@ -41,7 +44,7 @@ impl AgentForecast {
         world: [[[0.0; 2]; HORIZON]; MAX_MODES],
     };
 
-    /// The used displacements.
+    /// The used modes' expected endpoint errors in metres, ascending (see [`AgentForecast::disp`]).
     pub fn disp(&self) -> &[f32] {
         self.disp.get(..self.modes).unwrap_or(&[])
     }
