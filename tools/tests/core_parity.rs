@@ -242,12 +242,14 @@ fn f16_weights_error_is_bounded() {
     for f in goldens() {
         let (rep, _) = replay(&f, Precision::F16).unwrap();
         print(&format!("{} (f16 weights, against the f32 PyTorch values)", f.display()), &rep);
-        // f16 keeps 11 significant bits (relative weight error <= 2^-12); measured with the trained weights of
-        // d92b510: worst block 7.1e-3 relative (synthetic, block2.spatial), trajectories within 3.3e-2 m of the
-        // f32 reference (the briefly trained weights before it: 5e-4 and 1e-2 m)
+        // f16 keeps 11 significant bits (relative weight error <= 2^-12); the error grows with the weights' size
+        // and the depth. Measured worst block / trajectory difference from the f32 reference: the weights of
+        // d92b510 7.1e-3 (synthetic, block2.spatial) / 3.3e-2 m; the retrained weights of session 2 1.1e-2
+        // (av1-agents, block3.temporal, values below 1 so relative = absolute) / 3.3e-2 m. The bound is twice the
+        // worst seen: a real f16 regression (a wrong rounding, a lost scale) is orders of magnitude larger.
         for (k, e) in &rep {
             if k.starts_with("block") {
-                assert!(e.rel < 1e-2, "{}: f16 {k}: {e:?}", f.display());
+                assert!(e.rel < 2e-2, "{}: f16 {k}: {e:?}", f.display());
             }
         }
         let w = rep["traj_world (m)"].abs;
