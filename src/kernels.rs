@@ -613,9 +613,14 @@ mod tests {
             s ^= s << 17;
             s
         };
-        for &(rows, cols, k0) in
-            &[(1usize, 8usize, 0usize), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)]
-        {
+        let shapes: &[(usize, usize, usize)] = if cfg!(miri) {
+            // Miri interprets every MAC: three shapes keep the step short and still cover both kernels, an offset
+            // column start and a tail
+            &[(1, 8, 0), (9, 66, 2), (7, 300, 5)]
+        } else {
+            &[(1, 8, 0), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)]
+        };
+        for &(rows, cols, k0) in shapes {
             let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
             let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
             let k = cols - k0;

@@ -985,7 +985,8 @@ mod tests {
             }
         }
         let mut r = Rng(7);
-        for _ in 0..200_000 {
+        // fewer random cases under Miri, which interprets each one (the edge cases above all run)
+        for _ in 0..if cfg!(miri) { 2_000 } else { 200_000 } {
             let x = r.next() as i32 >> (r.next() % 24);
             let m = (r.next() as u32 >> 1) as i32;
             let e = (r.next() % 32) as u32;
@@ -998,7 +999,7 @@ mod tests {
     #[test]
     fn neighbour_max_fast_is_neighbour_max() {
         let mut r = Rng(11);
-        for _ in 0..2_000 {
+        for _ in 0..if cfg!(miri) { 40 } else { 2_000 } {
             let n = 1 + (r.next() % 64) as usize;
             let part: std::vec::Vec<i32> = (0..n).map(|_| (r.next() % (1 << 23)) as i32 - (1 << 22)).collect();
             let bias: std::vec::Vec<i32> = (0..n).map(|_| (r.next() % (1 << 29)) as i32 - (1 << 28)).collect();
