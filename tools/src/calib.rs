@@ -198,7 +198,8 @@ pub fn scales(model: &Model<'_>, scenes: &[Scene], methods: &[Method]) -> Result
     let mut col = Collector::default();
     for pass2 in [false, true] {
         col.pass2 = pass2;
-        for s in scenes {
+        let label = if pass2 { "calibration, pass 2/2" } else { "calibration, pass 1/2" };
+        for s in crate::progress::iter(scenes, label, "scenes") {
             load_core(s, &mut core)?;
             engine.predict_observed(model, &core, &mut col).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
         }
@@ -241,7 +242,7 @@ pub fn deviation(a: &Model<'_>, b: &Model<'_>, scenes: &[Scene]) -> Result<f64> 
     let mut engine = F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
     let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
     let mut total = 0.0;
-    for s in scenes {
+    for s in crate::progress::iter(scenes, "held-out deviation", "scenes") {
         load_core(s, &mut core)?;
         let pa = *engine
             .predict(a, &core)

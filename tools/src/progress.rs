@@ -55,6 +55,17 @@ fn target(quiet: bool) -> ProgressDrawTarget {
     }
 }
 
+/// `items` with a bar labelled `label` counting `unit` (hidden as [`bar`] is, i.e. under `--json` or off a
+/// terminal), cleared when the iteration ends; for the per-scene loops of library code such as calibration.
+pub fn iter<'a, T>(items: &'a [T], label: &str, unit: &str) -> impl Iterator<Item = &'a T> + 'a {
+    let b = bar(items.len() as u64, label, unit, false);
+    let done = b.clone();
+    items.iter().inspect(move |_| b.inc(1)).chain(std::iter::from_fn(move || {
+        done.finish_and_clear();
+        None
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -70,6 +81,13 @@ mod tests {
         let s = spinner("reading", true);
         assert!(s.is_hidden());
         s.finish_and_clear();
+    }
+
+    #[test]
+    fn iter_yields_every_item_in_order() {
+        let items = [3, 1, 4, 1, 5];
+        assert_eq!(iter(&items, "test", "items").copied().collect::<Vec<_>>(), items);
+        assert_eq!(iter::<u8>(&[], "test", "items").count(), 0);
     }
 
     #[test]

@@ -63,7 +63,7 @@ pub fn channel_ranges(model: &Model<'_>, scenes: &[Scene]) -> Result<ChannelStat
     let mut engine = super::F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
     let mut core = super::SCENE.lock().unwrap_or_else(|e| e.into_inner());
     let mut obs = RangeObs::default();
-    for s in scenes {
+    for s in crate::progress::iter(scenes, "equalization ranges", "scenes") {
         super::load_core(s, &mut core)?;
         engine.predict_observed(model, &core, &mut obs).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
     }
@@ -331,7 +331,7 @@ pub fn mean_errors(
     let mut core = super::SCENE.lock().unwrap_or_else(|e| e.into_inner());
     let mut acc = ErrAcc::default();
     let k = cfg.modes;
-    for s in scenes {
+    for s in crate::progress::iter(scenes, "bias correction", "scenes") {
         super::load_core(s, &mut core)?;
         let (mut ra, mut rb) = (Rows::new(only), Rows::new(only));
         engine.predict_observed(f, &core, &mut ra).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
@@ -450,7 +450,7 @@ pub fn fit_head(
     // per element: n, sum q, sum f, sum qq, sum qf
     let mut acc: BTreeMap<&str, Vec<[f64; 5]>> = BTreeMap::new();
     let taps = [Tap::HeadTraj, Tap::HeadDisp];
-    for s in scenes {
+    for s in crate::progress::iter(scenes, "head fit", "scenes") {
         super::load_core(s, &mut core)?;
         let (mut ra, mut rb) = (Rows::new(&taps), Rows::new(&taps));
         engine.predict_observed(f, &core, &mut ra).map_err(|e| anyhow!("scene {}: {e}", s.id))?;
