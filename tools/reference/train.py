@@ -59,15 +59,16 @@ def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, f
     last = (fm * torch.arange(t_len, device=g.device)[None, :]).argmax(1)  # last known frame per agent
     end = torch.linalg.norm(tr[ar, :, last, :] - g[ar, last][:, None, :], dim=-1)  # [A, K]
     kstar = torch.argmin(end, dim=1)
-    best = tr[ar, kstar]  # [A, T, 2]
-    fmf = fm.to(best.dtype)
-    reg = (Fn.smooth_l1_loss(best, g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)  # [A]
+    fmf = fm.to(tr.dtype)
+
+    def reg_of(mode):  # weighted mean over agents of smooth-L1 on the known frames of one mode per agent
+        r = (Fn.smooth_l1_loss(tr[ar, mode], g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)
+        return (w * r).sum() / w.sum()
+
     ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
-    reg_m = (w * reg).sum() / w.sum()
+    reg_m = reg_of(kstar)
     if top1_weight > 0:
-        top = tr[ar, dp.detach().argmin(1)]
-        reg1 = (Fn.smooth_l1_loss(top, g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)
-        reg_m = reg_m + top1_weight * (w * reg1).sum() / w.sum()
+        reg_m = reg_m + top1_weight * reg_of(dp.detach().argmin(1))
     wd = w * fu.to(w.dtype)
     disp_m = (wd * ld).sum() / wd.sum().clamp_min(1e-12)
     return reg_m + 1.0 * disp_m, reg_m.detach(), disp_m.detach()
