@@ -382,7 +382,8 @@ fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
 /// The point layer's feature part `Wp[:, 2:] F_j` of every point, computed once per point and kept in slots
 /// laid over the free end of a row buffer (4 bytes per value, little-endian; a slot starts with its tag, the
 /// point index + 1). With room for every point all are computed up front, tile by tile; otherwise the slots are
-/// a direct-mapped cache filled on demand (and without room for one slot, the part is recomputed per neighbour).
+/// a direct-mapped cache, filled on a miss with the whole aligned tile of points around the missing one (and
+/// without room for a tile of slots, the part is recomputed per neighbour).
 /// In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot holds the part
 /// plus the bias; otherwise the part alone, and the bias is added in i64 as before.
 struct Parts<'s> {
@@ -605,29 +606,29 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let count = free.len().checked_div(size).unwrap_or(0);
     let mut parts = Parts { slots: free, size, count };
     let kp_pl = padded(cin);
-    let part_bias = |t: &mut Tile<W>, m: usize| {
+    // the parts of points j0 .. j0 + m (m <= TILE, m <= count: distinct slots) through the tile kernel, tagged
+    let fill = |t: &mut Tile<W>, parts: &mut Parts<'_>, j0: usize, m: usize| {
+        for p in 0..m {
+            t.put(p, &[f.get(j0 + p).map_or(&[][..], |r| head(r, cin))]);
+        }
+        for a in t.acc.iter_mut().take(m) {
+            a.fill(0);
+        }
+        t.mul(kernel, &pl.weight, 2, kp_pl, m, c);
         if fast {
             t.bias(&ppl, m, c);
+        }
+        for p in 0..m {
+            let Some(s) = parts.slot(j0 + p) else { continue };
+            put_i32(s, (j0 + p + 1) as i32);
+            for (d, &v) in s.get_mut(4..).unwrap_or(&mut []).chunks_exact_mut(4).zip(t.acc(p, c)) {
+                put_i32(d, v);
+            }
         }
     };
     if count >= n {
         for j0 in (0..n).step_by(TILE) {
-            let m = (n - j0).min(TILE);
-            for p in 0..m {
-                t.put(p, &[f.get(j0 + p).map_or(&[][..], |r| head(r, cin))]);
-            }
-            for a in t.acc.iter_mut().take(m) {
-                a.fill(0);
-            }
-            t.mul(kernel, &pl.weight, 2, kp_pl, m, c);
-            part_bias(&mut t, m);
-            for p in 0..m {
-                let Some(s) = parts.slot(j0 + p) else { continue };
-                put_i32(s, (j0 + p + 1) as i32);
-                for (d, &v) in s.get_mut(4..).unwrap_or(&mut []).chunks_exact_mut(4).zip(t.acc(p, c)) {
-                    put_i32(d, v);
-                }
-            }
+            fill(&mut t, &mut parts, j0, (n - j0).min(TILE));
         }
     } else {
         for k in 0..count {
@@ -652,29 +653,27 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             let cached = parts.slot(j).filter(|s| get_i32(s) == j as i32 + 1);
             let vals: &[i8] = match cached {
                 Some(s) => s,
+                // a miss in the cache (more points than slots): the tile of points around j at once, as
+                // neighbours are mostly nearby points of the same instance (docs/PERFORMANCE.md, Scaling)
+                None if count >= TILE => {
+                    let j0 = j - j % TILE;
+                    fill(&mut t, &mut parts, j0, (n - j0).min(TILE));
+                    parts.slot(j).map_or(&[][..], |s| s)
+                }
                 None => {
+                    // no room for a tile of slots: this point's part alone, into the accumulator
                     t.put(0, &[f.get(j).map_or(&[][..], |r| head(r, cin))]);
                     if let Some(a) = t.acc.get_mut(0) {
                         a.fill(0);
                     }
                     t.mul(kernel, &pl.weight, 2, kp_pl, 1, c);
-                    part_bias(&mut t, 1);
-                    match parts.slot(j) {
-                        Some(s) => {
-                            put_i32(s, j as i32 + 1);
-                            for (d, &v) in s.get_mut(4..).unwrap_or(&mut []).chunks_exact_mut(4).zip(t.acc(0, c)) {
-                                put_i32(d, v);
-                            }
-                            s
-                        }
-                        None => {
-                            // no slot at all: use the accumulator directly
-                            for (d, &v) in part.iter_mut().zip(t.acc(0, c)) {
-                                *d = v;
-                            }
-                            &[]
-                        }
+                    if fast {
+                        t.bias(&ppl, 1, c);
                     }
+                    for (d, &v) in part.iter_mut().zip(t.acc(0, c)) {
+                        *d = v;
+                    }
+                    &[]
                 }
             };
             if !vals.is_empty() {

@@ -131,6 +131,8 @@ def parse_args(argv=None):
     p.add_argument("--clip", type=float, default=40.0,
                    help="clip the gradient norm (0: off); typical norms are 10-40, rare outlier batches reach 1e7")
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--aug-noise", type=float, default=0.2,
+                   help="std of the augmentation's position noise, m (the paper's 0.2; 0 keeps scaling and dropout only)")
     p.add_argument("--mirror", action="store_true", help="also mirror half of the scenes (augmentation; not the paper's)")
     p.add_argument("--partial", action="store_true",
                    help="also supervise agents with partial futures, on the frames they have (masked loss)")
@@ -250,7 +252,7 @@ def main(argv=None):
             for i in idx:
                 sc = ds.scene(int(i))
                 if not a.no_augment:
-                    sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]), mirror=a.mirror)
+                    sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]), noise=a.aug_noise, mirror=a.mirror)
                 samples.append(D.make_sample(sc, cfg["crop"], partial=a.partial))
             x, gt, mask, tgt = batch_tensors(samples, a.device)
             fm, fu = batch_masks(samples, a.device) if a.partial else (None, None)

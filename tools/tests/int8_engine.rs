@@ -386,3 +386,39 @@ fn int8_blob_faults() {
     s.blocks[1].mil[2] = 0.0;
     assert_eq!(blob::write_int8(&cfg, &t, &s, &mut buf), Err(blob::BAD_SCALES));
 }
+
+/// The point layer's feature-part cache (`Parts` in src/quant/net.rs, docs/PERFORMANCE.md "Scaling"): an engine
+/// with room for fewer parts than points (the cache filled a tile at a time on a miss, and with no room for a tile,
+/// each part recomputed per neighbour) gives the same bits as one that computes every part up front.
+#[test]
+fn int8_parts_cache_paths_are_bit_identical() {
+    const SMALL: usize = 1024;
+    static SMALL8: Mutex<Int8Engine<SMALL, 256, SMALL, 56>> = Mutex::new(Int8Engine::new());
+    let bytes = default_blob();
+    let model = Model::from_bytes(&bytes).unwrap();
+    let mut big = ENGINE8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut small = SMALL8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let base = &fixture("av1_val.tpcnd")[0];
+    let target = base.instances.iter().find(|i| i.kind == dataset::Kind::Target).unwrap();
+    let now = target.points.iter().find(|p| p.frame == 19).unwrap();
+    // free rows for parts in the small engine: (SMALL - n) * W bytes, 4 + 4 C bytes per part (C = 64):
+    // 100 spare points -> 24 slots (tile fill, with conflicts), 20 -> 4 slots and 4 -> none (per neighbour)
+    for (want, path) in [(SMALL - 100, "tile fill"), (SMALL - 20, "4 slots"), (SMALL - 4, "no slot")] {
+        load(base, &mut core);
+        let n0 = big.predict(&model, &core).unwrap().counters.points_used;
+        assert!(n0 < want, "{n0}");
+        // one lane of points 0.3 m apart in rows 0.7 m apart around the target: neighbours within the lane
+        let lane: Vec<Point> = (0..want - n0)
+            .map(|k| Point::new(now.x + (k % 100) as f64 * 0.3 - 15.0, now.y + (k / 100) as f64 * 0.7 - 3.0, 0))
+            .collect();
+        core.add(Kind::Lane, 1_000_000, &lane).unwrap();
+        let a = big.predict(&model, &core).unwrap();
+        assert_eq!(a.counters.points_used, want, "{path}");
+        let ha = hash_prediction(&a);
+        let ca = a.counters;
+        let b = small.predict(&model, &core).unwrap();
+        assert_eq!(b.counters, ca, "{path}");
+        assert_eq!(hash_prediction(&b), ha, "{path}: cache path differs from the up-front parts");
+    }
+}
