@@ -2,10 +2,12 @@
 # The ablation, lever and learning-curve runs of docs/ACCURACY.md (issue 12): AV1 train split, one short schedule
 # (4 epochs; the learning-curve runs take the same number of steps), small widths (32/16/16, head 128), one run at a
 # time on one CPU thread, each followed by evaluate.py on the whole validation split. Re-running skips finished runs.
-#   tools/reference/ablations.sh [RUNS_DIR]    (TPCN_AV1_TRAIN, TPCN_AV1_VAL: the splits; PYTHON: the venv's python)
+#   tools/reference/ablations.sh [RUNS_DIR [NAME...]]   (only the named runs, if any; TPCN_AV1_TRAIN, TPCN_AV1_VAL:
+#   the splits; PYTHON: the venv's python). Two invocations with disjoint names can share a 2-core machine.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 R="${1:-/work/runs/abl}"
+ONLY=" ${*:2} "
 P="${PYTHON:-python}"
 TRAIN="${TPCN_AV1_TRAIN:-/work/data/av1_train.tpcnd}"
 VAL="${TPCN_AV1_VAL:-/work/data/av1_val.tpcnd}"
@@ -15,6 +17,7 @@ COMMON=(--data "$TRAIN" --val "$VAL" --val-scenes 200 --batch 8 --threads 1 --se
 run() {
   local name=$1; shift
   [ -f "$R/$name/done" ] && return 0
+  [ "$ONLY" != "  " ] && [[ "$ONLY" != *" $name "* ]] && return 0
   "$P" tools/reference/train.py "${COMMON[@]}" --out "$R/$name" "$@" > "$R/$name.log" 2>&1
   "$P" tools/reference/evaluate.py "$R/$name/last.pt" "$VAL" --out "$R/$name/eval.json" > /dev/null
   touch "$R/$name/done"
@@ -32,3 +35,7 @@ run mil "${E[@]}" --ablate no_pool --no-augment                     # + multi-in
 run pool "${E[@]}" --no-augment                                     # + instance pooling (no augmentation)
 run mirror "${E[@]}" --mirror                                       # lever: mirroring
 run int2 "${E[@]}" --intervals 2                                    # intervals [2] (full: [2,4,6,8,16])
+run int24 "${E[@]}" --intervals 2,4                                 # the interval table: [2, 4]
+run int246 "${E[@]}" --intervals 2,4,6                              # [2, 4, 6]
+run int2468 "${E[@]}" --intervals 2,4,6,8                           # [2, 4, 6, 8]
+run noise0 "${E[@]}" --aug-noise 0                                  # augmentation without the position noise

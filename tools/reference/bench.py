@@ -126,10 +126,9 @@ def scaling(a) -> None:
     """Core latency at tile 1, 2, 4, 8 per blob; prints a table, writes the plot and ``OUT.json``."""
     if not (a.tools and a.blob):
         raise SystemExit("--scaling needs --tools and --blob")
-    import matplotlib
+    from plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     curves = {}
     for blob in a.blob:

@@ -98,10 +98,9 @@ def collect(weights: str, dataset: str, limit: int = 0):
 
 
 def plot(res: dict, path: str, title: str) -> None:
-    import matplotlib
+    from plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     p = [d["pred_mean"] for d in res["deciles"]]
     a = [d["actual_mean"] for d in res["deciles"]]

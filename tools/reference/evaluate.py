@@ -80,10 +80,9 @@ def run(weights, dataset, batch=16, device="cpu", limit=0, plot_dir=None, plot_n
 
 def plot_scene(sc, world, gt, disp, path):
     """History of every agent, lanes, the 6 ranked predictions of the target and its ground truth."""
-    import matplotlib
+    from plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     ti = sc.target()
     txy, tfr = sc.observed_of(ti)
