@@ -390,12 +390,66 @@ fn tile_core<const N: usize, const SIMD: bool>(
 /// SIMD dot products of one widened weight row with `N` input rows (`None`: not available for this target or
 /// these lengths; the caller then takes the portable loop).
 mod simd {
+    /// `[sum_k w[k] x_p[k] for p < N]`: the AVX2 form ([`dots_avx2`], 16 products per `vpmaddwd`) where the
+    /// build enables AVX2 (`-C target-cpu=native` or `-C target-feature=+avx2`; chosen at compile time, as the
+    /// no_std core has no run-time detection) and the length allows, else the SSE2 form ([`dots_sse2`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(super) fn dots<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+        #[cfg(target_feature = "avx2")]
+        if let Some(s) = dots_avx2::<N>(w, xs) {
+            return Some(s);
+        }
+        dots_sse2::<N>(w, xs)
+    }
+
+    /// [`dots_sse2`] on 256-bit registers (AVX2 `vpmaddwd`, the weight chunk kept in a register across the `N`
+    /// rows); `None` unless `w.len()` is a multiple of 16 and every `x_p` is at least as long. The same exact
+    /// sums (integer additions in another order), tested against the portable loop.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    pub(super) fn dots_avx2<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+        use core::arch::x86_64::{
+            __m256i, _mm256_add_epi32, _mm256_castsi256_si128, _mm256_extracti128_si256, _mm256_loadu_si256,
+            _mm256_madd_epi16, _mm256_setzero_si256, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32,
+        };
+        let len = w.len();
+        if len % 16 != 0 || xs.iter().any(|x| x.len() < len) {
+            return None;
+        }
+        let mut out = [0i32; N];
+        // SAFETY: this item is compiled only where the build enables AVX2 (`target_feature = "avx2"`), so the
+        // intrinsics are available on every CPU the binary is built for. Every load reads 16 i16 (32 bytes,
+        // unaligned load) at offset `c` with `c + 16 <= len`, inside `w` (length `len`) and inside each `x_p`
+        // (length >= `len`, checked above).
+        unsafe {
+            let mut acc: [__m256i; N] = [_mm256_setzero_si256(); N];
+            let mut c = 0;
+            while c + 16 <= len {
+                let wv = _mm256_loadu_si256(w.as_ptr().add(c).cast::<__m256i>());
+                for (a, xp) in acc.iter_mut().zip(xs.iter()) {
+                    let xv = _mm256_loadu_si256(xp.as_ptr().add(c).cast::<__m256i>());
+                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(wv, xv));
+                }
+                c += 16;
+            }
+            for (o, a) in out.iter_mut().zip(acc.iter()) {
+                let s = _mm_add_epi32(_mm256_castsi256_si128(*a), _mm256_extracti128_si256::<1>(*a));
+                let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0x4e>(s));
+                let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0xb1>(s));
+                *o = _mm_cvtsi128_si32(s);
+            }
+        }
+        Some(out)
+    }
+
     /// `[sum_k w[k] x_p[k] for p < N]` over `k < w.len()` with SSE2 (`pmaddwd`, baseline on every x86-64, so no
     /// run-time detection); `None` unless `w.len()` is a multiple of 8 and every `x_p` is at least as long.
     #[cfg(target_arch = "x86_64")]
     #[allow(unsafe_code)]
     #[inline(always)]
-    pub(super) fn dots<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+    pub(super) fn dots_sse2<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
         use core::arch::x86_64::{
             __m128i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_loadu_si128, _mm_madd_epi16, _mm_setzero_si128,
             _mm_shuffle_epi32,
