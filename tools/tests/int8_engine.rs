@@ -32,17 +32,9 @@ fn fixture(name: &str) -> Vec<dataset::Scene> {
     dataset::read(&repo().join("tests/fixtures").join(name)).unwrap().scenes
 }
 
+/// A fixture scene into the core's scene buffer (the library's loader).
 fn load(s: &dataset::Scene, core: &mut Scene) {
-    core.clear();
-    for inst in &s.instances {
-        let pts: Vec<Point> = inst.points.iter().map(|p| Point::new(p.x, p.y, p.frame)).collect();
-        let kind = match inst.kind {
-            dataset::Kind::Target => Kind::Target,
-            dataset::Kind::Agent => Kind::Agent,
-            dataset::Kind::Lane => Kind::Lane,
-        };
-        core.add(kind, inst.track, &pts).unwrap();
-    }
+    tpcn_tools::calib::load_core(s, core).unwrap();
 }
 
 fn default_blob() -> Vec<u8> {

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use tpcn::blob::Precision;
-use tpcn::{Engine, Kind, Model, Observer, Point, Scene, Tap};
+use tpcn::{Engine, Model, Observer, Scene, Tap};
 use tpcn_tools::calib::equalize::{
     apply_head_fit, channel_ranges, correct_biases, equalize, fit_head, mean_errors, EqOptions,
 };
@@ -28,17 +28,9 @@ fn scenes() -> Vec<dataset::Scene> {
     s
 }
 
+/// A fixture scene into the core's scene buffer (the library's loader).
 fn load(s: &dataset::Scene, core: &mut Scene) {
-    core.clear();
-    for inst in &s.instances {
-        let pts: Vec<Point> = inst.points.iter().map(|p| Point::new(p.x, p.y, p.frame)).collect();
-        let kind = match inst.kind {
-            dataset::Kind::Target => Kind::Target,
-            dataset::Kind::Agent => Kind::Agent,
-            dataset::Kind::Lane => Kind::Lane,
-        };
-        core.add(kind, inst.track, &pts).unwrap();
-    }
+    tpcn_tools::calib::load_core(s, core).unwrap();
 }
 
 /// Every agent's local trajectories and displacements (in head order: `order` ranks them) of one scene.
