@@ -245,15 +245,17 @@ fn f16_weights_error_is_bounded() {
         // f16 keeps 11 significant bits (relative weight error <= 2^-12); the error grows with the weights' size
         // and the depth. Measured worst block / trajectory difference from the f32 reference: the weights of
         // d92b510 7.1e-3 (synthetic, block2.spatial) / 3.3e-2 m; the retrained weights of session 2 1.1e-2
-        // (av1-agents, block3.temporal, values below 1 so relative = absolute) / 3.3e-2 m. The bound is twice the
-        // worst seen: a real f16 regression (a wrong rounding, a lost scale) is orders of magnitude larger.
+        // (av1-agents, block3.temporal, values below 1 so relative = absolute) / 3.3e-2 m; session 3's synthetic
+        // model (trained without position noise, more sensitive to weight error, docs/ACCURACY.md) 6.8e-2 m. The
+        // bounds are about twice the worst seen: a real f16 regression (a wrong rounding, a lost scale) is orders of
+        // magnitude larger.
         for (k, e) in &rep {
             if k.starts_with("block") {
                 assert!(e.rel < 2e-2, "{}: f16 {k}: {e:?}", f.display());
             }
         }
         let w = rep["traj_world (m)"].abs;
-        assert!(w < 0.05, "{}: f16 trajectories {w} m from f32", f.display());
+        assert!(w < 0.14, "{}: f16 trajectories {w} m from f32", f.display());
     }
 }
 
