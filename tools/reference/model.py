@@ -391,6 +391,16 @@ def conv_neighbours(keys: torch.Tensor) -> torch.Tensor:
 # ----------------------------------------------------------------------------------------------------------------
 
 
+ACT_HOOK = None
+"""Training-only observer, ``fn(module, tag, x) -> x``, applied to every activation tensor that the int8 core gives
+its own scale (QUANTIZATION.md): quantization-aware training (``qat.py``) sets it; ``None`` (the default, and always
+in export, golden vectors, evaluation and parity) makes :func:`_act` the identity."""
+
+
+def _act(mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
+    return x if ACT_HOOK is None else ACT_HOOK(mod, tag, x)
+
+
 class SubmConv(nn.Module):
     """Submanifold 3x3 conv: ``weight`` [9, Cb, Cb] ([k, out, in]), ``bias`` [Cb]; output ReLU(bias + sum)."""
 
@@ -424,10 +434,10 @@ class VoxelBranch(nn.Module):
     def forward(self, f, inv, keys, e):
         nv = keys.shape[0]
         v0 = scatter_mean(f, inv, nv)
-        v1 = torch.relu(self.proj(v0))
-        u = torch.relu(self.down(v1))
-        w2 = self.conv(u, conv_neighbours(keys))
-        v2 = torch.relu(v1 + self.up(w2))
+        v1 = _act(self, "v1", torch.relu(self.proj(v0)))
+        u = _act(self, "u", torch.relu(self.down(v1)))
+        w2 = _act(self, "w2", self.conv(u, conv_neighbours(keys)))
+        v2 = _act(self, "v2", torch.relu(v1 + self.up(w2)))
         return torch.relu(self.to_point(torch.cat([v2[inv], e], 1)))
 
 
@@ -453,15 +463,15 @@ class Temporal(nn.Module):
         if self.no_mil:
             ft = torch.relu(self.mil[0](s))
             o = torch.cat([ft, ft], 1)
-        for lin, t in zip(self.mil if not self.no_mil else [], self.intervals):
-            ft = torch.relu(lin(o))
+        for j, (lin, t) in enumerate(zip(self.mil if not self.no_mil else [], self.intervals)):
+            ft = _act(self, f"ft{j}", torch.relu(lin(o)))
             key = ins * 4096 + torch.div(kt, t, rounding_mode="floor")
             _, grp = torch.unique(key, return_inverse=True)
             ng = int(grp.max()) + 1 if grp.numel() else 0
             g = scatter_mean(ft, grp, ng)
             o = torch.cat([g[grp], ft], 1)
         q = scatter_max(o, ins, n_ins) if not self.no_pool else o.new_zeros(n_ins, o.shape[1])
-        return torch.relu(self.out(torch.cat([q[ins], o], 1)))
+        return _act(self, "out", torch.relu(self.out(torch.cat([q[ins], o], 1))))
 
 
 class Block(nn.Module):
@@ -499,7 +509,8 @@ class Block(nn.Module):
             pt = torch.zeros_like(pt)
         if self.no_voxel:
             vx = torch.zeros_like(vx)
-        s = torch.relu(self.fuse(torch.cat([pt, vx], 1)))
+        # pt and vx share one int8 scale (QUANTIZATION.md, concatenation)
+        s = _act(self, "s", torch.relu(self.fuse(_act(self, "pv", torch.cat([pt, vx], 1)))))
         out = self.temporal(s, x["instance"], x["key_frame"], x["n_instances"])
         return s, out
 
@@ -517,7 +528,8 @@ class Head(nn.Module):
         self.disp = nn.Linear(h, self.k)
 
     def forward(self, g):
-        h = torch.relu(self.fc2(torch.relu(self.fc1(g))))
+        h1 = _act(self, "h1", torch.relu(self.fc1(g)))
+        h = _act(self, "h2", torch.relu(self.fc2(h1)))
         return self.traj(h).reshape(-1, self.k, self.t, 2), self.disp(h)
 
 

@@ -18,6 +18,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import data as D  # noqa: E402
 import export as E  # noqa: E402
 import model as M  # noqa: E402
+import qat as Q  # noqa: E402
 
 f32 = np.float32
 
@@ -561,6 +562,73 @@ def test_ablations_change_the_network():
         assert "no_head" in str(e)
     else:
         raise AssertionError("unknown ablation accepted")
+
+
+def test_qat_hook_sites_and_identity():
+    """The hook sees exactly the tensors that get their own int8 scale (QUANTIZATION.md), once each, and an
+    identity hook leaves the network bit for bit unchanged."""
+    cfg = M.make_config(width=16, bottleneck=8, temporal=8, head=32)
+    torch.manual_seed(0)
+    net = M.TPCN(cfg)
+    x = M.collate([M.preprocess(random_scene(np.random.default_rng(5), sid=2))])
+    with torch.no_grad():
+        want = net(x)
+        seen = []
+        M.ACT_HOOK = lambda mod, tag, t: (seen.append((id(mod), tag)), t)[1]
+        try:
+            got = net(x)
+        finally:
+            M.ACT_HOOK = None
+    assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+    per_block = ["v1", "u", "w2", "v2", "pv", "s"] + [f"ft{j}" for j in range(len(cfg["intervals"]))] + ["out"]
+    assert sorted(t for _, t in seen) == sorted(per_block * 4 + ["h1", "h2"]), seen
+    assert len(set(seen)) == len(seen), "a tensor observed twice"
+
+
+def test_qat_fake_quant_values_and_gradients():
+    # weights: per output channel, max |w| / 127, ties away from zero, geometry columns untouched
+    w = torch.tensor([[0.3, -7.0, 127.0, -2.5], [9.0, 9.0, -0.5, 1.5]])
+    q = Q.fake_quant_weight("blocks.0.point.weight", w)
+    assert torch.equal(q[:, :2], w[:, :2])
+    s1 = 1.5 / 127  # row 0: scale 1 (max 127), -2.5 is a tie -> -3; row 1: -0.5 * 127 / 1.5 = -42.33 -> -42
+    want = torch.tensor([[127.0, -3.0], [-42 * s1, 127 * s1]])
+    assert torch.allclose(q[:, 2:], want, atol=1e-7), (q, want)
+    assert torch.equal(Q.round_away(torch.tensor([0.5, 1.5, 2.5, -0.5, -2.5])), torch.tensor([1.0, 2, 3, -1, -3]))
+    conv = torch.zeros(9, 2, 3)
+    conv[4, 0, 1], conv[0, 0, 2], conv[8, 1, 0] = 2.0, 0.01, -3.0
+    qc = Q.fake_quant_weight("blocks.0.voxel.conv.weight", conv)
+    assert float(qc[0, 0, 2]) == float(torch.tensor(1.0) * 2.0 / 127)  # 0.635 levels -> 1 level of channel 0
+    assert float(qc[8, 1, 0]) == -3.0
+    # activations: running max with decay, straight-through gradient
+    aq = Q.ActQuant(decay=0.5)
+    mod = torch.nn.Identity()
+    x = torch.tensor([0.0, 1.0, 0.3, -0.26], requires_grad=True)
+    y = aq(mod, "t", x)
+    s = 1.0 / 127
+    assert torch.allclose(y, torch.tensor([0.0, 127 * s, 38 * s, -33 * s]), atol=1e-7), y  # 38.1 -> 38, -33.02 -> -33
+    y.sum().backward()
+    assert torch.equal(x.grad, torch.ones(4))
+    aq(mod, "t", torch.tensor([0.1]))
+    assert float(aq.amax[(id(mod), "t")]) == 0.5  # max(0.1, 0.5 * 1.0)
+    aq.training = False
+    aq(mod, "t", torch.tensor([4.0]))
+    assert float(aq.amax[(id(mod), "t")]) == 0.5  # frozen outside training
+    assert float(aq(mod, "t", torch.tensor([4.0]))) == 0.5  # saturates at the scale's range
+
+
+def test_qat_weight_swap_restores_float_weights():
+    torch.manual_seed(3)
+    lin = torch.nn.Linear(3, 2)
+    net = torch.nn.Module()
+    net.fc = lin
+    w0 = lin.weight.detach().clone()
+    wq = Q.WeightQuant(net)
+    xin = torch.tensor([[1.0, -2.0, 0.5]])
+    with wq:
+        assert torch.equal(lin.weight.detach(), Q.fake_quant_weight("fc.weight", w0))
+        lin(xin).sum().backward()
+    assert torch.equal(lin.weight.detach(), w0)
+    assert torch.equal(lin.weight.grad, xin.expand(2, 3))  # d/dW of sum(W x + b) = x per row
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -33,6 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import data as D  # noqa: E402
 import metrics  # noqa: E402
 import model as M  # noqa: E402
+import qat as Q  # noqa: E402
 
 
 def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None, top1_weight: float = 0.0):
@@ -120,6 +122,14 @@ def parse_args(argv=None):
     p.add_argument("--val-scenes", type=int, default=200, help="scenes of --val used per epoch")
     p.add_argument("--out", required=True, help="run directory (checkpoints, log.jsonl)")
     p.add_argument("--resume", help="checkpoint to resume from (model, optimiser, step, RNG)")
+    p.add_argument("--init", help="start from these weights (a .pt checkpoint or exported .safetensors; their config "
+                   "and ablations) with a fresh optimiser and schedule: a fine-tune")
+    p.add_argument("--qat", action="store_true",
+                   help="quantization-aware training: int8 fake quantization of weights and activations (qat.py)")
+    p.add_argument("--qat-decay", type=float, default=0.995,
+                   help="--qat: per-step decay of each activation's running max (qat.ActQuant)")
+    p.add_argument("--qat-observer", choices=["max", "ema"], default="max",
+                   help="--qat: activation range as a decaying running max or a moving average of batch maxima")
     p.add_argument("--epochs", type=float, default=4.0)
     p.add_argument("--batch", type=int, default=8, help="scenes per step")
     p.add_argument("--lr", type=float, default=1e-3)
@@ -201,17 +211,24 @@ def main(argv=None):
     val = D.Dataset(a.val) if a.val else None
     n_scenes = min(len(ds), a.limit) if a.limit else len(ds)
 
+    if a.resume and a.init:
+        raise SystemExit("--resume and --init exclude each other")
+    init = M.load_weights(a.init) if a.init else None
     if a.resume:
         ck = torch.load(a.resume, map_location="cpu", weights_only=False)
         cfg = ck["config"]
         state = ck["state"]
         torch.set_rng_state(ck["torch_rng"])
     else:
-        cfg = config_from_args(a)
+        cfg = init.cfg if init is not None else config_from_args(a)
         state = {"step": 0, "epoch": 0, "order": None, "pos": 0, "wall_s": 0.0, "history": []}
         torch.manual_seed(a.seed)
     ablate = ck.get("ablate", []) if a.resume else [x for x in a.ablate.split(",") if x]
+    if init is not None:
+        ablate = sorted(init.ablate)
     model = M.TPCN(cfg, ablate=ablate).to(a.device)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     head_out = [p for n, p in model.named_parameters() if n.startswith(("head.traj.", "head.disp."))]
     rest = [p for n, p in model.named_parameters() if not n.startswith(("head.traj.", "head.disp."))]
     opt = torch.optim.Adam([{"params": rest, "mult": 1.0}, {"params": head_out, "mult": a.head_lr_mult}], lr=a.lr)
@@ -238,6 +255,8 @@ def main(argv=None):
     ckpt = os.path.join(a.out, "last.pt")
     t_start = time.time() - state["wall_s"]
     t_ckpt = time.time()
+    aq = Q.ActQuant(a.qat_decay, a.qat_observer).install() if a.qat else None
+    wq = Q.WeightQuant(model) if a.qat else None
     model.train()
     pbar = tqdm(total=total_steps, initial=state["step"], dynamic_ncols=True, mininterval=5.0)
     run_loss = None
@@ -259,10 +278,11 @@ def main(argv=None):
             lr = a.lr * a.gamma ** sum(1 for m in miles if progress() >= m)
             for g in opt.param_groups:
                 g["lr"] = lr * g["mult"]
-            traj, disp = model(x)
-            loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight)
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            with wq if wq is not None else contextlib.nullcontext():
+                traj, disp = model(x)
+                loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight)
+                loss.backward()
             if a.clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
             opt.step()
@@ -299,7 +319,12 @@ def main(argv=None):
             rec = {"epoch": state["epoch"], "step": state["step"], "loss_avg": run_loss, "wall_s": time.time() - t_start}
             if val is not None:
                 idx = np.arange(min(a.val_scenes, len(val)))
-                rec["val"] = quick_eval(model, val, idx, a.device, a.batch, cfg["crop"])
+                if aq is not None:  # QAT: the check runs the fake-quantized network (frozen scales)
+                    aq.training = False
+                with wq if wq is not None else contextlib.nullcontext():
+                    rec["val"] = quick_eval(model, val, idx, a.device, a.batch, cfg["crop"])
+                if aq is not None:
+                    aq.training = True
             state["history"].append(rec)
             print(json.dumps(rec), flush=True)
             log.write(json.dumps(rec) + "\n")

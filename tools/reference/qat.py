@@ -1,0 +1,113 @@
+"""Quantization-aware training (QAT) for the int8 core (docs/QUANTIZATION.md), used by ``train.py --qat``.
+
+What it simulates, so that training sees the noise the int8 engine adds:
+
+- **activations**: every tensor that the core gives its own per-tensor int8 scale (``model.ACT_HOOK`` call sites:
+  each block's ``[pt ; vx]`` group, ``S``, ``V1``, ``U``, ``W2``, ``V2``, each MIL ``Ft_j``, the temporal output,
+  the head's two hidden layers) is replaced by ``s * clamp(round(x / s), -127, 127)`` with ``s = amax / 127``. The
+  forward pass sees the rounded value, the backward pass the identity (straight-through estimator). ``amax`` tracks
+  the converter's ``--calib-method max`` (the largest ``|x|`` over a few hundred calibration scenes) as a decaying
+  running maximum: ``amax <- max(batch max, decay * amax)``, updated in training mode only; or (``ema``) as an
+  exponential moving average of the batch maxima, ``amax <- decay * amax + (1 - decay) * batch max``, which clips
+  the rare outliers (as the converter's ``percentile`` / ``mse`` scales do).
+- **weights**: per output channel, symmetric, ``s_w[c] = max_k |W[c, k]| / 127`` over the feature columns (the
+  conv: over all 9 offsets), as the converter does; the geometry columns (``point`` columns 0..2, ``to_point`` the
+  last two) stay float, as in the core (int32). :class:`WeightQuant` swaps the quantized values in for the forward
+  and backward pass and the float values back before the optimiser step: the gradient at the quantized weights
+  updates the float weights (straight-through).
+- not simulated: the input features' quantization (measured harmless, QUANTIZATION.md "Session 3"), biases (int32),
+  the head outputs (int32), the requantization's rounding rule (round-to-nearest stands in for it).
+
+The exported weights are the float weights; the converter calibrates and quantizes them as for any model.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+import model as M
+
+
+class ActQuant:
+    """The activation observer + fake quantizer, installed as ``model.ACT_HOOK`` by :meth:`install`."""
+
+    def __init__(self, decay: float = 0.995, observer: str = "max"):
+        if observer not in ("max", "ema"):
+            raise ValueError(f"observer {observer!r}: max or ema")
+        self.decay, self.observer = decay, observer
+        self.amax: dict[tuple[int, str], torch.Tensor] = {}
+        self.training = True
+
+    def __call__(self, mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
+        key = (id(mod), tag)
+        with torch.no_grad():
+            m = x.detach().abs().max() if x.numel() else x.new_zeros(())
+            old = self.amax.get(key)
+            if self.training or old is None:
+                if old is not None:
+                    d = self.decay
+                    m = torch.maximum(m, d * old) if self.observer == "max" else d * old + (1.0 - d) * m
+                self.amax[key] = m
+            amax = self.amax[key]
+        s = amax.clamp_min(1e-8) / 127.0
+        q = torch.clamp(round_away(x / s), -127.0, 127.0) * s
+        return x + (q - x).detach()
+
+    def install(self) -> "ActQuant":
+        M.ACT_HOOK = self
+        return self
+
+    @staticmethod
+    def remove() -> None:
+        M.ACT_HOOK = None
+
+
+def round_away(x: torch.Tensor) -> torch.Tensor:
+    """Round half away from zero (the converter's rule; ``torch.round`` rounds half to even)."""
+    return torch.sign(x) * torch.floor(x.abs() + 0.5)
+
+
+def _feature_columns(name: str, w: torch.Tensor) -> slice:
+    """Which columns of a weight the converter quantizes to int8 (the rest are geometry, int32)."""
+    if name.endswith(".point.weight"):
+        return slice(2, w.shape[1])
+    if name.endswith(".voxel.to_point.weight"):
+        return slice(0, w.shape[1] - 2)
+    return slice(0, w.shape[-1])
+
+
+def fake_quant_weight(name: str, w: torch.Tensor) -> torch.Tensor:
+    """``w`` with its int8 columns rounded to the converter's per-output-channel grid (values, not integers)."""
+    q = w.clone()
+    if w.dim() == 3:  # SubmConv [9, out, in]: one scale per output channel over the 9 offsets
+        s = w.abs().amax(dim=(0, 2), keepdim=True).clamp_min(1e-12) / 127.0
+        return torch.clamp(round_away(w / s), -127, 127) * s
+    cols = _feature_columns(name, w)
+    part = w[:, cols]
+    s = part.abs().amax(dim=1, keepdim=True).clamp_min(1e-12) / 127.0
+    q[:, cols] = torch.clamp(round_away(part / s), -127, 127) * s
+    return q
+
+
+class WeightQuant:
+    """``with wq: loss = ...; loss.backward()`` runs forward and backward on the int8-rounded weights, then
+    puts the float weights back (their ``.grad`` is kept), so that ``opt.step()`` updates the float weights."""
+
+    def __init__(self, model: nn.Module):
+        self.params = [(n, p) for n, p in model.named_parameters() if n.endswith(".weight")]
+        self._saved: list[torch.Tensor] = []
+
+    def __enter__(self):
+        with torch.no_grad():
+            self._saved = [p.data.clone() for _, p in self.params]
+            for n, p in self.params:
+                p.data.copy_(fake_quant_weight(n, p.data))
+        return self
+
+    def __exit__(self, *exc):
+        with torch.no_grad():
+            for (_, p), s in zip(self.params, self._saved):
+                p.data.copy_(s)
+        self._saved = []
+        return False
