@@ -603,7 +603,10 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let (pts, free) = g.split_at_mut(n.min(P));
     let size = 4 + 4 * c;
     let free = free.as_flattened_mut();
-    let count = free.len().checked_div(size).unwrap_or(0);
+    let slots = free.len().checked_div(size).unwrap_or(0);
+    // fewer slots than a tile and than the points: no cache (a miss could not fill a tile), every part is
+    // recomputed per neighbour
+    let count = if slots >= n || slots >= TILE { slots } else { 0 };
     let mut parts = Parts { slots: free, size, count };
     let kp_pl = padded(cin);
     // the parts of points j0 .. j0 + m (m <= TILE, m <= count: distinct slots) through the tile kernel, tagged

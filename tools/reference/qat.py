@@ -5,7 +5,8 @@ What it simulates, so that training sees the noise the int8 engine adds:
 - **activations**: every tensor that the core gives its own per-tensor int8 scale (``model.ACT_HOOK`` call sites:
   each block's ``[pt ; vx]`` group, ``S``, ``V1``, ``U``, ``W2``, ``V2``, each MIL ``Ft_j``, the temporal output,
   the head's two hidden layers) is replaced by ``s * clamp(round(x / s), -127, 127)`` with ``s = amax / 127``. The
-  forward pass sees the rounded value, the backward pass the identity (straight-through estimator). ``amax`` tracks
+  forward pass sees the rounded value, the backward pass the identity inside ``[-amax, amax]`` and 0 outside
+  (straight-through estimator for the rounding, the true gradient of the clip). ``amax`` tracks
   the converter's ``--calib-method max`` (the largest ``|x|`` over a few hundred calibration scenes) as a decaying
   running maximum: ``amax <- max(batch max, decay * amax)``, updated in training mode only; or (``ema``) as an
   exponential moving average of the batch maxima, ``amax <- decay * amax + (1 - decay) * batch max``, which clips
@@ -50,9 +51,12 @@ class ActQuant:
                     m = torch.maximum(m, d * old) if self.observer == "max" else d * old + (1.0 - d) * m
                 self.amax[key] = m
             amax = self.amax[key]
-        s = amax.clamp_min(1e-8) / 127.0
-        q = torch.clamp(round_away(x / s), -127.0, 127.0) * s
-        return x + (q - x).detach()
+        amax = amax.clamp_min(1e-8)
+        s = amax / 127.0
+        # the clip has its true gradient (0 outside the range), the rounding the straight-through one
+        xc = torch.where(x.abs() <= amax, x, torch.sign(x) * amax)
+        q = torch.clamp(round_away(xc / s), -127.0, 127.0) * s
+        return xc + (q - xc).detach()
 
     def install(self) -> "ActQuant":
         M.ACT_HOOK = self

@@ -613,7 +613,11 @@ def test_qat_fake_quant_values_and_gradients():
     aq.training = False
     aq(mod, "t", torch.tensor([4.0]))
     assert float(aq.amax[(id(mod), "t")]) == 0.5  # frozen outside training
-    assert float(aq(mod, "t", torch.tensor([4.0]))) == 0.5  # saturates at the scale's range
+    x = torch.tensor([4.0, 0.25], requires_grad=True)
+    y = aq(mod, "t", x)
+    assert torch.allclose(y, torch.tensor([0.5, 64 * 0.5 / 127]), atol=1e-7), y  # saturated; 63.5 levels -> 64
+    y.sum().backward()
+    assert torch.equal(x.grad, torch.tensor([0.0, 1.0]))  # no gradient through the clip
 
 
 def test_qat_weight_swap_restores_float_weights():
