@@ -401,6 +401,18 @@ def _act(mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
     return x if ACT_HOOK is None else ACT_HOOK(mod, tag, x)
 
 
+def _mean(mod: nn.Module, tag: str, m: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
+    """A scatter-mean ``m`` of ``src``: the int8 core rounds it to ``src``'s grid (``ACT_HOOK.mean``, if any)."""
+    f = getattr(ACT_HOOK, "mean", None)
+    return m if f is None else f(mod, tag, m, src)
+
+
+def _like(mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
+    """An addend that the int8 core requantizes to tensor ``tag``'s scale before adding (``ACT_HOOK.like``)."""
+    f = getattr(ACT_HOOK, "like", None)
+    return x if f is None else f(mod, tag, x)
+
+
 class SubmConv(nn.Module):
     """Submanifold 3x3 conv: ``weight`` [9, Cb, Cb] ([k, out, in]), ``bias`` [Cb]; output ReLU(bias + sum)."""
 
@@ -433,11 +445,11 @@ class VoxelBranch(nn.Module):
 
     def forward(self, f, inv, keys, e):
         nv = keys.shape[0]
-        v0 = scatter_mean(f, inv, nv)
+        v0 = _mean(self, "v0", scatter_mean(f, inv, nv), f)
         v1 = _act(self, "v1", torch.relu(self.proj(v0)))
         u = _act(self, "u", torch.relu(self.down(v1)))
         w2 = _act(self, "w2", self.conv(u, conv_neighbours(keys)))
-        v2 = _act(self, "v2", torch.relu(v1 + self.up(w2)))
+        v2 = _act(self, "v2", torch.relu(_like(self, "v2", v1) + _like(self, "v2", self.up(w2))))
         return torch.relu(self.to_point(torch.cat([v2[inv], e], 1)))
 
 
@@ -468,7 +480,7 @@ class Temporal(nn.Module):
             key = ins * 4096 + torch.div(kt, t, rounding_mode="floor")
             _, grp = torch.unique(key, return_inverse=True)
             ng = int(grp.max()) + 1 if grp.numel() else 0
-            g = scatter_mean(ft, grp, ng)
+            g = _mean(self, f"g{j}", scatter_mean(ft, grp, ng), ft)
             o = torch.cat([g[grp], ft], 1)
         q = scatter_max(o, ins, n_ins) if not self.no_pool else o.new_zeros(n_ins, o.shape[1])
         return _act(self, "out", torch.relu(self.out(torch.cat([q[ins], o], 1))))
@@ -581,7 +593,7 @@ class TPCN(nn.Module):
             s, f = blk(f, x, g)
             if return_blocks:
                 blocks.append((s, f))
-        gm = scatter_mean(f, x["instance"], x["n_instances"])
+        gm = _mean(self, "gm", scatter_mean(f, x["instance"], x["n_instances"]), f)
         traj, disp = self.head(gm[x["agent_instance"]])
         if return_blocks:
             return traj, disp, blocks

@@ -16,6 +16,9 @@ What it simulates, so that training sees the noise the int8 engine adds:
   last two) stay float, as in the core (int32). :class:`WeightQuant` swaps the quantized values in for the forward
   and backward pass and the float values back before the optimiser step: the gradient at the quantized weights
   updates the float weights (straight-through).
+- **means and the residual**: every scatter-mean of a fake-quantized tensor (the voxel means ``V0`` of blocks 1-3, the
+  MIL group means ``G``, the head's agent mean) is rounded to its input's grid, as the core's ``div_round``; the
+  residual's two addends ``V1`` and ``Z`` are rounded to ``V2``'s grid before the add, as the core requantizes both.
 - not simulated: the input features' quantization (measured harmless, QUANTIZATION.md "Session 3"), biases (int32),
   the head outputs (int32), the requantization's rounding rule (round-to-nearest stands in for it).
 
@@ -51,12 +54,31 @@ class ActQuant:
                     m = torch.maximum(m, d * old) if self.observer == "max" else d * old + (1.0 - d) * m
                 self.amax[key] = m
             amax = self.amax[key]
+        out = self.grid(x, amax)
+        out._tpcn_amax = amax  # for the means of this tensor (:meth:`mean`)
+        return out
+
+    @staticmethod
+    def grid(x: torch.Tensor, amax: torch.Tensor) -> torch.Tensor:
+        """``x`` clipped to ``[-amax, amax]`` (true gradient: 0 outside) and rounded to its 255 levels (gradient:
+        straight through)."""
         amax = amax.clamp_min(1e-8)
         s = amax / 127.0
-        # the clip has its true gradient (0 outside the range), the rounding the straight-through one
         xc = torch.where(x.abs() <= amax, x, torch.sign(x) * amax)
         q = torch.clamp(round_away(xc / s), -127.0, 127.0) * s
         return xc + (q - xc).detach()
+
+    def mean(self, mod: nn.Module, tag: str, m: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
+        """A scatter-mean of ``src``, rounded to ``src``'s grid as the core's ``div_round`` does (identity where
+        ``src`` was not fake-quantized: the input features)."""
+        amax = getattr(src, "_tpcn_amax", None)
+        return m if amax is None else self.grid(m, amax)
+
+    def like(self, mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
+        """``x`` rounded to the grid of tensor ``tag`` of ``mod`` (the residual's addends, requantized to ``V2``'s
+        scale before the add); the identity before that tensor has a range."""
+        amax = self.amax.get((id(mod), tag))
+        return x if amax is None else self.grid(x, amax)
 
     def install(self) -> "ActQuant":
         M.ACT_HOOK = self
