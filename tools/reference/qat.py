@@ -8,7 +8,7 @@ What it simulates, so that training sees the noise the int8 engine adds:
   forward pass sees the rounded value, the backward pass the identity inside ``[-amax, amax]`` and 0 outside
   (straight-through estimator for the rounding, the true gradient of the clip). ``amax`` tracks
   the converter's ``--calib-method max`` (the largest ``|x|`` over a few hundred calibration scenes) as a decaying
-  running maximum: ``amax <- max(batch max, decay * amax)``, updated in training mode only; or (``ema``) as an
+  running maximum: ``amax <- max(batch max, decay * amax)``, updated while the module is in training mode; or (``ema``) as an
   exponential moving average of the batch maxima, ``amax <- decay * amax + (1 - decay) * batch max``, which clips
   the rare outliers (as the converter's ``percentile`` / ``mse`` scales do).
 - **weights**: per output channel, symmetric, ``s_w[c] = max_k |W[c, k]| / 127`` over the feature columns (the
@@ -41,14 +41,13 @@ class ActQuant:
             raise ValueError(f"observer {observer!r}: max or ema")
         self.decay, self.observer = decay, observer
         self.amax: dict[tuple[int, str], torch.Tensor] = {}
-        self.training = True
 
     def __call__(self, mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
         key = (id(mod), tag)
         with torch.no_grad():
             m = x.detach().abs().max() if x.numel() else x.new_zeros(())
             old = self.amax.get(key)
-            if self.training or old is None:
+            if mod.training or old is None:  # frozen in eval mode (the per-epoch check)
                 if old is not None:
                     d = self.decay
                     m = torch.maximum(m, d * old) if self.observer == "max" else d * old + (1.0 - d) * m
@@ -84,10 +83,6 @@ class ActQuant:
         M.ACT_HOOK = self
         return self
 
-    @staticmethod
-    def remove() -> None:
-        M.ACT_HOOK = None
-
 
 def round_away(x: torch.Tensor) -> torch.Tensor:
     """Round half away from zero (the converter's rule; ``torch.round`` rounds half to even)."""
@@ -105,10 +100,10 @@ def _feature_columns(name: str, w: torch.Tensor) -> slice:
 
 def fake_quant_weight(name: str, w: torch.Tensor) -> torch.Tensor:
     """``w`` with its int8 columns rounded to the converter's per-output-channel grid (values, not integers)."""
-    q = w.clone()
     if w.dim() == 3:  # SubmConv [9, out, in]: one scale per output channel over the 9 offsets
         s = w.abs().amax(dim=(0, 2), keepdim=True).clamp_min(1e-12) / 127.0
         return torch.clamp(round_away(w / s), -127, 127) * s
+    q = w.clone()
     cols = _feature_columns(name, w)
     part = w[:, cols]
     s = part.abs().amax(dim=1, keepdim=True).clamp_min(1e-12) / 127.0

@@ -610,7 +610,7 @@ def test_qat_fake_quant_values_and_gradients():
     assert torch.equal(x.grad, torch.ones(4))
     aq(mod, "t", torch.tensor([0.1]))
     assert float(aq.amax[(id(mod), "t")]) == 0.5  # max(0.1, 0.5 * 1.0)
-    aq.training = False
+    mod.eval()
     aq(mod, "t", torch.tensor([4.0]))
     assert float(aq.amax[(id(mod), "t")]) == 0.5  # frozen outside training
     x = torch.tensor([4.0, 0.25], requires_grad=True)

@@ -255,8 +255,10 @@ def main(argv=None):
     ckpt = os.path.join(a.out, "last.pt")
     t_start = time.time() - state["wall_s"]
     t_ckpt = time.time()
-    aq = Q.ActQuant(a.qat_decay, a.qat_observer).install() if a.qat else None
-    wq = Q.WeightQuant(model) if a.qat else None
+    if a.qat:
+        Q.ActQuant(a.qat_decay, a.qat_observer).install()
+    # --qat: forward and backward on the int8-rounded weights (qat.WeightQuant); otherwise a no-op context
+    wq = Q.WeightQuant(model) if a.qat else contextlib.nullcontext()
     model.train()
     pbar = tqdm(total=total_steps, initial=state["step"], dynamic_ncols=True, mininterval=5.0)
     run_loss = None
@@ -279,7 +281,7 @@ def main(argv=None):
             for g in opt.param_groups:
                 g["lr"] = lr * g["mult"]
             opt.zero_grad(set_to_none=True)
-            with wq if wq is not None else contextlib.nullcontext():
+            with wq:
                 traj, disp = model(x)
                 loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight)
                 loss.backward()
@@ -319,12 +321,8 @@ def main(argv=None):
             rec = {"epoch": state["epoch"], "step": state["step"], "loss_avg": run_loss, "wall_s": time.time() - t_start}
             if val is not None:
                 idx = np.arange(min(a.val_scenes, len(val)))
-                if aq is not None:  # QAT: the check runs the fake-quantized network (frozen scales)
-                    aq.training = False
-                with wq if wq is not None else contextlib.nullcontext():
+                with wq:  # --qat: the check runs the fake-quantized network (eval mode: frozen scales)
                     rec["val"] = quick_eval(model, val, idx, a.device, a.batch, cfg["crop"])
-                if aq is not None:
-                    aq.training = True
             state["history"].append(rec)
             print(json.dumps(rec), flush=True)
             log.write(json.dumps(rec) + "\n")
