@@ -24,7 +24,7 @@
 #define TPCN_ABI_VERSION 2
 
 // The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
-#define TPCN_BLOB_FORMAT_VERSION 1
+#define TPCN_BLOB_FORMAT_VERSION 2
 
 // The most modes (K) a forecast has.
 #define TPCN_MAX_MODES 6

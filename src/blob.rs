@@ -11,8 +11,11 @@ use crate::quant::{quantize_multiplier, GEO_ONE};
 
 /// First 8 bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"TPCNBLOB";
-/// The format version this build reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build reads and writes. Version 2 (this one): an int8 model's ReLU activations are
+/// unsigned 8-bit (`0..=255`, docs/QUANTIZATION.md), so its activation scales mean something else than in
+/// version 1 (signed, `0..=127`); float blobs are laid out as in version 1. Version 1 blobs are refused
+/// (`ModelError::Version`): reconvert them from their safetensors.
+pub const FORMAT_VERSION: u32 = 2;
 /// Bytes of the fixed header (magic .. config); the tensor table starts here.
 pub const HEADER_LEN: usize = 160;
 /// Bytes per tensor table entry.
@@ -286,6 +289,11 @@ impl fmt::Display for ModelError {
         match self {
             ModelError::TooShort { len } => write!(f, "blob of {len} bytes is shorter than its header"),
             ModelError::BadMagic => write!(f, "not a tpcn model blob (bad magic)"),
+            ModelError::Version { found: 1 } => write!(
+                f,
+                "blob format version 1 (int8 activations signed), this build reads {FORMAT_VERSION} (unsigned ReLU \
+                 activations): reconvert the model from its safetensors with this build's tpcn-tools convert"
+            ),
             ModelError::Version { found } => {
                 write!(f, "blob format version {found}, this build reads {FORMAT_VERSION}")
             }

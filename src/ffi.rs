@@ -39,7 +39,7 @@ use crate::{Engine, Kind, Model, Point, Scene};
 /// layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
 pub const TPCN_ABI_VERSION: u32 = 2;
 /// The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
-pub const TPCN_BLOB_FORMAT_VERSION: u32 = 1;
+pub const TPCN_BLOB_FORMAT_VERSION: u32 = 2;
 /// The most modes (K) a forecast has.
 pub const TPCN_MAX_MODES: usize = 6;
 /// Future points per trajectory (T, 10 Hz, 3 s).

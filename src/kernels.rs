@@ -264,7 +264,8 @@ pub trait Kernel {
         matvec_i8_scalar(w, parts, acc);
     }
 
-    /// The int8 tile product of `N` input rows (widened to i16) by the columns `k0 .. k0 + kp` of `W`, as
+    /// The int8 tile product of `N` input rows (8-bit activations widened to i16; exact for any i16 input whose
+    /// pairs of products fit i32, so for uint8 `0..=255` as for int8) by the columns `k0 .. k0 + kp` of `W`, as
     /// [`tile_i8_portable`] (which documents the layout; the default is [`tile_i8_fast`]); exact, so every
     /// implementation gives the same sums.
     #[allow(clippy::too_many_arguments)]
@@ -301,7 +302,7 @@ pub const fn padded(n: usize) -> usize {
 
 /// The portable int8 tile product: for `p < N` and `o < rows`,
 /// `acc[p * astride + o] += sum_{k < kp} W[o, k0 + k] * x[p * xstride + k]`, exact in i32. `x` holds the `N`
-/// input rows, int8 values widened to i16, each `kp` long (columns past the matrix or past the layer's inputs must
+/// input rows, 8-bit activations (int8 or uint8) widened to i16, each `kp` long (columns past the matrix or past the layer's inputs must
 /// be zero in `x`; `kp` a multiple of [`KSTEP`] is fastest). Each weight row is widened once per tile and used for
 /// all `N` rows; the inner loop is i16 products summed into i32 lanes (SSE2 `pmaddwd`, NEON `smlal`).
 /// Out-of-range pieces (a short `x` or `acc`) contribute nothing; nothing panics.
@@ -658,8 +659,9 @@ mod tests {
 
     #[test]
     fn int8_tile_kernels_are_exact() {
-        // pseudo-random int8 matrices and inputs (full range, -128 included), shapes around the chunk sizes;
-        // the portable and the SIMD tile products against a naive i64 sum, for N = 1 and N = TILE rows
+        // pseudo-random int8 matrices and 8-bit inputs (int8 with -128, and uint8 with 255: the network's two
+        // activation formats), shapes around the chunk sizes; the portable and the SIMD tile products against a
+        // naive i64 sum, for N = 1 and N = TILE rows
         let mut s = 0x2545_f491_4f6c_dd1du64;
         let mut next = move || {
             s ^= s << 13;
@@ -678,12 +680,13 @@ mod tests {
             let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
             let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
             let k = cols - k0;
-            for kp in [k, padded(k)] {
+            for (kp, unsigned) in [(k, false), (padded(k), false), (k, true), (padded(k), true)] {
                 let stride = kp + 3;
                 let mut x = std::vec![0i16; TILE * stride];
                 for p in 0..TILE {
                     for j in 0..k {
-                        x[p * stride + j] = next() as u8 as i8 as i16;
+                        let v = next() as u8;
+                        x[p * stride + j] = if unsigned { v as i16 } else { v as i8 as i16 };
                     }
                 }
                 let naive = |p: usize, o: usize| -> i64 {
@@ -714,6 +717,16 @@ mod tests {
         let mut a = [0i32; 1];
         tile_i8_fast::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
         assert_eq!(a[0], 256 * 16_384);
+        // and the largest uint8 ones: 255 * -128 and 255 * 127
+        let x = [255i16; 256];
+        let mut a = [0i32; 1];
+        tile_i8_fast::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
+        assert_eq!(a[0], 256 * 255 * -128);
+        let w = [0x7fu8; 256];
+        let m = Matrix::new(DType::I8, 1, 256, &w).unwrap();
+        let mut a = [0i32; 1];
+        tile_i8_portable::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
+        assert_eq!(a[0], 256 * 255 * 127);
     }
 
     #[test]

@@ -62,10 +62,11 @@ pub fn sat_i8(x: i32) -> i8 {
     x.clamp(i8::MIN as i32, i8::MAX as i32) as i8
 }
 
-/// ReLU and saturation in one: `clamp(x, 0, 127)` (zero point 0, so ReLU is a clamp at 0).
+/// ReLU and saturation in one: `clamp(x, 0, 255)`, the unsigned 8-bit format of every ReLU output (zero point
+/// 0, so ReLU is a clamp at 0; the sign bit of an int8 would be wasted on values that are never negative).
 #[inline]
-pub fn relu_i8(x: i32) -> i8 {
-    x.clamp(0, i8::MAX as i32) as i8
+pub fn relu_u8(x: i32) -> u8 {
+    x.clamp(0, u8::MAX as i32) as u8
 }
 
 /// The quantized multiplier of a positive real factor `m`: `(mult, shift)` with `mult` in `[2^30, 2^31)` and
@@ -276,10 +277,14 @@ mod tests {
         assert_eq!(sat_i8(-129), -128);
         assert_eq!(sat_i8(i32::MIN), -128);
         assert_eq!(sat_i8(i32::MAX), 127);
-        assert_eq!(relu_i8(-1), 0);
-        assert_eq!(relu_i8(i32::MIN), 0);
-        assert_eq!(relu_i8(55), 55);
-        assert_eq!(relu_i8(1000), 127);
+        assert_eq!(relu_u8(-1), 0);
+        assert_eq!(relu_u8(i32::MIN), 0);
+        assert_eq!(relu_u8(55), 55);
+        assert_eq!(relu_u8(127), 127);
+        assert_eq!(relu_u8(128), 128);
+        assert_eq!(relu_u8(255), 255);
+        assert_eq!(relu_u8(256), 255);
+        assert_eq!(relu_u8(i32::MAX), 255);
     }
 
     #[test]

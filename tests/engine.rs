@@ -654,8 +654,11 @@ fn blob_corruption_is_rejected() {
     b[0] = b'X';
     assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::BadMagic));
     let mut b = good.clone();
-    b[8] = 2;
-    assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: 2 }));
+    // version 1 (signed int8 ReLU activations) and a future version 3 are both refused
+    b[8] = 1;
+    assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: 1 }));
+    b[8] = 3;
+    assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: 3 }));
     let b = &good[..good.len() - 64];
     assert_eq!(Model::from_bytes(b).err(), Some(ModelError::Length { header: good.len(), actual: good.len() - 64 }));
     assert_eq!(Model::from_bytes(&good[..100]).err(), Some(ModelError::TooShort { len: 100 }));

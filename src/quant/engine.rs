@@ -21,13 +21,14 @@ pub const INT8_DEFAULT_VOXELS: usize = 4096;
 /// is 4,384 bytes; 56 leaves 216 bytes).
 pub const INT8_DEFAULT_AGENTS: usize = 56;
 
-/// The int8 path's rows: two per-point arrays and one per-voxel array (int8), and the points of each voxel.
+/// The int8 path's rows: two per-point arrays and one per-voxel array (8-bit activations: unsigned ReLU outputs,
+/// signed input features), and the points of each voxel.
 /// Part of [`Int8Engine`]; [`crate::Engine`] holds one too, so that it runs int8 models as well.
 #[derive(Clone, Debug)]
 pub struct Rows<const P: usize, const V: usize, const W: usize> {
-    fa: [[i8; W]; P],
-    fb: [[i8; W]; P],
-    xv: [[i8; W]; V],
+    fa: [[u8; W]; P],
+    fb: [[u8; W]; P],
+    xv: [[u8; W]; V],
     vorder: [u32; P],
 }
 

@@ -1,9 +1,10 @@
-//! The int8 network (docs/QUANTIZATION.md): MODEL.md section 3 with int8 activations, int8 weights, int32
-//! accumulators and fixed-point requantization. Floating point only in the geometry (preprocessing, ball-query and
+//! The int8 network (docs/QUANTIZATION.md): MODEL.md section 3 with 8-bit activations (every ReLU output
+//! unsigned `0..=255`, the input features signed int8), int8 weights, int32 accumulators and fixed-point
+//! requantization. Floating point only in the geometry (preprocessing, ball-query and
 //! in-voxel offsets, once per point or neighbour, quantized at `1 / 127`) and in the dequantization of the head's
 //! outputs (metres).
 //!
-//! Buffers: two per-point int8 row arrays that swap roles every block, one per-voxel int8 row array, and the
+//! Buffers: two per-point 8-bit row arrays that swap roles every block, one per-voxel 8-bit row array, and the
 //! engine's geometry arrays. Within a block (`F` = the block input, `G` = the other point array):
 //!
 //! ```text
@@ -23,7 +24,7 @@ use crate::kernels::{padded, Kernel, Layer, Matrix, TILE};
 use crate::observer::{Observer, Tap};
 use crate::output::{AgentForecast, Counters};
 use crate::preprocess::{self, raw_feature, Frame, Instance, Points};
-use crate::quant::{div_round, quantize, quantize_geo, relu_i8, requantize, sat_i8};
+use crate::quant::{div_round, quantize, quantize_geo, relu_u8, requantize, sat_i8};
 use crate::scatter::for_each_run;
 use crate::scene::{Kind, Scene};
 use crate::spatial::{voxel_of, CONV_OFFSETS};
@@ -40,9 +41,9 @@ pub(crate) struct Work<'a, const P: usize, const V: usize, const W: usize> {
     pub vox_of: &'a mut [u32; P],
     pub vcount: &'a mut [u32; V],
     pub vorder: &'a mut [u32; P],
-    pub fa: &'a mut [[i8; W]; P],
-    pub fb: &'a mut [[i8; W]; P],
-    pub xv: &'a mut [[i8; W]; V],
+    pub fa: &'a mut [[u8; W]; P],
+    pub fb: &'a mut [[u8; W]; P],
+    pub xv: &'a mut [[u8; W]; V],
 }
 
 #[inline]
@@ -51,32 +52,40 @@ fn sat32(x: i64) -> i32 {
 }
 
 #[inline]
-fn head<const W: usize>(r: &[i8; W], n: usize) -> &[i8] {
+fn head<const W: usize>(r: &[u8; W], n: usize) -> &[u8] {
     r.get(..n).unwrap_or(&[])
 }
 
 /// Widest input [`affine`] widens on the stack (the head's layers: `C`, `H`).
 const AFFINE_MAX: usize = 512;
 
-/// `acc = W x + b` (int32, saturating bias add) for the first `acc.len()` outputs; geometry terms added by the caller.
+/// `acc = W x + b` (int32, saturating bias add) for the first `acc.len()` outputs, `x` the concatenation of
+/// `parts` (unsigned ReLU outputs); geometry terms added by the caller. The input goes through the tile kernel
+/// (one row) in pieces of up to [`AFFINE_MAX`] columns widened on the stack.
 #[inline]
-/// Inputs up to [`AFFINE_MAX`] go through the tile kernel (one row), wider ones through [`Kernel::matvec_i8`].
-fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[i8]], acc: &mut [i32]) {
+fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[u8]], acc: &mut [i32]) {
     acc.fill(0);
-    let total: usize = parts.iter().map(|p| p.len()).sum();
-    if total <= AFFINE_MAX {
-        let mut x = [0i16; AFFINE_MAX];
-        let mut k = 0;
-        for part in parts {
-            for (d, &v) in x.iter_mut().skip(k).zip(part.iter()) {
+    let mut x = [0i16; AFFINE_MAX];
+    let rows = acc.len();
+    let (mut k0, mut k) = (0, 0);
+    let mut run = |x: &mut [i16; AFFINE_MAX], k0: usize, k: usize| {
+        kernel.tile_i8::<1>(&l.weight, k0, x, AFFINE_MAX, padded(k), acc, rows, rows);
+        x.fill(0);
+    };
+    for part in parts {
+        for &v in part.iter() {
+            if let Some(d) = x.get_mut(k) {
                 *d = v as i16;
             }
-            k += part.len();
+            k += 1;
+            if k == AFFINE_MAX {
+                run(&mut x, k0, k);
+                (k0, k) = (k0 + AFFINE_MAX, 0);
+            }
         }
-        let rows = acc.len();
-        kernel.tile_i8::<1>(&l.weight, 0, &x, AFFINE_MAX, padded(total), acc, rows, rows);
-    } else {
-        kernel.matvec_i8(&l.weight, parts, acc);
+    }
+    if k > 0 {
+        run(&mut x, k0, k);
     }
     for (o, a) in acc.iter_mut().enumerate() {
         *a = a.saturating_add(l.bias.get_i32(o));
@@ -92,18 +101,55 @@ fn rq(l: &Layer<'_>, o: usize, acc: i32) -> i32 {
 
 /// `out = ReLU(requant(acc))` as int8.
 #[inline]
-fn relu_out(l: &Layer<'_>, acc: &[i32], out: &mut [i8]) {
+fn relu_out(l: &Layer<'_>, acc: &[i32], out: &mut [u8]) {
     for (o, (d, &a)) in out.iter_mut().zip(acc).enumerate() {
-        *d = relu_i8(rq(l, o, a));
+        *d = relu_u8(rq(l, o, a));
     }
 }
 
-/// Reports an int8 row to the observer, dequantized with `scale` (dead code with [`crate::NoObserver`]).
+/// How an activation row's bytes are read: every ReLU output (and every mean or max of ReLU outputs) is unsigned
+/// 8-bit, `0..=255`; the network's input features (and block 0's voxel means of them) are signed int8.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Act {
+    /// `u8`, `0..=255`.
+    U8,
+    /// `i8` in two's complement, `-128..=127`.
+    I8,
+}
+
+impl Act {
+    /// The stored byte's value.
+    #[inline(always)]
+    fn widen(self, v: u8) -> i16 {
+        match self {
+            Act::U8 => v as i16,
+            Act::I8 => v as i8 as i16,
+        }
+    }
+
+    /// `x` saturated to this format, as its byte.
+    #[inline(always)]
+    fn store(self, x: i32) -> u8 {
+        match self {
+            Act::U8 => relu_u8(x),
+            Act::I8 => sat_i8(x) as u8,
+        }
+    }
+}
+
+/// Reports a row of ReLU outputs (unsigned) to the observer, dequantized with `scale` (dead code with
+/// [`crate::NoObserver`]).
 #[inline(always)]
-fn tap<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[i8], scale: f32) {
+fn tap<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[u8], scale: f32) {
+    tap_as::<O, N>(obs, t, i, row, scale, Act::U8);
+}
+
+/// [`tap`] for a row stored in format `fmt`.
+#[inline(always)]
+fn tap_as<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[u8], scale: f32, fmt: Act) {
     let mut buf = [0f32; N];
     for (d, &v) in buf.iter_mut().zip(row) {
-        *d = v as f32 * scale;
+        *d = fmt.widen(v) as f32 * scale;
     }
     obs.row(t, i, buf.get(..row.len()).unwrap_or(&[]));
 }
@@ -116,7 +162,7 @@ fn input_features<const SP: usize, const SI: usize, const W: usize>(
     crop: f32,
     inst: &[Instance],
     dxdy: f32,
-    f: &mut [[i8; W]],
+    f: &mut [[u8; W]],
 ) {
     let mut inv = [0f32; IN_FEATURES];
     for (k, v) in inv.iter_mut().enumerate() {
@@ -152,7 +198,7 @@ fn input_features<const SP: usize, const SI: usize, const W: usize>(
             }
             if let Some(row) = f.get_mut(i) {
                 for ((d, s), i) in row.iter_mut().zip(v).zip(inv) {
-                    *d = quantize(s, i);
+                    *d = quantize(s, i) as u8;
                 }
             }
             i += 1;
@@ -196,7 +242,7 @@ pub(crate) fn predict<
     for (i, row) in wk.fa.iter().enumerate().take(n) {
         let mut buf = [0f32; IN_FEATURES];
         for (k, (d, &v)) in buf.iter_mut().zip(row.iter()).enumerate() {
-            *d = v as f32 * input_feature_scale(k, s_in0);
+            *d = Act::I8.widen(v) as f32 * input_feature_scale(k, s_in0);
         }
         obs.row(Tap::Input, i, &buf);
     }
@@ -250,13 +296,21 @@ impl<const W: usize> Tile<W> {
     /// Widens the concatenation of `parts` into input row `p` and returns the columns to multiply: the inputs,
     /// zero padded to a multiple of [`KSTEP`](crate::kernels::KSTEP) where the row has room.
     #[inline]
-    fn put(&mut self, p: usize, parts: &[&[i8]]) -> usize {
+    fn put(&mut self, p: usize, parts: &[&[u8]]) -> usize {
+        self.put_as(p, parts, Act::U8)
+    }
+
+    /// [`Tile::put`] for rows stored in format `fmt`.
+    #[inline]
+    fn put_as(&mut self, p: usize, parts: &[&[u8]], fmt: Act) -> usize {
         let stride = 2 * W;
         let Some(row) = self.x.as_flattened_mut().get_mut(p * stride..(p + 1) * stride) else { return 0 };
         let mut k = 0;
         for part in parts {
-            for (d, &v) in row.iter_mut().skip(k).zip(part.iter()) {
-                *d = v as i16;
+            let dst = row.iter_mut().skip(k).zip(part.iter());
+            match fmt {
+                Act::U8 => dst.for_each(|(d, &v)| *d = v as i16),
+                Act::I8 => dst.for_each(|(d, &v)| *d = v as i8 as i16),
             }
             k += part.len();
         }
@@ -353,11 +407,11 @@ impl<const W: usize> Pre<W> {
 
     /// `out = ReLU(requant(acc))` as int8.
     #[inline]
-    fn relu_out(&self, acc: &[i32], out: &mut [i8]) {
+    fn relu_out(&self, acc: &[i32], out: &mut [u8]) {
         let mut r = [0i32; W];
         self.rq(acc, &mut r);
         for (d, &v) in out.iter_mut().zip(r.iter()).take(acc.len()) {
-            *d = relu_i8(v);
+            *d = relu_u8(v);
         }
     }
 }
@@ -387,30 +441,30 @@ fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
 /// In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot holds the part
 /// plus the bias; otherwise the part alone, and the bias is added in i64 as before.
 struct Parts<'s> {
-    slots: &'s mut [i8],
+    slots: &'s mut [u8],
     size: usize,
     count: usize,
 }
 
 impl Parts<'_> {
     #[inline]
-    fn slot(&mut self, j: usize) -> Option<&mut [i8]> {
+    fn slot(&mut self, j: usize) -> Option<&mut [u8]> {
         let k = j.checked_rem(self.count)?;
         self.slots.get_mut(k * self.size..(k + 1) * self.size)
     }
 }
 
 #[inline]
-fn put_i32(d: &mut [i8], v: i32) {
+fn put_i32(d: &mut [u8], v: i32) {
     for (d, b) in d.iter_mut().zip(v.to_le_bytes()) {
-        *d = b as i8;
+        *d = b;
     }
 }
 
 #[inline]
-fn get_i32(c: &[i8]) -> i32 {
+fn get_i32(c: &[u8]) -> i32 {
     match *c {
-        [a, b, d, e, ..] => i32::from_le_bytes([a as u8, b as u8, d as u8, e as u8]),
+        [a, b, d, e, ..] => i32::from_le_bytes([a, b, d, e]),
         _ => 0,
     }
 }
@@ -446,20 +500,22 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     cfg: &Config,
     n: usize,
     geo: Geo<'_, P, V>,
-    f: &mut [[i8; W]; P],
-    g: &mut [[i8; W]; P],
-    xv: &mut [[i8; W]; V],
+    f: &mut [[u8; W]; P],
+    g: &mut [[u8; W]; P],
+    xv: &mut [[u8; W]; V],
     obs: &mut O,
 ) -> Result<(usize, usize), Error> {
     let bt = b as u8;
     let cin = if b == 0 { cfg.in_features } else { cfg.width };
+    // the block's input: block 0's are the signed input features, the others a temporal module's ReLU output
+    let fmt = if b == 0 { Act::I8 } else { Act::U8 };
     let (c, cb) = (cfg.width, cfg.bottleneck);
     let radius = cfg.radii.get(b).copied().unwrap_or(1.0);
     let vsize = cfg.voxel_sizes.get(b).copied().unwrap_or(1.0);
     let pos = geo.pos.get(..n).unwrap_or(&[]);
     let mut t: Tile<W> = Tile::new();
     let mut sum = [0i32; W];
-    let mut r0 = [0i8; W];
+    let mut r0 = [0u8; W];
 
     // ---- voxels: hash, points grouped by voxel (counting sort), means ----
     geo.vtable.clear();
@@ -508,16 +564,16 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             for &i in geo.vorder.get(start..end).unwrap_or(&[]) {
                 if let Some(row) = f.get(i as usize) {
                     for (s, &x) in s.iter_mut().zip(row) {
-                        *s += x as i32;
+                        *s += fmt.widen(x) as i32;
                     }
                 }
             }
             let cnt = (end - start) as u32;
             for (d, &s) in r0.iter_mut().zip(s.iter()) {
-                *d = sat_i8(div_round(s, cnt));
+                *d = fmt.store(div_round(s, cnt));
             }
-            tap::<O, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f);
-            kp = t.put(p, &[head(&r0, cin)]);
+            tap_as::<O, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f, fmt);
+            kp = t.put_as(p, &[head(&r0, cin)], fmt);
         }
         t.dense(kernel, proj, &pproj, kp, m, c);
         for p in 0..m {
@@ -573,7 +629,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
                 } else {
                     requantize(*d as i32, am, ash)
                 };
-                *d = relu_i8(zz.saturating_add(res));
+                *d = relu_u8(zz.saturating_add(res));
             }
             tap::<O, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
         }
@@ -588,7 +644,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let (pl, tp, fu) = (&w.point, &w.to_point, &w.fuse);
     let (ppl, ptp, pfu) = (Pre::<W>::of(pl), Pre::<W>::of(tp), Pre::<W>::of(fu));
     let s_pv = pl.q.s_out();
-    // the point layer's geometry weights; fast: every sum fits i32 (|part| <= 2^14 cin <= 2^22,
+    // the point layer's geometry weights; fast: every sum fits i32 (|part| <= 255 * 127 cin < 2^23,
     // |bias| <= 2^28, |geo| < 2^15 so |geo * offset| < 2^22)
     let mut pgeo = [[0i32; 2]; W];
     let mut fast = cin <= 256;
@@ -612,7 +668,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     // the parts of points j0 .. j0 + m (m <= TILE, m <= count: distinct slots) through the tile kernel, tagged
     let fill = |t: &mut Tile<W>, parts: &mut Parts<'_>, j0: usize, m: usize| {
         for p in 0..m {
-            t.put(p, &[f.get(j0 + p).map_or(&[][..], |r| head(r, cin))]);
+            t.put_as(p, &[f.get(j0 + p).map_or(&[][..], |r| head(r, cin))], fmt);
         }
         for a in t.acc.iter_mut().take(m) {
             a.fill(0);
@@ -654,7 +710,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             let qo = [quantize_geo(q.e[0] / radius), quantize_geo(q.e[1] / radius)];
             let j = q.j as usize;
             let cached = parts.slot(j).filter(|s| get_i32(s) == j as i32 + 1);
-            let vals: &[i8] = match cached {
+            let vals: &[u8] = match cached {
                 Some(s) => s,
                 // a miss in the cache (more points than slots): the tile of points around j at once, as
                 // neighbours are mostly nearby points of the same instance (docs/PERFORMANCE.md, Scaling)
@@ -665,7 +721,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
                 }
                 None => {
                     // no room for a tile of slots: this point's part alone, into the accumulator
-                    t.put(0, &[f.get(j).map_or(&[][..], |r| head(r, cin))]);
+                    t.put_as(0, &[f.get(j).map_or(&[][..], |r| head(r, cin))], fmt);
                     if let Some(a) = t.acc.get_mut(0) {
                         a.fill(0);
                     }
@@ -701,11 +757,11 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     // voxels), then each point of the voxel (in `vorder`) adds its in-voxel offset term and goes into the tile
     // `tf` of the fusion, which runs whenever it is full.
     let mut tf: Tile<W> = Tile::new();
-    let mut vx = [0i8; W];
+    let mut vx = [0u8; W];
     let mut pending = [0usize; TILE];
     let mut m_f = 0;
     let mut kp_f = 0;
-    let flush = |tf: &mut Tile<W>, pending: &[usize], kp: usize, pts: &mut [[i8; W]], obs: &mut O| {
+    let flush = |tf: &mut Tile<W>, pending: &[usize], kp: usize, pts: &mut [[u8; W]], obs: &mut O| {
         tf.dense(kernel, fu, &pfu, kp, pending.len(), c);
         for (p, &i) in pending.iter().enumerate() {
             let Some(s) = pts.get_mut(i) else { continue };
@@ -768,15 +824,15 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     ins: &[u32],
     kt: &[u8],
     inst: &[Instance],
-    s: &mut [[i8; W]],
-    o: &mut [[i8; W]],
+    s: &mut [[u8; W]],
+    o: &mut [[u8; W]],
     obs: &mut O,
 ) {
     let bt = b as u8;
     let (c, cm) = (cfg.width, cfg.temporal);
     let mut t: Tile<W> = Tile::new();
     let mut acc = [0i32; W];
-    let mut ft = [0i8; W];
+    let mut ft = [0u8; W];
     let o = o.get_mut(..n).unwrap_or(&mut []);
     let mut s_last = 1.0;
     for (j, (&iv, layer)) in cfg.intervals().iter().zip(w.mil.iter()).enumerate() {
@@ -817,7 +873,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
             }
             let cnt = rows.len() as u32;
             for (d, &x) in ft.iter_mut().zip(sum.iter()) {
-                *d = sat_i8(div_round(x, cnt));
+                *d = relu_u8(div_round(x, cnt));
             }
             for row in rows.iter_mut() {
                 for (d, &v) in row.iter_mut().zip(head(&ft, cm)) {
@@ -826,7 +882,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
             }
         });
     }
-    let mut pool = [0i8; W];
+    let mut pool = [0u8; W];
     let out = &w.out;
     let pout = Pre::<W>::of(out);
     // `out`'s product with the pooled half of its input, `W[:, :2 Cm] pool`, once per instance (row 0 of `tp`);
@@ -837,7 +893,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     let mut m = 0;
     let mut kp = 0;
     let k0 = 2 * cm;
-    let flush = |t: &mut Tile<W>, pterm: &[[i32; W]], pending: &[usize], kp: usize, s: &mut [[i8; W]], obs: &mut O| {
+    let flush = |t: &mut Tile<W>, pterm: &[[i32; W]], pending: &[usize], kp: usize, s: &mut [[u8; W]], obs: &mut O| {
         for (a, pt) in t.acc.iter_mut().zip(pterm).take(pending.len()) {
             a.copy_from_slice(pt);
         }
@@ -852,7 +908,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     for (q, ins) in inst.iter().enumerate() {
         let rows = o.get(ins.range()).unwrap_or(&[]);
         let pl = pool.get_mut(..2 * cm).unwrap_or(&mut []);
-        pl.fill(i8::MIN);
+        pl.fill(0);
         for row in rows {
             for (d, &x) in pl.iter_mut().zip(row.iter()) {
                 *d = (*d).max(x);
@@ -888,7 +944,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
 fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     kernel: &K,
     model: &Model<'_>,
-    feat: &[[i8; W]],
+    feat: &[[u8; W]],
     pos: &[[f32; 2]],
     inst: &[Instance],
     frame: &Frame,
@@ -903,10 +959,10 @@ fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         return Err(Error::Capacity { resource: Resource::Agents, capacity: out.len(), needed: count });
     }
     let mut sum = [0i32; W];
-    let mut gm = [0i8; W];
+    let mut gm = [0u8; W];
     let mut acc = [0i32; H];
-    let mut h1 = [0i8; H];
-    let mut h2 = [0i8; H];
+    let mut h1 = [0u8; H];
+    let mut h2 = [0u8; H];
     for (a, ((q, ins), fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
         let rows = feat.get(ins.range()).unwrap_or(&[]);
         let s = sum.get_mut(..c).unwrap_or(&mut []);
@@ -917,7 +973,7 @@ fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
             }
         }
         for (d, &x) in gm.iter_mut().zip(s.iter()) {
-            *d = sat_i8(div_round(x, rows.len() as u32));
+            *d = relu_u8(div_round(x, rows.len() as u32));
         }
         tap::<O, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
         let ac = acc.get_mut(..h).unwrap_or(&mut []);

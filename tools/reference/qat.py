@@ -4,8 +4,9 @@ What it simulates, so that training sees the noise the int8 engine adds:
 
 - **activations**: every tensor that the core gives its own per-tensor int8 scale (``model.ACT_HOOK`` call sites:
   each block's ``[pt ; vx]`` group, ``S``, ``V1``, ``U``, ``W2``, ``V2``, each MIL ``Ft_j``, the temporal output,
-  the head's two hidden layers) is replaced by ``s * clamp(round(x / s), -127, 127)`` with ``s = amax / 127``. The
-  forward pass sees the rounded value, the backward pass the identity inside ``[-amax, amax]`` and 0 outside
+  the head's two hidden layers; all of them ReLU outputs, which the core stores unsigned, ``0..=255``) is replaced
+  by ``s * clamp(round(x / s), 0, 255)`` with ``s = amax / 255``. The
+  forward pass sees the rounded value, the backward pass the identity inside ``[0, amax]`` and 0 outside
   (straight-through estimator for the rounding, the true gradient of the clip). ``amax`` tracks
   the converter's ``--calib-method max`` (the largest ``|x|`` over a few hundred calibration scenes) as a decaying
   running maximum: ``amax <- max(batch max, decay * amax)``, updated while the module is in training mode; or (``ema``) as an
@@ -18,7 +19,8 @@ What it simulates, so that training sees the noise the int8 engine adds:
   updates the float weights (straight-through).
 - **means and the residual**: every scatter-mean of a fake-quantized tensor (the voxel means ``V0`` of blocks 1-3, the
   MIL group means ``G``, the head's agent mean) is rounded to its input's grid, as the core's ``div_round``; the
-  residual's two addends ``V1`` and ``Z`` are rounded to ``V2``'s grid before the add, as the core requantizes both.
+  residual's two addends ``V1`` and ``Z`` are rounded to ``V2``'s grid (not clamped: the core adds them in int32 and
+  clamps the sum) before the add, as the core requantizes both.
 - not simulated: the input features' quantization (measured harmless, QUANTIZATION.md "Session 3"), biases (int32),
   the head outputs (int32), the requantization's rounding rule (round-to-nearest stands in for it).
 
@@ -58,13 +60,16 @@ class ActQuant:
         return out
 
     @staticmethod
-    def grid(x: torch.Tensor, amax: torch.Tensor) -> torch.Tensor:
-        """``x`` clipped to ``[-amax, amax]`` (true gradient: 0 outside) and rounded to its 255 levels (gradient:
-        straight through)."""
+    def grid(x: torch.Tensor, amax: torch.Tensor, clip: bool = True) -> torch.Tensor:
+        """``x`` clipped to ``[0, amax]`` (true gradient: 0 outside) and rounded to its 256 levels, the core's uint8
+        (gradient: straight through); with ``clip=False`` rounded to the same grid only."""
         amax = amax.clamp_min(1e-8)
-        s = amax / 127.0
-        xc = torch.where(x.abs() <= amax, x, torch.sign(x) * amax)
-        q = torch.clamp(round_away(xc / s), -127.0, 127.0) * s
+        s = amax / 255.0
+        if clip:  # where, not clamp: the gradient is 1 on the whole closed interval (clamp gives 1/2 at its ends)
+            xc = torch.where(x < 0, torch.zeros_like(x), torch.where(x <= amax, x, amax.expand_as(x)))
+        else:
+            xc = x
+        q = round_away(xc / s) * s
         return xc + (q - xc).detach()
 
     def mean(self, mod: nn.Module, tag: str, m: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
@@ -77,7 +82,7 @@ class ActQuant:
         """``x`` rounded to the grid of tensor ``tag`` of ``mod`` (the residual's addends, requantized to ``V2``'s
         scale before the add); the identity before that tensor has a range."""
         amax = self.amax.get((id(mod), tag))
-        return x if amax is None else self.grid(x, amax)
+        return x if amax is None else self.grid(x, amax, clip=False)
 
     def install(self) -> "ActQuant":
         M.ACT_HOOK = self

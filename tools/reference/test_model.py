@@ -602,20 +602,24 @@ def test_qat_fake_quant_values_and_gradients():
     # activations: running max with decay, straight-through gradient
     aq = Q.ActQuant(decay=0.5)
     mod = torch.nn.Identity()
-    x = torch.tensor([0.0, 1.0, 0.3, -0.26], requires_grad=True)
+    x = torch.tensor([0.0, 1.0, 0.3, 0.302, -0.26], requires_grad=True)
     y = aq(mod, "t", x)
-    s = 1.0 / 127
-    assert torch.allclose(y, torch.tensor([0.0, 127 * s, 38 * s, -33 * s]), atol=1e-7), y  # 38.1 -> 38, -33.02 -> -33
+    s = 1.0 / 255
+    # 76.5 levels is a tie -> 77; 77.01 -> 77; the negative value clips to 0 (unsigned, as the core's ReLU outputs)
+    assert torch.allclose(y, torch.tensor([0.0, 255 * s, 77 * s, 77 * s, 0.0]), atol=1e-7), y
     y.sum().backward()
-    assert torch.equal(x.grad, torch.ones(4))
+    assert torch.equal(x.grad, torch.tensor([1.0, 1, 1, 1, 0]))
+    # the residual's addends: the same grid, no clip
+    z = aq.like(mod, "t", torch.tensor([-0.26, 2.0]))
+    assert torch.allclose(z, torch.tensor([-66 * s, 510 * s]), atol=1e-7), z  # -66.3 -> -66
     aq(mod, "t", torch.tensor([0.1]))
     assert float(aq.amax[(id(mod), "t")]) == 0.5  # max(0.1, 0.5 * 1.0)
     mod.eval()
     aq(mod, "t", torch.tensor([4.0]))
     assert float(aq.amax[(id(mod), "t")]) == 0.5  # frozen outside training
-    x = torch.tensor([4.0, 0.25], requires_grad=True)
+    x = torch.tensor([4.0, 0.2502], requires_grad=True)
     y = aq(mod, "t", x)
-    assert torch.allclose(y, torch.tensor([0.5, 64 * 0.5 / 127]), atol=1e-7), y  # saturated; 63.5 levels -> 64
+    assert torch.allclose(y, torch.tensor([0.5, 128 * 0.5 / 255]), atol=1e-7), y  # saturated; 127.6 levels -> 128
     y.sum().backward()
     assert torch.equal(x.grad, torch.tensor([0.0, 1.0]))  # no gradient through the clip
 

@@ -66,6 +66,16 @@ pub enum Group {
 }
 
 impl Group {
+    /// The positive levels of the group's integer format: 127 for the signed input features, 255 for every
+    /// other group (ReLU outputs, unsigned 8-bit in the core): the scale of a clip value `c` is `c / levels`.
+    pub fn levels(self) -> f64 {
+        if self == Group::Input {
+            127.0
+        } else {
+            255.0
+        }
+    }
+
     /// The group of a tap, or `None` for taps that inherit a scale (means, pools, head outputs).
     pub fn of(t: Tap) -> Option<Group> {
         Some(match t {
@@ -128,7 +138,7 @@ impl Hist {
     }
 
     /// The clipping value of `method` (not `Auto`).
-    fn clip(&self, method: Method) -> f64 {
+    fn clip(&self, method: Method, levels: f64) -> f64 {
         let max = self.max as f64;
         if max <= 0.0 || self.bins.is_empty() {
             return 1.0;
@@ -151,7 +161,7 @@ impl Hist {
                 let mut best = (f64::INFINITY, max);
                 for k in 1..=128 {
                     let c = max * k as f64 / 128.0;
-                    let s = c / 127.0;
+                    let s = c / levels;
                     let mut err = 0.0;
                     for (b, &n) in self.bins.iter().enumerate() {
                         if n == 0 {
@@ -209,7 +219,7 @@ pub fn scales(model: &Model<'_>, scenes: &[Scene], methods: &[Method]) -> Result
 }
 
 fn act_scales(cfg: &Config, hist: &BTreeMap<Group, Hist>, m: Method) -> ActScales {
-    let s = |g: Group| hist.get(&g).map_or(1.0, |h| (h.clip(m) / 127.0) as f32).max(1e-8);
+    let s = |g: Group| hist.get(&g).map_or(1.0, |h| (h.clip(m, g.levels()) / g.levels()) as f32).max(1e-8);
     let mut a = ActScales { input: s(Group::Input), h1: s(Group::H1), h2: s(Group::H2), ..ActScales::default() };
     for (b, bs) in a.blocks.iter_mut().enumerate().take(BLOCKS) {
         let b = b as u8;
@@ -372,11 +382,11 @@ pub fn scale_of(a: &ActScales, g: Group) -> f32 {
     }
 }
 
-/// Per activation with its own scale, the SQNR (dB) of the f32 model's values against their own int8
-/// quantization at the scales `a` (clipping and rounding only, no error from upstream): the noise each activation
-/// adds by itself, `(int8, uint8)`. The second value simulates an unsigned 8-bit format for the ReLU outputs
-/// (`0..=255` at half the scale, the same clip), which the core does not have: the gain such a format would bring.
-/// The input uses its per-feature scales (and has no unsigned variant: it is signed).
+/// Per activation with its own scale, the SQNR (dB) of the f32 model's values against their own quantization at
+/// the scales `a` (clipping and rounding only, no error from upstream): the noise each activation adds by itself,
+/// `(core, int8)`. The first value is the core's format (the ReLU outputs unsigned `0..=255`); the second
+/// simulates the signed `0..=127` format of blob version 1 (twice the scale, the same clip), for comparison.
+/// The input uses its per-feature scales in both (it is signed).
 pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Result<Vec<(String, f64, f64)>> {
     struct Obs<'s>(&'s ActScales, BTreeMap<String, [f64; 3]>);
     impl Observer for Obs<'_> {
@@ -390,8 +400,8 @@ pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Res
                     let q = (x / s).round().clamp(-128.0, 127.0) * s;
                     (q, q)
                 } else {
-                    let h = s / 2.0;
-                    ((x / s).round().clamp(-128.0, 127.0) * s, (x / h).round().clamp(0.0, 255.0) * h)
+                    let h = s * 2.0;
+                    ((x / s).round().clamp(0.0, 255.0) * s, (x / h).round().clamp(-128.0, 127.0) * h)
                 };
                 e[0] += (x as f64).powi(2);
                 e[1] += (x as f64 - q as f64).powi(2);

@@ -290,7 +290,7 @@ fn run_int8(a: &Args) -> Result<()> {
         let q = Model::from_bytes(&chosen.blob).map_err(|e| anyhow!("{e}"))?;
         let own: BTreeMap<String, (f64, f64)> =
             calib::intrinsic_sqnr(&f, &chosen.scales, held)?.into_iter().map(|(t, a, b)| (t, (a, b))).collect();
-        eprintln!("  sqnr (dB) activation      int8 vs f32  own int8  own uint8 (simulated)");
+        eprintln!("  sqnr (dB) activation      int8 vs f32  own (core)  own (v1 signed, simulated)");
         for (tap, db) in calib::sqnr(&f, &q, held)? {
             let o = own.get(&tap).map_or(String::new(), |v| format!("{:8.2}  {:8.2}", v.0, v.1));
             eprintln!("  sqnr {tap:<18} {db:8.2}  {o}");

@@ -69,7 +69,9 @@ fn inspect_reports_the_shipped_model() {
     assert_eq!(r["precision"], "int8");
     assert_eq!(r["checksum"], "OK");
     assert_eq!(r["validation"], "OK");
-    assert_eq!(r["format_version"], 1);
+    // version 2: unsigned ReLU activations (docs/FORMAT.md), read at offset 8 of the file too
+    assert_eq!(r["format_version"], 2);
+    assert_eq!(u32_at(&blob, 8), 2);
     assert_eq!(r["file_bytes"].as_u64(), Some(blob.len() as u64));
     // The config, read independently at the offsets of docs/FORMAT.md.
     let cfg = &r["config"];
