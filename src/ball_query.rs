@@ -98,6 +98,7 @@ pub struct Grid<const P: usize> {
     start: [u32; P],
     fill: [u32; P],
     sorted: [u32; P],
+    points: usize,
     inv_cell: f32,
     r: f32,
     r2: f32,
@@ -123,6 +124,7 @@ impl<const P: usize> Grid<P> {
             start: [0; P],
             fill: [0; P],
             sorted: [0; P],
+            points: 0,
             inv_cell: 0.0,
             r: 0.0,
             r2: 0.0,
@@ -136,6 +138,7 @@ impl<const P: usize> Grid<P> {
         self.inv_cell = 1.0 / (r * CELL_MARGIN);
         self.table.clear();
         let pos = pos.get(..P).unwrap_or(pos);
+        self.points = 0;
         for (c, p) in self.cell_of.iter_mut().zip(pos) {
             *c = self.table.insert(cell(*p, self.inv_cell))?;
         }
@@ -162,7 +165,82 @@ impl<const P: usize> Grid<P> {
                 *f += 1;
             }
         }
+        self.points = pos.len();
+        self.group_by_row();
         Ok(())
+    }
+
+    /// Reorders `sorted` by cell row (the cell's `y`, ascending), stably: a least-significant-digit radix sort on
+    /// the row's 4 bytes (`fill` is the scratch; a pass whose byte is the same for every point is skipped), so the
+    /// points of a cell stay contiguous and in index order, and the cells of a row in the order of their first
+    /// point. Then each cell's range (`start`, `fill`) is read off again. `O(points)`, no comparison sort.
+    fn group_by_row(&mut self) {
+        let n = self.points.min(P);
+        let row = |cell_of: &[u32; P], table: &CellTable<P>, j: u32| -> u32 {
+            let c = cell_of.get(j as usize).copied().unwrap_or(0);
+            (table.key(c).map_or(0, |k| k[1]) as u32) ^ 0x8000_0000
+        };
+        let mut in_sorted = true;
+        for byte in 0..4 {
+            let shift = 8 * byte;
+            let (src, dst) = if in_sorted { (&self.sorted, &mut self.fill) } else { (&self.fill, &mut self.sorted) };
+            let mut count = [0u32; 256];
+            for &j in src.iter().take(n) {
+                if let Some(c) = count.get_mut((row(&self.cell_of, &self.table, j) >> shift) as usize & 0xff) {
+                    *c += 1;
+                }
+            }
+            if count.iter().any(|&c| c as usize == n) {
+                continue; // every point has this byte: the pass would not move anything
+            }
+            let mut acc = 0u32;
+            for c in count.iter_mut() {
+                let k = *c;
+                *c = acc;
+                acc += k;
+            }
+            for &j in src.iter().take(n) {
+                if let Some(c) = count.get_mut((row(&self.cell_of, &self.table, j) >> shift) as usize & 0xff) {
+                    if let Some(d) = dst.get_mut(*c as usize) {
+                        *d = j;
+                    }
+                    *c += 1;
+                }
+            }
+            in_sorted = !in_sorted;
+        }
+        if !in_sorted {
+            let (s, f) = (&mut self.sorted, &self.fill);
+            for (d, &v) in s.iter_mut().zip(f.iter()).take(n) {
+                *d = v;
+            }
+        }
+        let mut prev = usize::MAX;
+        for (q, &j) in self.sorted.iter().enumerate().take(n) {
+            let c = self.cell_of.get(j as usize).copied().unwrap_or(0) as usize;
+            if c != prev {
+                prev = c;
+                if let Some(s) = self.start.get_mut(c) {
+                    *s = q as u32;
+                }
+            }
+            if let Some(f) = self.fill.get_mut(c) {
+                *f = q as u32 + 1;
+            }
+        }
+    }
+
+    /// Every point of the last [`Grid::build`] once, grouped by cell row (rows by ascending `y`; within a row the
+    /// cells in the order of their first point, the points of a cell in index order): a traversal in this order
+    /// sweeps the plane row by row, so that the neighbours of the points of row `y` all lie in rows `y - 1 ..= y +
+    /// 1`, whatever their indices (empty after a failed build).
+    pub fn order(&self) -> &[u32] {
+        self.sorted.get(..self.points).unwrap_or(&[])
+    }
+
+    /// The cell row (`y` of its cell) of point `i` of the last build (0 for an unknown point).
+    pub fn row(&self, i: usize) -> i32 {
+        self.cell_of.get(i).and_then(|&c| self.table.key(c)).map_or(0, |k| k[1])
     }
 
     /// The neighbours of point `i` (at most `ns`), into `out`.
@@ -227,6 +305,26 @@ mod tests {
         let js: std::vec::Vec<u32> = nb.as_slice().iter().map(|n| n.j).collect();
         assert_eq!(js, [0, 3, 4, 2]);
         assert_eq!(nb.as_slice()[1].e, [0.0, 0.5]);
+    }
+
+    #[test]
+    fn order_is_a_permutation_grouped_by_cell() {
+        // cells of side r * CELL_MARGIN: points 0, 2, 4 share a cell far from 1 and 3's
+        let far = 10.0 * CELL_MARGIN;
+        let pos = [[0.1, 0.1], [far, far], [0.2, 0.1], [far + 0.1, far], [0.1, 0.2], [-far, 0.0]];
+        let mut g: Grid<8> = Grid::new();
+        assert!(g.order().is_empty());
+        g.build(&pos, 1.0).unwrap();
+        // rows ascending (5 and 0, 2, 4 in row 0; 1, 3 in row 10); within a row the cells in the order of their first
+        // point, the points of a cell in index order
+        assert_eq!(g.order(), [0, 2, 4, 5, 1, 3]);
+        assert_eq!((g.row(0), g.row(1), g.row(5), g.row(99)), (0, 10, 0, 0));
+        g.build(&pos[..2], 1.0).unwrap();
+        assert_eq!(g.order(), [0, 1]);
+        // a grid bins at most P points: the rest are not in its order either
+        let mut small: Grid<2> = Grid::new();
+        small.build(&pos, 1.0).unwrap();
+        assert_eq!(small.order(), [0, 1]);
     }
 
     #[test]

@@ -433,12 +433,10 @@ fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
     (hi >> e) + i32::from(rem > thr)
 }
 
-/// The point layer's feature part `Wp[:, 2:] F_j` of every point, computed once per point and kept in slots
-/// laid over the free end of a row buffer (4 bytes per value, little-endian; a slot starts with its tag, the
-/// point index + 1). With room for every point all are computed up front, tile by tile; otherwise the slots are
-/// a direct-mapped cache, filled on a miss with the whole aligned tile of points around the missing one (and
-/// without room for a tile of slots, the part is recomputed per neighbour).
-/// In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot holds the part
+/// The point layer's feature part `Wp[:, 2:] F_j` of every point, kept in `count` slots laid over the free end of
+/// a row buffer (4 bytes per value, little-endian): a ring over the points' positions in the grid's row order
+/// (the point branch in [`spatial`] computes ahead and reads behind; a part that is not in the ring is recomputed
+/// per neighbour). In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot holds the part
 /// plus the bias; otherwise the part alone, and the bias is added in i64 as before.
 struct Parts<'s> {
     slots: &'s mut [u8],
@@ -655,20 +653,32 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         fast &= small(ch.geo[0]) && small(ch.geo[1]) && ppl.bias.get(o).is_some_and(|b| b.unsigned_abs() <= 1 << 28);
     }
     let pgeo16: [[i16; 2]; W] = core::array::from_fn(|o| pgeo.get(o).map_or([0; 2], |g| g.map(|v| v as i16)));
-    // S_b's rows hold the point branch's output first; the rows past the points are free for the parts
+    // S_b's rows hold the point branch's output first; the rows past the points are free for the parts: a ring of
+    // `count` slots (4 bytes per value, little-endian), the part of the point at position q of the grid's row order
+    // in slot q % count
     let (pts, free) = g.split_at_mut(n.min(P));
-    let size = 4 + 4 * c;
+    let size = 4 * c;
     let free = free.as_flattened_mut();
     let slots = free.len().checked_div(size).unwrap_or(0);
-    // fewer slots than a tile and than the points: no cache (a miss could not fill a tile), every part is
+    // fewer slots than a tile and than the points: no ring (a tile could overwrite itself), every part is
     // recomputed per neighbour
     let count = if slots >= n || slots >= TILE { slots } else { 0 };
     let mut parts = Parts { slots: free, size, count };
     let kp_pl = padded(cin);
-    // the parts of points j0 .. j0 + m (m <= TILE, m <= count: distinct slots) through the tile kernel, tagged
-    let fill = |t: &mut Tile<W>, parts: &mut Parts<'_>, j0: usize, m: usize| {
+    let order = geo.grid.order();
+    let row = |q: usize| order.get(q).map_or(i32::MAX, |&j| geo.grid.row(j as usize));
+    // every point's position in that order (`vox_of` is free once the voxels are grouped)
+    let at = &mut *geo.vox_of;
+    for (q, &j) in order.iter().enumerate() {
+        if let Some(d) = at.get_mut(j as usize) {
+            *d = q as u32;
+        }
+    }
+    // the parts of the points at positions q0 .. q0 + m (m <= TILE, m <= count: distinct slots), tile kernel
+    let fill = |t: &mut Tile<W>, parts: &mut Parts<'_>, q0: usize, m: usize| {
         for p in 0..m {
-            t.put_as(p, &[f.get(j0 + p).map_or(&[][..], |r| head(r, cin))], fmt);
+            let j = order.get(q0 + p).map_or(usize::MAX, |&j| j as usize);
+            t.put_as(p, &[f.get(j).map_or(&[][..], |r| head(r, cin))], fmt);
         }
         for a in t.acc.iter_mut().take(m) {
             a.fill(0);
@@ -678,49 +688,57 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             t.bias(&ppl, m, c);
         }
         for p in 0..m {
-            let Some(s) = parts.slot(j0 + p) else { continue };
-            put_i32(s, (j0 + p + 1) as i32);
-            for (d, &v) in s.get_mut(4..).unwrap_or(&mut []).chunks_exact_mut(4).zip(t.acc(p, c)) {
+            let Some(s) = parts.slot(q0 + p) else { continue };
+            for (d, &v) in s.chunks_exact_mut(4).zip(t.acc(p, c)) {
                 put_i32(d, v);
             }
         }
     };
-    if count >= n {
-        for j0 in (0..n).step_by(TILE) {
-            fill(&mut t, &mut parts, j0, (n - j0).min(TILE));
-        }
-    } else {
-        for k in 0..count {
-            if let Some(s) = parts.slot(k) {
-                put_i32(s, 0);
-            }
-        }
-    }
     let mut nb: Neighbours<NS> = Neighbours::new();
     let mut kept = 0;
     let mut amax = [0i32; W];
     let mut part = [0i32; W];
-    for i in 0..n {
+    // The points in the grid's row order (docs/PERFORMANCE.md, Scaling): the neighbours of a point of cell row y
+    // lie in rows y - 1 ..= y + 1, so the parts are computed ahead in that order, whole tiles as far as the ring has
+    // room (all of them up front when every point fits), at least through row y + 1, and kept until row y - 1 is
+    // behind: each part once while three rows fit the ring, wherever the instances' indices put the points. `lo`: the first position of row y - 1 or later (still
+    // needed); `hi`: parts computed for positions below it. Each point's result does not depend on the order.
+    let (mut lo, mut hi) = (0usize, 0usize);
+    for (q, &i) in order.iter().enumerate() {
+        let i = i as usize;
+        let y = row(q);
+        while lo < q && row(lo) < y.saturating_sub(1) {
+            lo += 1;
+        }
+        while count > 0 && hi < n {
+            let full = TILE.min(n - hi);
+            let m = full.min((lo + count).saturating_sub(hi));
+            // a short tile (the ring nearly full) only for a row that this point's neighbours may be in
+            if m == 0 || (m < full && row(hi) > y.saturating_add(1)) {
+                break;
+            }
+            fill(&mut t, &mut parts, hi, m);
+            hi += m;
+        }
         geo.grid.query(pos, i, cfg.nsample, &mut nb);
         kept += nb.as_slice().len();
         let amax = amax.get_mut(..c).unwrap_or(&mut []);
         amax.fill(i32::MIN);
-        for q in nb.as_slice() {
+        for nq in nb.as_slice() {
             // MODEL.md 3.1's offset `e / r` (f32), quantized at 1/127
-            let qo = [quantize_geo(q.e[0] / radius), quantize_geo(q.e[1] / radius)];
-            let j = q.j as usize;
-            let cached = parts.slot(j).filter(|s| get_i32(s) == j as i32 + 1);
-            let vals: &[u8] = match cached {
-                Some(s) => s,
-                // a miss in the cache (more points than slots): the tile of points around j at once, as
-                // neighbours are mostly nearby points of the same instance (docs/PERFORMANCE.md, Scaling)
-                None if count >= TILE => {
-                    let j0 = j - j % TILE;
-                    fill(&mut t, &mut parts, j0, (n - j0).min(TILE));
-                    parts.slot(j).map_or(&[][..], |s| s)
+            let qo = [quantize_geo(nq.e[0] / radius), quantize_geo(nq.e[1] / radius)];
+            let j = nq.j as usize;
+            // in the ring while computed and not yet overwritten by the position `count` later
+            let qj = at.get(j).map_or(usize::MAX, |&v| v as usize);
+            let ring = count > 0 && qj < hi && hi - qj <= count;
+            match parts.slot(qj).filter(|_| ring) {
+                Some(s) => {
+                    for (d, c4) in part.iter_mut().zip(s.chunks_exact(4)) {
+                        *d = get_i32(c4);
+                    }
                 }
                 None => {
-                    // no room for a tile of slots: this point's part alone, into the accumulator
+                    // not in the ring (a dense row, or no room for a tile of slots): this point's part alone
                     t.put_as(0, &[f.get(j).map_or(&[][..], |r| head(r, cin))], fmt);
                     if let Some(a) = t.acc.get_mut(0) {
                         a.fill(0);
@@ -732,12 +750,6 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
                     for (d, &v) in part.iter_mut().zip(t.acc(0, c)) {
                         *d = v;
                     }
-                    &[]
-                }
-            };
-            if !vals.is_empty() {
-                for (d, c4) in part.iter_mut().zip(vals.get(4..).unwrap_or(&[]).chunks_exact(4)) {
-                    *d = get_i32(c4);
                 }
             }
             let part = part.get(..c).unwrap_or(&[]);

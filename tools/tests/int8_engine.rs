@@ -394,9 +394,10 @@ fn int8_parts_cache_paths_are_bit_identical() {
     let base = &fixture("av1_val.tpcnd")[0];
     let target = base.instances.iter().find(|i| i.kind == dataset::Kind::Target).unwrap();
     let now = target.points.iter().find(|p| p.frame == 19).unwrap();
-    // free rows for parts in the small engine: (SMALL - n) * W bytes, 4 + 4 C bytes per part (C = 64):
-    // 100 spare points -> 24 slots (tile fill, with conflicts), 20 -> 4 slots and 4 -> none (per neighbour)
-    for (want, path) in [(SMALL - 100, "tile fill"), (SMALL - 20, "4 slots"), (SMALL - 4, "no slot")] {
+    // free rows for parts in the small engine: (SMALL - n) * W bytes, 4 C bytes per part (C = 64): 100 spare
+    // points -> a ring of 25 slots (smaller than three grid rows of the lane below: hits, and misses recomputed),
+    // 20 -> 5 slots (fewer than a tile: no ring, every part per neighbour) and 4 -> 1 slot (the same)
+    for (want, path) in [(SMALL - 100, "ring of 25"), (SMALL - 20, "5 slots"), (SMALL - 4, "1 slot")] {
         load(base, &mut core);
         let n0 = big.predict(&model, &core).unwrap().counters.points_used;
         assert!(n0 < want, "{n0}");
