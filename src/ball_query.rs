@@ -98,7 +98,6 @@ pub struct Grid<const P: usize> {
     start: [u32; P],
     fill: [u32; P],
     sorted: [u32; P],
-    points: usize,
     inv_cell: f32,
     r: f32,
     r2: f32,
@@ -124,7 +123,6 @@ impl<const P: usize> Grid<P> {
             start: [0; P],
             fill: [0; P],
             sorted: [0; P],
-            points: 0,
             inv_cell: 0.0,
             r: 0.0,
             r2: 0.0,
@@ -138,7 +136,6 @@ impl<const P: usize> Grid<P> {
         self.inv_cell = 1.0 / (r * CELL_MARGIN);
         self.table.clear();
         let pos = pos.get(..P).unwrap_or(pos);
-        self.points = 0;
         for (c, p) in self.cell_of.iter_mut().zip(pos) {
             *c = self.table.insert(cell(*p, self.inv_cell))?;
         }
@@ -165,8 +162,7 @@ impl<const P: usize> Grid<P> {
                 *f += 1;
             }
         }
-        self.points = pos.len();
-        self.group_by_row();
+        self.group_by_row(pos.len());
         Ok(())
     }
 
@@ -174,8 +170,8 @@ impl<const P: usize> Grid<P> {
     /// the row's 4 bytes (`fill` is the scratch; a pass whose byte is the same for every point is skipped), so the
     /// points of a cell stay contiguous and in index order, and the cells of a row in the order of their first
     /// point. Then each cell's range (`start`, `fill`) is read off again. `O(points)`, no comparison sort.
-    fn group_by_row(&mut self) {
-        let n = self.points.min(P);
+    fn group_by_row(&mut self, n: usize) {
+        let n = n.min(P);
         let row = |cell_of: &[u32; P], table: &CellTable<P>, j: u32| -> u32 {
             let c = cell_of.get(j as usize).copied().unwrap_or(0);
             (table.key(c).map_or(0, |k| k[1]) as u32) ^ 0x8000_0000
@@ -230,12 +226,13 @@ impl<const P: usize> Grid<P> {
         }
     }
 
-    /// Every point of the last [`Grid::build`] once, grouped by cell row (rows by ascending `y`; within a row the
-    /// cells in the order of their first point, the points of a cell in index order): a traversal in this order
-    /// sweeps the plane row by row, so that the neighbours of the points of row `y` all lie in rows `y - 1 ..= y +
-    /// 1`, whatever their indices (empty after a failed build).
-    pub fn order(&self) -> &[u32] {
-        self.sorted.get(..self.points).unwrap_or(&[])
+    /// Every point of the last successful [`Grid::build`] of `n` points (`n` = the length of the `pos` it was
+    /// given, at most `P`) once, grouped by cell row (rows by ascending `y`; within a row the cells in the order of
+    /// their first point, the points of a cell in index order): a traversal in this order sweeps the plane row by
+    /// row, so that the neighbours of the points of row `y` all lie in rows `y - 1 ..= y + 1`, whatever their
+    /// indices. (The grid does not store `n`, so that its size stays that of its arrays.)
+    pub fn order(&self, n: usize) -> &[u32] {
+        self.sorted.get(..n.min(P)).unwrap_or(&[])
     }
 
     /// The cell row (`y` of its cell) of point `i` of the last build (0 for an unknown point).
@@ -313,18 +310,17 @@ mod tests {
         let far = 10.0 * CELL_MARGIN;
         let pos = [[0.1, 0.1], [far, far], [0.2, 0.1], [far + 0.1, far], [0.1, 0.2], [-far, 0.0]];
         let mut g: Grid<8> = Grid::new();
-        assert!(g.order().is_empty());
         g.build(&pos, 1.0).unwrap();
         // rows ascending (5 and 0, 2, 4 in row 0; 1, 3 in row 10); within a row the cells in the order of their first
         // point, the points of a cell in index order
-        assert_eq!(g.order(), [0, 2, 4, 5, 1, 3]);
+        assert_eq!(g.order(6), [0, 2, 4, 5, 1, 3]);
         assert_eq!((g.row(0), g.row(1), g.row(5), g.row(99)), (0, 10, 0, 0));
         g.build(&pos[..2], 1.0).unwrap();
-        assert_eq!(g.order(), [0, 1]);
+        assert_eq!(g.order(2), [0, 1]);
         // a grid bins at most P points: the rest are not in its order either
         let mut small: Grid<2> = Grid::new();
         small.build(&pos, 1.0).unwrap();
-        assert_eq!(small.order(), [0, 1]);
+        assert_eq!(small.order(6), [0, 1]);
     }
 
     #[test]

@@ -665,7 +665,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let count = if slots >= n || slots >= TILE { slots } else { 0 };
     let mut parts = Parts { slots: free, size, count };
     let kp_pl = padded(cin);
-    let order = geo.grid.order();
+    let order = geo.grid.order(n);
     let row = |q: usize| order.get(q).map_or(i32::MAX, |&j| geo.grid.row(j as usize));
     // every point's position in that order (`vox_of` is free once the voxels are grouped)
     let at = &mut *geo.vox_of;

@@ -39,3 +39,4 @@ run int24 "${E[@]}" --intervals 2,4                                 # the interv
 run int246 "${E[@]}" --intervals 2,4,6                              # [2, 4, 6]
 run int2468 "${E[@]}" --intervals 2,4,6,8                           # [2, 4, 6, 8]
 run noise0 "${E[@]}" --aug-noise 0                                  # augmentation without the position noise
+run rankcls "${E[@]}" --rank cls                                    # the paper's loss design: ranking by classification

@@ -531,6 +531,16 @@ def test_partial_loss_and_mirror():
         sl1 = np.where(e < 1.0, 0.5 * e * e, e - 0.5).sum(-1).mean()
         assert_close(float(one[1]), sl1, 1e-5, 1e-5)
         assert float(one[2]) == 0.0  # no disp term without frame 49
+        # --rank cls: the ranking term is the weighted mean of -log softmax(-disp)[k*], by hand with numpy
+        cls = T.loss_fn(traj, disp, gt, mask, tgt, 4.0, rank="cls")
+        assert_close(float(cls[1]), float(want[1]), 1e-6, 1e-6)  # the regression term is unchanged
+        sel = mask.numpy()
+        tr, dp, g = traj.detach().numpy()[sel], disp.detach().numpy()[sel], gt.numpy()[sel]
+        ks = np.argmin(np.linalg.norm(tr[:, :, -1] - g[:, None, -1], axis=-1), axis=1)
+        z = -dp - (-dp).max(1, keepdims=True)
+        nll = -(z[np.arange(len(ks)), ks] - np.log(np.exp(z).sum(1)))
+        wt = np.where(tgt.numpy()[sel], 4.0, 1.0)
+        assert_close(float(cls[2]), float((wt * nll).sum() / wt.sum()), 1e-5, 1e-5)
         # mirroring: with a generator that mirrors, y is reflected about the origin's y, x unchanged
         s0 = ds.scene(0)
         for seed in range(20):

@@ -37,7 +37,8 @@ import model as M  # noqa: E402
 import qat as Q  # noqa: E402
 
 
-def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None, top1_weight: float = 0.0):
+def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None, top1_weight: float = 0.0,
+            rank: str = "disp"):
     """MODEL.md section 4 loss; returns (total, reg, disp) as weighted means over supervised agents.
 
     ``fmask`` [A, T] (which future frames are known) and ``full`` [A] (all 30 known) extend it to partial futures
@@ -47,7 +48,13 @@ def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, f
 
     ``top1_weight`` (``--top1-weight``, not the paper's): adds that weight times the same smooth-L1 regression on the
     mode that the ranking puts first (the lowest ``disp``, chosen without gradient), so that the mode a K = 1 user
-    gets is trained as a hedge, not only the best of K. 0 (the default) is the section 4 loss."""
+    gets is trained as a hedge, not only the best of K. 0 (the default) is the section 4 loss.
+
+    ``rank`` (``--rank``): ``disp`` (the default, the paper's displacement regression, section 4) or ``cls``, the
+    paper's other ranking loss (its "loss design" table): the head's ``disp`` output is read as minus a logit and
+    trained by cross-entropy towards ``k*`` (``L_cls = CE(-disp, k*)`` in place of ``L_disp``), so the ranking
+    (ascending ``disp``) is the classifier's, and the output is no longer metres. An ablation of the reference only:
+    the core ranks by ``disp`` either way."""
     sel = mask
     if int(sel.sum()) == 0:
         z = traj.sum() * 0.0
@@ -67,7 +74,10 @@ def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, f
         r = (Fn.smooth_l1_loss(tr[ar, mode], g, beta=1.0, reduction="none").sum(-1) * fmf).sum(-1) / fmf.sum(-1)
         return (w * r).sum() / w.sum()
 
-    ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
+    if rank == "cls":
+        ld = Fn.cross_entropy(-dp, kstar, reduction="none")  # [A]
+    else:
+        ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
     reg_m = reg_of(kstar)
     if top1_weight > 0:
         reg_m = reg_m + top1_weight * reg_of(dp.detach().argmin(1))
@@ -146,6 +156,9 @@ def parse_args(argv=None):
     p.add_argument("--mirror", action="store_true", help="also mirror half of the scenes (augmentation; not the paper's)")
     p.add_argument("--partial", action="store_true",
                    help="also supervise agents with partial futures, on the frames they have (masked loss)")
+    p.add_argument("--rank", choices=["disp", "cls"], default="disp",
+                   help="ranking loss: disp = regress each mode's endpoint error (the paper's section 4); cls = "
+                        "cross-entropy on -disp towards the best mode (the paper's classification variant)")
     p.add_argument("--top1-weight", type=float, default=0.0,
                    help="also regress the lowest-disp mode with this weight (K = 1 hedge; 0: the paper's loss)")
     p.add_argument("--ablate", default="",
@@ -283,7 +296,8 @@ def main(argv=None):
             opt.zero_grad(set_to_none=True)
             with wq:
                 traj, disp = model(x)
-                loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight)
+                loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight,
+                                            a.rank)
                 loss.backward()
             if a.clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
