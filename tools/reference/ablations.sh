@@ -40,3 +40,5 @@ run int246 "${E[@]}" --intervals 2,4,6                              # [2, 4, 6]
 run int2468 "${E[@]}" --intervals 2,4,6,8                           # [2, 4, 6, 8]
 run noise0 "${E[@]}" --aug-noise 0                                  # augmentation without the position noise
 run rankcls "${E[@]}" --rank cls                                    # the paper's loss design: ranking by classification
+run full_s2 "${E[@]}" --seed 2                                      # the same two with another seed (run-to-run noise)
+run rankcls_s2 "${E[@]}" --rank cls --seed 2
