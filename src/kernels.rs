@@ -257,13 +257,6 @@ pub trait Kernel {
     /// (`W.cols()` values in all). Summation order: parts in order, inputs ascending.
     fn matvec_add(&self, w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]);
 
-    /// The int8 product: `acc[o] += sum_i W[o, i] * x[i]` in i32 for `o < acc.len()`, `W` int8, `x` the
-    /// concatenation of `parts` (int8). Exact (no overflow for the network's widths: `|sum| <= 2^14 * cols`).
-    #[inline]
-    fn matvec_i8(&self, w: &Matrix<'_>, parts: &[&[i8]], acc: &mut [i32]) {
-        matvec_i8_scalar(w, parts, acc);
-    }
-
     /// The int8 tile product of `N` input rows (8-bit activations widened to i16; exact for any i16 input whose
     /// pairs of products fit i32, so for uint8 `0..=255` as for int8) by the columns `k0 .. k0 + kp` of `W`, as
     /// [`tile_i8_portable`] (which documents the layout; the default is [`tile_i8_fast`]); exact, so every
@@ -512,39 +505,6 @@ fn dot_i16(w: &[i16], x: &[i16]) -> i32 {
     s
 }
 
-/// The portable int8 matrix-vector product behind [`Kernel::matvec_i8`].
-#[inline]
-pub fn matvec_i8_scalar(w: &Matrix<'_>, parts: &[&[i8]], acc: &mut [i32]) {
-    for (o, a) in acc.iter_mut().enumerate() {
-        let mut rest = w.row_i8(o);
-        let mut s = 0i32;
-        for part in parts {
-            let (mine, tail) = rest.split_at_checked(part.len()).unwrap_or((rest, &[]));
-            rest = tail;
-            s += dot_i8(mine, part);
-        }
-        *a += s;
-    }
-}
-
-/// `sum w[i] * x[i]` over the common length (weights as blob bytes, each an `i8`), i32 lanes.
-#[inline(always)]
-fn dot_i8(w: &[u8], x: &[i8]) -> i32 {
-    let mut acc = [0i32; LANES];
-    let mut ws = w.chunks_exact(LANES);
-    let mut xs = x.chunks_exact(LANES);
-    for (wc, xc) in ws.by_ref().zip(xs.by_ref()) {
-        for ((a, &wv), &xv) in acc.iter_mut().zip(wc).zip(xc) {
-            *a += (wv as i8 as i32) * (xv as i32);
-        }
-    }
-    let mut s: i32 = acc.iter().sum();
-    for (&wv, &xv) in ws.remainder().iter().zip(xs.remainder()) {
-        s += (wv as i8 as i32) * (xv as i32);
-    }
-    s
-}
-
 /// Portable scalar kernel (f32 and f16 weights, f32 accumulation).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Scalar;
@@ -555,7 +515,7 @@ impl Kernel for Scalar {
         match w.dtype {
             DType::F32 => matvec_f32(w, parts, out),
             DType::F16 => matvec_f16(w, parts, out),
-            // integer matrices are the int8 path's ([`Kernel::matvec_i8`]); the float path never gets one
+            // integer matrices are the int8 path's ([`Kernel::tile_i8`]); the float path never gets one
             DType::I8 | DType::I32 => {}
         }
     }
