@@ -167,22 +167,28 @@ impl<const P: usize> Grid<P> {
     }
 
     /// Reorders `sorted` by cell row (the cell's `y`, ascending), stably: a least-significant-digit radix sort on
-    /// the row's 4 bytes (`fill` is the scratch; a pass whose byte is the same for every point is skipped), so the
-    /// points of a cell stay contiguous and in index order, and the cells of a row in the order of their first
-    /// point. Then each cell's range (`start`, `fill`) is read off again. `O(points)`, no comparison sort.
+    /// the row's 4 bytes (`fill` is the scratch, `start` holds the keys; a pass whose byte is the same for every
+    /// point is skipped), so the points of a cell stay contiguous and in index order, and the cells of a row in
+    /// the order of their first point. Then each cell's range (`start`, `fill`) is read off again. `O(points)`,
+    /// no comparison sort.
     fn group_by_row(&mut self, n: usize) {
         let n = n.min(P);
-        let row = |cell_of: &[u32; P], table: &CellTable<P>, j: u32| -> u32 {
-            let c = cell_of.get(j as usize).copied().unwrap_or(0);
-            (table.key(c).map_or(0, |k| k[1]) as u32) ^ 0x8000_0000
-        };
+        // each point's radix key (its row, sign bit flipped so that the unsigned order is the signed one), once; in
+        // `start`, which is read off again below
+        for j in 0..n {
+            let key = self.row(j) as u32 ^ 0x8000_0000;
+            if let Some(s) = self.start.get_mut(j) {
+                *s = key;
+            }
+        }
         let mut in_sorted = true;
         for byte in 0..4 {
             let shift = 8 * byte;
             let (src, dst) = if in_sorted { (&self.sorted, &mut self.fill) } else { (&self.fill, &mut self.sorted) };
+            let digit = |j: u32| self.start.get(j as usize).map_or(0, |&k| (k >> shift) as usize & 0xff);
             let mut count = [0u32; 256];
             for &j in src.iter().take(n) {
-                if let Some(c) = count.get_mut((row(&self.cell_of, &self.table, j) >> shift) as usize & 0xff) {
+                if let Some(c) = count.get_mut(digit(j)) {
                     *c += 1;
                 }
             }
@@ -196,7 +202,7 @@ impl<const P: usize> Grid<P> {
                 acc += k;
             }
             for &j in src.iter().take(n) {
-                if let Some(c) = count.get_mut((row(&self.cell_of, &self.table, j) >> shift) as usize & 0xff) {
+                if let Some(c) = count.get_mut(digit(j)) {
                     if let Some(d) = dst.get_mut(*c as usize) {
                         *d = j;
                     }

@@ -99,7 +99,7 @@ fn rq(l: &Layer<'_>, o: usize, acc: i32) -> i32 {
     requantize(acc, ch.mult, ch.shift)
 }
 
-/// `out = ReLU(requant(acc))` as int8.
+/// `out = ReLU(requant(acc))` as uint8.
 #[inline]
 fn relu_out(l: &Layer<'_>, acc: &[i32], out: &mut [u8]) {
     for (o, (d, &a)) in out.iter_mut().zip(acc).enumerate() {
@@ -405,7 +405,7 @@ impl<const W: usize> Pre<W> {
         }
     }
 
-    /// `out = ReLU(requant(acc))` as int8.
+    /// `out = ReLU(requant(acc))` as uint8.
     #[inline]
     fn relu_out(&self, acc: &[i32], out: &mut [u8]) {
         let mut r = [0i32; W];
@@ -436,8 +436,8 @@ fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
 /// The point layer's feature part `Wp[:, 2:] F_j` of every point, kept in `count` slots laid over the free end of
 /// a row buffer (4 bytes per value, little-endian): a ring over the points' positions in the grid's row order
 /// (the point branch in [`spatial`] computes ahead and reads behind; a part that is not in the ring is recomputed
-/// per neighbour). In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot holds the part
-/// plus the bias; otherwise the part alone, and the bias is added in i64 as before.
+/// per neighbour). In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot
+/// holds the part plus the bias; otherwise the part alone, and the bias is added in i64 as before.
 struct Parts<'s> {
     slots: &'s mut [u8],
     size: usize,
@@ -701,8 +701,9 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     // The points in the grid's row order (docs/PERFORMANCE.md, Scaling): the neighbours of a point of cell row y
     // lie in rows y - 1 ..= y + 1, so the parts are computed ahead in that order, whole tiles as far as the ring has
     // room (all of them up front when every point fits), at least through row y + 1, and kept until row y - 1 is
-    // behind: each part once while three rows fit the ring, wherever the instances' indices put the points. `lo`: the first position of row y - 1 or later (still
-    // needed); `hi`: parts computed for positions below it. Each point's result does not depend on the order.
+    // behind: each part once while three rows fit the ring, wherever the instances' indices put the points.
+    // `lo`: the first position of row y - 1 or later (still needed); `hi`: parts computed for positions below it.
+    // Each point's result does not depend on the order.
     let (mut lo, mut hi) = (0usize, 0usize);
     for (q, &i) in order.iter().enumerate() {
         let i = i as usize;
@@ -731,7 +732,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             // in the ring while computed and not yet overwritten by the position `count` later
             let qj = at.get(j).map_or(usize::MAX, |&v| v as usize);
             let ring = count > 0 && qj < hi && hi - qj <= count;
-            match parts.slot(qj).filter(|_| ring) {
+            match if ring { parts.slot(qj) } else { None } {
                 Some(s) => {
                     for (d, c4) in part.iter_mut().zip(s.chunks_exact(4)) {
                         *d = get_i32(c4);
