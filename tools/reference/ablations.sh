@@ -42,3 +42,5 @@ run noise0 "${E[@]}" --aug-noise 0                                  # augmentati
 run rankcls "${E[@]}" --rank cls                                    # the paper's loss design: ranking by classification
 run full_s2 "${E[@]}" --seed 2                                      # the same two with another seed (run-to-run noise)
 run rankcls_s2 "${E[@]}" --rank cls --seed 2
+run retarget "${E[@]}" --retarget 0.5 --retarget-min-move 5        # lever: half of the scenes from a moving agent's frame
+run retarget_s2 "${E[@]}" --retarget 0.5 --retarget-min-move 5 --seed 2

@@ -158,6 +158,42 @@ def augment(
     return replace(scene, xy=xy[kp], frame=scene.frame[kp], point_offsets=po, future_xy=fxy)
 
 
+OBSERVED_FRAMES = np.arange(0, 20, dtype=np.int32)
+
+
+def retarget_candidates(scene: Scene, min_move: float = 0.0) -> np.ndarray:
+    """Agents that could be the target: kind agent, all 20 observed frames and all 30 future frames (the history
+    MLP's training set), and with ``min_move`` > 0 a world distance of at least that many metres between their t = 0
+    and t = 49 points (moving agents only)."""
+    out = []
+    for i in np.nonzero(scene.kind == M.KIND_AGENT)[0]:
+        oxy, ofr = scene.observed_of(int(i))
+        fxy, ffr = scene.future_of(int(i))
+        if not (np.array_equal(ofr, OBSERVED_FRAMES) and np.array_equal(ffr, FUTURE_FRAMES)):
+            continue
+        if min_move > 0 and np.hypot(*(fxy[-1] - oxy[0])) < min_move:
+            continue
+        out.append(int(i))
+    return np.array(out, dtype=np.int64)
+
+
+def retarget(scene: Scene, rng: np.random.Generator, p: float, min_move: float = 0.0) -> Scene:
+    """Issue 12's lever (not the paper's): with probability ``p`` make a uniformly drawn candidate agent
+    (:func:`retarget_candidates`) the scene's target and the old target an ordinary agent, so the scene is seen from
+    that agent's frame (MODEL.md section 2 recomputes the frame and the crop). A scene without candidates, or one
+    not drawn, is returned unchanged. Exactly one uniform draw is made (two when drawn), from ``rng`` only."""
+    if rng.random() >= p:
+        return scene
+    cand = retarget_candidates(scene, min_move)
+    if len(cand) == 0:
+        return scene
+    new = int(cand[rng.integers(len(cand))])
+    kind = scene.kind.copy()
+    kind[scene.target()] = M.KIND_AGENT
+    kind[new] = M.KIND_TARGET
+    return replace(scene, kind=kind)
+
+
 @dataclass
 class Sample:
     """A preprocessed scene with its supervision (agent order = the head's output order)."""

@@ -649,6 +649,39 @@ def test_qat_weight_swap_restores_float_weights():
     assert torch.equal(lin.weight.grad, xin.expand(2, 3))  # d/dW of sum(W x + b) = x per row
 
 
+def test_retarget_candidates_and_frame():
+    """--retarget: only fully observed agents with a full future are candidates (and, with a minimum move, only the
+    moving ones); a drawn scene has the candidate as its target, the old target as an agent, and its frame."""
+    base = np.array([100.0, 50.0])
+    tgt = [(*(base + [t - 19.0, 0.0]), t) for t in range(20)]
+    tfut = [(*(base + [t - 19.0, 0.0]), t) for t in range(20, 50)]
+    # a: moves 0.5 m per frame along +y (24.5 m from t=0 to t=49); b: parked; c: no future; d: frames 1..19 only
+    a = [(*(base + [3.0, 0.5 * (t - 19)]), t) for t in range(20)]
+    afut = [(*(base + [3.0, 0.5 * (t - 19)]), t) for t in range(20, 50)]
+    b = [(*(base + [-4.0, 2.0]), t) for t in range(20)]
+    bfut = [(*(base + [-4.0, 2.0]), t) for t in range(20, 50)]
+    c = [(*(base + [6.0, 6.0]), t) for t in range(20)]
+    d = [(*(base + [0.0, 8.0 + 0.1 * t]), t) for t in range(1, 20)]
+    dfut = [(*(base + [0.0, 8.0 + 0.1 * t]), t) for t in range(20, 50)]
+    s = make_scene([(0, tgt, tfut), (1, a, afut), (1, b, bfut), (1, c, []), (1, d, dfut)], 0)
+    assert D.retarget_candidates(s).tolist() == [1, 2]
+    assert D.retarget_candidates(s, min_move=5.0).tolist() == [1]
+    assert D.retarget(s, np.random.default_rng(0), 0.0) is s
+    r = D.retarget(s, np.random.default_rng(0), 1.0, min_move=5.0)
+    assert r.kind.tolist() == [1, 0, 1, 1, 1] and s.kind.tolist() == [0, 1, 1, 1, 1]
+    smp = D.make_sample(r)
+    assert np.allclose(smp.inp.origin, base + [3.0, 0.0])
+    # a heads +y in the world, so in its frame +x is world +y: its future is (0.5 k, 0) for k = 1..30
+    assert_close(smp.gt[0], np.stack([0.5 * np.arange(1, 31), np.zeros(30)], -1), 1e-5, 1e-5)
+    # the old target is an ordinary supervised agent now: moving +x in the world is -y in a's frame
+    old = [k for k, ins in enumerate(smp.inp.agent_instance) if smp.inp.instance_source[ins] == 0]
+    assert len(old) == 1 and smp.mask[old[0]] and not smp.is_target[old[0]]
+    assert_close(smp.gt[old[0]], np.stack([np.zeros(30), -1.0 * np.arange(1, 31)], -1), 1e-5, 1e-5)
+    # without candidates a drawn scene is unchanged
+    s2 = make_scene([(0, tgt, tfut), (1, c, [])], 1)
+    assert D.retarget(s2, np.random.default_rng(0), 1.0) is s2
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]

@@ -156,6 +156,11 @@ def parse_args(argv=None):
     p.add_argument("--mirror", action="store_true", help="also mirror half of the scenes (augmentation; not the paper's)")
     p.add_argument("--partial", action="store_true",
                    help="also supervise agents with partial futures, on the frames they have (masked loss)")
+    p.add_argument("--retarget", type=float, default=0.0,
+                   help="with this probability a scene's target is swapped for a random fully observed agent "
+                        "(data.retarget; issue 12's lever, not the paper's; 0: off)")
+    p.add_argument("--retarget-min-move", type=float, default=0.0,
+                   help="--retarget: only agents that move at least this many metres from t = 0 to t = 49")
     p.add_argument("--rank", choices=["disp", "cls"], default="disp",
                    help="ranking loss: disp = regress each mode's endpoint error (the paper's section 4); cls = "
                         "cross-entropy on -disp towards the best mode (the paper's classification variant)")
@@ -285,6 +290,9 @@ def main(argv=None):
             samples = []
             for i in idx:
                 sc = ds.scene(int(i))
+                if a.retarget > 0:  # its own stream: --retarget 0 leaves the augmentation draws unchanged
+                    sc = D.retarget(sc, np.random.default_rng([a.seed, ep, int(i), 1]), a.retarget,
+                                    a.retarget_min_move)
                 if not a.no_augment:
                     sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]), noise=a.aug_noise, mirror=a.mirror)
                 samples.append(D.make_sample(sc, cfg["crop"], partial=a.partial))
