@@ -44,3 +44,5 @@ run full_s2 "${E[@]}" --seed 2                                      # the same t
 run rankcls_s2 "${E[@]}" --rank cls --seed 2
 run retarget "${E[@]}" --retarget 0.5 --retarget-min-move 5        # lever: half of the scenes from a moving agent's frame
 run retarget_s2 "${E[@]}" --retarget 0.5 --retarget-min-move 5 --seed 2
+run w64 "${E[@]}" --width 64 --bottleneck 32 --temporal 32 --head 128     # capacity: the shipped widths
+run w128 "${E[@]}" --width 128 --bottleneck 64 --temporal 64 --head 256   # capacity: twice the shipped widths
