@@ -162,9 +162,9 @@ fn int8_engine_and_engine_are_bit_identical() {
 }
 
 /// The int8 model against its f32 source on the fixtures: the target's trajectories (mode-matched by head index)
-/// stay within 1.5 m on average and 3 m at worst per scene. Measured with the final av1-agents weights: mean
-/// 0.98 m, worst 1.47 m (briefly trained weights: 0.02 m); docs/QUANTIZATION.md has the metric-level comparison
-/// on the full splits and where the error comes from.
+/// stay within 1.5 m on average and 3 m at worst per scene. Measured with session 6's av1-agents weights (7 scenes):
+/// mean 0.27 m, worst 0.74 m (an earlier model with signed activations: 0.98 m, 1.47 m; briefly trained weights:
+/// 0.02 m); docs/QUANTIZATION.md has the metric-level comparison on the full splits and where the error comes from.
 #[test]
 fn int8_close_to_f32() {
     let q = default_blob();
