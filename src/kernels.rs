@@ -296,8 +296,9 @@ pub const fn padded(n: usize) -> usize {
 /// The portable int8 tile product: for `p < N` and `o < rows`,
 /// `acc[p * astride + o] += sum_{k < kp} W[o, k0 + k] * x[p * xstride + k]`, exact in i32. `x` holds the `N`
 /// input rows, 8-bit activations (int8 or uint8) widened to i16, each `kp` long (columns past the matrix or past
-/// the layer's inputs must be zero in `x`; `kp` a multiple of [`KSTEP`] is fastest). Each weight row is widened once per tile and used for
-/// all `N` rows; the inner loop is i16 products summed into i32 lanes (SSE2 `pmaddwd`, NEON `smlal`).
+/// the layer's inputs must be zero in `x`; `kp` a multiple of [`KSTEP`] is fastest). Each weight row is widened
+/// once per tile and used for all `N` rows; the inner loop is i16 products summed into i32 lanes (SSE2 `pmaddwd`,
+/// NEON `smlal`).
 /// Out-of-range pieces (a short `x` or `acc`) contribute nothing; nothing panics.
 #[allow(clippy::too_many_arguments)]
 #[inline]

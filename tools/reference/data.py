@@ -25,6 +25,7 @@ from safetensors.numpy import load_file
 import model as M
 
 T_FUTURE = 30
+OBSERVED_FRAMES = np.arange(0, 20, dtype=np.int32)
 FUTURE_FRAMES = np.arange(20, 50, dtype=np.int32)
 
 
@@ -57,6 +58,11 @@ class Scene:
     def observed_of(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         a, b = int(self.point_offsets[i]), int(self.point_offsets[i + 1])
         return self.xy[a:b], self.frame[a:b]
+
+    def fully_observed(self, i: int) -> bool:
+        """Instance ``i`` has all 20 observed frames and all 30 future frames (the history MLP's training agents)."""
+        return bool(np.array_equal(self.observed_of(i)[1], OBSERVED_FRAMES)
+                    and np.array_equal(self.future_of(i)[1], FUTURE_FRAMES))
 
 
 class Dataset:
@@ -158,22 +164,17 @@ def augment(
     return replace(scene, xy=xy[kp], frame=scene.frame[kp], point_offsets=po, future_xy=fxy)
 
 
-OBSERVED_FRAMES = np.arange(0, 20, dtype=np.int32)
-
-
 def retarget_candidates(scene: Scene, min_move: float = 0.0) -> np.ndarray:
     """Agents that could be the target: kind agent, all 20 observed frames and all 30 future frames (the history
     MLP's training set), and with ``min_move`` > 0 a world distance of at least that many metres between their t = 0
     and t = 49 points (moving agents only)."""
     out = []
-    for i in np.nonzero(scene.kind == M.KIND_AGENT)[0]:
-        oxy, ofr = scene.observed_of(int(i))
-        fxy, ffr = scene.future_of(int(i))
-        if not (np.array_equal(ofr, OBSERVED_FRAMES) and np.array_equal(ffr, FUTURE_FRAMES)):
+    for i in map(int, np.nonzero(scene.kind == M.KIND_AGENT)[0]):
+        if not scene.fully_observed(i):
             continue
-        if min_move > 0 and np.hypot(*(fxy[-1] - oxy[0])) < min_move:
+        if min_move > 0 and np.hypot(*(scene.future_of(i)[0][-1] - scene.observed_of(i)[0][0])) < min_move:
             continue
-        out.append(int(i))
+        out.append(i)
     return np.array(out, dtype=np.int64)
 
 

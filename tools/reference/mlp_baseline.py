@@ -31,7 +31,6 @@ import data as D  # noqa: E402
 import metrics  # noqa: E402
 import model as M  # noqa: E402
 
-HIST = np.arange(20, dtype=np.int32)
 SCALE = 10.0
 
 
@@ -43,10 +42,10 @@ def agent_samples(ds: D.Dataset, target_only: bool):
         for i in range(len(sc.kind)):
             if sc.kind[i] == M.KIND_LANE or (target_only and sc.kind[i] != M.KIND_TARGET):
                 continue
-            xy, fr = sc.observed_of(i)
-            fxy, ffr = sc.future_of(i)
-            if not (np.array_equal(fr, HIST) and np.array_equal(ffr, D.FUTURE_FRAMES)):
+            if not sc.fully_observed(i):
                 continue
+            xy, fr = sc.observed_of(i)
+            fxy, _ = sc.future_of(i)
             o, rot = M.rotation_of(xy, fr)
             xs.append(M.to_local(xy, o, rot).reshape(-1) / SCALE)
             ys.append(M.to_local(fxy, o, rot))
