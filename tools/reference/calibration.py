@@ -89,7 +89,7 @@ def collect(weights: str, dataset: str, limit: int = 0):
     ds = D.Dataset(dataset)
     n = min(len(ds), limit) if limit else len(ds)
     disp, fde = [], []
-    for _, s, d, _, world in E.predict(model, ds, np.arange(n)):
+    for _, s, d, _, world, _ in E.predict(model, ds, np.arange(n), rank="disp"):
         if not s.mask[0]:
             continue
         disp.append(d[0])

@@ -24,37 +24,82 @@ import model as M  # noqa: E402
 
 
 @torch.no_grad()
-def predict(model, ds, indices, batch=16, device="cpu"):
-    """Yield (scene index, Sample, disp_sorted [A,K], traj_local [A,K,T,2], traj_world [A,K,T,2]) per scene."""
+def predict(model, ds, indices, batch=16, device="cpu", rank="auto"):
+    """Yield (scene index, Sample, disp_sorted [A,K], traj_local [A,K,T,2], traj_world [A,K,T,2], prob [A,K]) per
+    scene. ``rank``: ``auto`` (by the mode scores where the model has them, else by disp), ``disp`` or ``score``;
+    ``prob`` is the softmax of the scores in the same order (None without scores)."""
     crop = model.cfg["crop"]
     for a in range(0, len(indices), batch):
         idx = [int(i) for i in indices[a : a + batch]]
         samples = [D.make_sample(ds.scene(i), crop) for i in idx]
         x = M.collate([s.inp for s in samples], device)
-        traj, disp = model(x)
-        traj, disp = traj.cpu().numpy(), disp.cpu().numpy()
+        out = model.run(x)
+        traj, disp = out["traj"].cpu().numpy(), out["disp"].cpu().numpy()
+        score = out["score"].cpu().numpy() if out["score"] is not None else None
         off = 0
         for i, s in zip(idx, samples):
             n = len(s.inp.agent_instance)
-            d, loc, world, _ = M.postprocess(traj[off : off + n], disp[off : off + n], s.inp)
+            sc = score[off : off + n] if score is not None else None
+            d, loc, world, order = M.postprocess(traj[off : off + n], disp[off : off + n], s.inp,
+                                                 sc if rank != "disp" else None)
+            prob = None
+            if sc is not None:
+                e = np.exp(sc - sc.max(1, keepdims=True))
+                prob = np.take_along_axis(e / e.sum(1, keepdims=True), order, 1)
             off += n
-            yield i, s, d, loc, world
+            yield i, s, d, loc, world, prob
 
 
-def run(weights, dataset, batch=16, device="cpu", limit=0, plot_dir=None, plot_n=0):
+def calibration(probs: list, preds: list, gts: list, bins: int = 10) -> dict:
+    """Calibration of "this mode is the best of the K" (the lowest endpoint error): every mode of every scene is one
+    forecast with its probability; reliability bins of equal width; ECE = sum over bins of (bin share) x |mean
+    probability - frequency|. Also how often the top-ranked mode is the best one."""
+    p_all, hit_all, top = [], [], 0
+    for p, w, g in zip(probs, preds, gts):
+        fde = np.linalg.norm(w[:, -1] - g[-1][None], axis=1)
+        best = int(np.argmin(fde))
+        hit = np.zeros(len(p))
+        hit[best] = 1.0
+        p_all.append(p)
+        hit_all.append(hit)
+        top += int(best == 0)
+    p_all, hit_all = np.concatenate(p_all), np.concatenate(hit_all)
+    edges = np.linspace(0, 1, bins + 1)
+    b = np.clip(np.digitize(p_all, edges) - 1, 0, bins - 1)
+    rows, ece = [], 0.0
+    for k in range(bins):
+        m = b == k
+        if not m.any():
+            continue
+        conf, freq = float(p_all[m].mean()), float(hit_all[m].mean())
+        ece += m.mean() * abs(conf - freq)
+        rows.append({"lo": float(edges[k]), "hi": float(edges[k + 1]), "n": int(m.sum()), "mean_prob": conf,
+                     "freq_best": freq})
+    return {"ece": float(ece), "top_is_best": top / len(probs), "bins": rows}
+
+
+def top_is_best(preds: list, gts: list) -> float:
+    """Fraction of scenes whose first-ranked mode has the lowest endpoint error of the K."""
+    hits = [int(np.argmin(np.linalg.norm(w[:, -1] - g[-1][None], axis=1)) == 0) for w, g in zip(preds, gts)]
+    return float(np.mean(hits))
+
+
+def run(weights, dataset, batch=16, device="cpu", limit=0, plot_dir=None, plot_n=0, rank="auto"):
     model = M.load_weights(weights, device)
     ds = D.Dataset(dataset)
     n = min(len(ds), limit) if limit else len(ds)
-    preds, cvs, gts, skipped = [], [], [], 0
+    preds, cvs, gts, probs, skipped = [], [], [], [], 0
     plots = []
     t0 = time.time()
-    for i, s, d, loc, world in predict(model, ds, np.arange(n), batch, device):
+    for i, s, d, loc, world, prob in predict(model, ds, np.arange(n), batch, device, rank):
         if not s.mask[0]:
             skipped += 1
             continue
         sc = ds.scene(i)
         txy, tfr = sc.observed_of(sc.target())
         preds.append(world[0])
+        if prob is not None:
+            probs.append(prob[0])
         cvs.append(metrics.constant_velocity(txy, tfr, model.cfg["horizon"]))
         gts.append(s.gt_world[0])
         if plot_dir and len(plots) < plot_n:
@@ -66,10 +111,14 @@ def run(weights, dataset, batch=16, device="cpu", limit=0, plot_dir=None, plot_n
         "config": model.cfg,
         "scenes": len(preds),
         "skipped_no_full_future": skipped,
+        "rank": rank,
         "model": metrics.evaluate(preds, gts),
+        "top_is_best": top_is_best(preds, gts),
         "cv": metrics.evaluate(cvs, gts),
         "wall_s": round(wall, 2),
     }
+    if probs:
+        res["calibration"] = calibration(probs, preds, gts)
     if plot_dir:
         os.makedirs(plot_dir, exist_ok=True)
         stem = os.path.splitext(os.path.basename(str(weights)))[0]
@@ -128,9 +177,11 @@ def main(argv=None):
     p.add_argument("--out", help="write the JSON here too")
     p.add_argument("--plot-dir", help="write PNG plots of the first --plot-n scenes here")
     p.add_argument("--plot-n", type=int, default=4)
+    p.add_argument("--rank", choices=["auto", "disp", "score"], default="auto",
+                   help="mode order: by the mode scores where the model has them (auto), or by disp")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    res = run(a.weights, a.dataset, a.batch, a.device, a.limit, a.plot_dir, a.plot_n)
+    res = run(a.weights, a.dataset, a.batch, a.device, a.limit, a.plot_dir, a.plot_n, a.rank)
     txt = json.dumps(res, indent=1)
     print(txt)
     if a.out:

@@ -21,7 +21,7 @@ import sfile  # noqa: E402
 
 
 def expected_shapes(cfg: dict) -> dict:
-    """The MODEL.md section 6 table: tensor name -> shape."""
+    """The MODEL.md section 6 table: tensor name -> shape (with issue 19's head options where the config has them)."""
     c, cb, cm, h, k, t = cfg["width"], cfg["bottleneck"], cfg["temporal"], cfg["head"], cfg["modes"], cfg["horizon"]
     out = {}
     for b in range(4):
@@ -38,16 +38,24 @@ def expected_shapes(cfg: dict) -> dict:
             out[p + f"temporal.mil.{j}.weight"] = [cm, c if j == 0 else 2 * cm]
             out[p + f"temporal.mil.{j}.bias"] = [cm]
         out[p + "temporal.out.weight"], out[p + "temporal.out.bias"] = [c, 4 * cm], [c]
-    out["head.fc1.weight"], out["head.fc1.bias"] = [h, c], [h]
+    hist, frames = M.head_option(cfg, "head_history"), M.head_option(cfg, "head_frames")
+    fc1_in = c + (3 * cfg["history"] if hist else 0) + frames * cfg["history"]
+    if frames:
+        out["head.frame.weight"], out["head.frame.bias"] = [frames, c], [frames]
+    out["head.fc1.weight"], out["head.fc1.bias"] = [h, fc1_in], [h]
     out["head.fc2.weight"], out["head.fc2.bias"] = [h, h], [h]
     out["head.traj.weight"], out["head.traj.bias"] = [k * t * 2, h], [k * t * 2]
     out["head.disp.weight"], out["head.disp.bias"] = [k, h], [k]
+    if M.head_option(cfg, "mode_scores"):
+        out["head.score.weight"], out["head.score.bias"] = [k, h], [k]
     return out
 
 
 def config_json(cfg: dict) -> str:
-    """Compact JSON of the section 5 keys in table order."""
-    return json.dumps({k: cfg[k] for k in M.CONFIG_KEYS}, separators=(",", ":"))
+    """Compact JSON of the section 5 keys in table order, then the head options that are on (model.HEAD_OPTIONS:
+    issue 19's head, which `tpcn-tools convert` does not accept yet)."""
+    keys = M.CONFIG_KEYS + [k for k in M.HEAD_OPTIONS if M.head_option(cfg, k)]
+    return json.dumps({k: cfg[k] for k in keys}, separators=(",", ":"))
 
 
 def export(model: M.TPCN, path: str, source: str = "") -> None:

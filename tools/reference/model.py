@@ -47,11 +47,26 @@ DEFAULT_CONFIG = {
 }
 CONFIG_KEYS = list(DEFAULT_CONFIG)
 
+# Head options beyond MODEL.md's version-1 config: issue 19's candidate head, reference only for now (the Rust core
+# does not run it and export refuses it). A config without them, or with them at 0, is exactly the MODEL.md network.
+# ``head_history`` 1: each forecast agent's head also reads its own ordered history (one slot per observed frame:
+# position relative to its anchor in the agent's own heading frame, / HIST_SCALE, and a valid flag) and predicts its
+# trajectory in that frame (see :func:`agent_frames`). ``mode_scores`` 1: a ``head.score`` layer gives one logit per
+# mode (softmax: the mode probabilities), trained by cross-entropy towards the best mode; modes are ranked by it.
+# ``head_frames`` Cf > 0: the head also reads the agent's block-4 features frame by frame: ``ReLU(head.frame(F_4[i]))``
+# (width Cf) of the agent's point at each observed frame, in one slot per frame (zeros where it has none).
+HEAD_OPTIONS = {"head_history": 0, "mode_scores": 0, "head_frames": 0}
+HIST_SCALE = 10.0
+
 
 def make_config(**overrides) -> dict:
     """A full MODEL.md section 5 config: the defaults with ``overrides`` applied (unknown keys are an error)."""
     cfg = json.loads(json.dumps(DEFAULT_CONFIG))
     for k, v in overrides.items():
+        if k in HEAD_OPTIONS:
+            if v:
+                cfg[k] = int(v)
+            continue
         if k not in cfg:
             raise KeyError(f"unknown config key {k!r}")
         cfg[k] = v
@@ -64,7 +79,7 @@ def check_config(cfg: dict) -> None:
     missing = [k for k in CONFIG_KEYS if k not in cfg]
     if missing:
         raise ValueError(f"config lacks keys {missing}")
-    extra = [k for k in cfg if k not in CONFIG_KEYS]
+    extra = [k for k in cfg if k not in CONFIG_KEYS and k not in HEAD_OPTIONS]
     if extra:
         raise ValueError(f"config has unknown keys {extra}")
     if cfg["version"] != 1:
@@ -80,6 +95,16 @@ def check_config(cfg: dict) -> None:
         raise ValueError("config intervals must be positive integers")
     if any(r <= 0 for r in cfg["radii"]) or any(s <= 0 for s in cfg["voxel_sizes"]) or cfg["crop"] <= 0:
         raise ValueError("config radii, voxel_sizes and crop must be positive")
+    for k in ("head_history", "mode_scores"):
+        if cfg.get(k, 0) not in (0, 1):
+            raise ValueError(f"config {k} must be 0 or 1")
+    if not isinstance(cfg.get("head_frames", 0), int) or cfg.get("head_frames", 0) < 0:
+        raise ValueError("config head_frames must be a non-negative integer")
+
+
+def head_option(cfg: dict, key: str) -> int:
+    """The value of a :data:`HEAD_OPTIONS` key (0 where the config leaves it out)."""
+    return int(cfg.get(key, HEAD_OPTIONS[key]))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -102,6 +127,8 @@ class SceneInput:
     n_cropped: int  # number of observed points removed by the crop
     agent_instance: np.ndarray  # [A] i32, surviving instance index of each forecast agent (target first)
     anchor: np.ndarray  # [A, 2] f32, local position of each forecast agent's last surviving point
+    head_rot: np.ndarray = None  # [A, 2] f32, (c, s) of each forecast agent's own heading in the local frame
+    history: np.ndarray = None  # [A, H, 3] f32, per observed frame: agent-frame offset from the anchor / 10, valid
     extra: dict = field(default_factory=dict)
 
 
@@ -167,6 +194,39 @@ def raw_features(kind: int, loc: np.ndarray, frames: np.ndarray) -> np.ndarray:
     return out
 
 
+def agent_frames(points: list[np.ndarray], frames: list[np.ndarray], history: int = 20):
+    """Each forecast agent's own frame and ordered history (``head_history``), from its surviving local points.
+
+    Origin: the anchor (last surviving point). Heading: MODEL.md section 2's rule on the agent's own points, in f32:
+    the first earlier point ``q`` (scanning backwards) with ``|anchor - q| >= 0.5`` m gives ``h = anchor - q``,
+    ``(c, s) = h / |h|``; none: ``(1, 0)``. History slot ``f`` (the observed frame): ``(c*dx + s*dy, -s*dx + c*dy) /
+    HIST_SCALE`` with ``d = p_f - anchor``, and 1; a frame the agent lacks is ``(0, 0, 0)``. Returns
+    (rot [A, 2] f32, hist [A, history, 3] f32)."""
+    a = len(points)
+    rot = np.zeros((a, 2), dtype=np.float32)
+    hist = np.zeros((a, history, 3), dtype=np.float32)
+    half = np.float32(0.5)
+    for k in range(a):
+        p, fr = points[k].astype(np.float32), frames[k]
+        anc = p[-1]
+        c, s = np.float32(1.0), np.float32(0.0)
+        for q in p[-2::-1]:
+            h = anc - q
+            n = np.sqrt(h[0] * h[0] + h[1] * h[1], dtype=np.float32)
+            if n >= half:
+                c, s = h[0] / n, h[1] / n
+                break
+        rot[k] = (c, s)
+        d = p - anc[None, :]
+        lx = (c * d[:, 0] + s * d[:, 1]) / np.float32(HIST_SCALE)
+        ly = (-s * d[:, 0] + c * d[:, 1]) / np.float32(HIST_SCALE)
+        ok = (fr >= 0) & (fr < history)
+        hist[k, fr[ok], 0] = lx[ok]
+        hist[k, fr[ok], 1] = ly[ok]
+        hist[k, fr[ok], 2] = 1.0
+    return rot, hist
+
+
 def preprocess(scene, crop: float = 48.0) -> SceneInput:
     """MODEL.md section 2 for one scene.
 
@@ -189,6 +249,7 @@ def preprocess(scene, crop: float = 48.0) -> SceneInput:
     pos_l, feat_l, ins_l, kt_l = [], [], [], []
     inst_kind, inst_src = [], []
     agents, anchors = [], []
+    agent_pts, agent_frs = {}, {}
     target_ins = -1
     for i in range(len(kinds)):
         a, b = int(po[i]), int(po[i + 1])
@@ -224,10 +285,14 @@ def preprocess(scene, crop: float = 48.0) -> SceneInput:
         elif k == KIND_AGENT:
             agents.append(ins)
             anchors.append(p[-1])
+        if k != KIND_LANE:
+            agent_pts[ins], agent_frs[ins] = p, kt
     if target_ins < 0:
         raise ValueError("the target lost every point in the crop")  # cannot happen: its t=19 point is (0, 0)
     agent_instance = np.array([target_ins] + agents, dtype=np.int32)
     anchor = np.array([target_anchor] + anchors, dtype=np.float32).reshape(-1, 2)
+    head_rot, history = agent_frames([agent_pts[int(i)] for i in agent_instance],
+                                     [agent_frs[int(i)] for i in agent_instance])
     return SceneInput(
         origin=origin,
         rotation=rot,
@@ -240,12 +305,14 @@ def preprocess(scene, crop: float = 48.0) -> SceneInput:
         n_cropped=int((~keep).sum()),
         agent_instance=agent_instance,
         anchor=anchor,
+        head_rot=head_rot,
+        history=history,
     )
 
 
 def collate(inputs: list[SceneInput], device="cpu") -> dict:
     """Concatenate scenes into one batch: instance ids are offset per scene, ``batch`` gives each point's scene."""
-    pos, feat, ins, kt, bat, ag, anc, agb = [], [], [], [], [], [], [], []
+    pos, feat, ins, kt, bat, ag, anc, agb, hrot, hist = [], [], [], [], [], [], [], [], [], []
     off = 0
     for s, x in enumerate(inputs):
         n = len(x.positions)
@@ -257,6 +324,8 @@ def collate(inputs: list[SceneInput], device="cpu") -> dict:
         ag.append(x.agent_instance.astype(np.int64) + off)
         anc.append(x.anchor)
         agb.append(np.full(len(x.agent_instance), s, dtype=np.int64))
+        hrot.append(x.head_rot)
+        hist.append(x.history.reshape(len(x.agent_instance), -1))
         off += len(x.instance_kind)
 
     def t(a, dt):
@@ -272,6 +341,8 @@ def collate(inputs: list[SceneInput], device="cpu") -> dict:
         "agent_instance": t(ag, torch.int64),
         "agent_batch": t(agb, torch.int64),
         "anchor": t(anc, torch.float32),
+        "head_rot": t(hrot, torch.float32),
+        "history": t(hist, torch.float32),
     }
 
 
@@ -534,15 +605,32 @@ class Head(nn.Module):
         super().__init__()
         c, h = cfg["width"], cfg["head"]
         self.k, self.t = cfg["modes"], cfg["horizon"]
-        self.fc1 = nn.Linear(c, h)
+        self.history = head_option(cfg, "head_history")
+        self.frames = head_option(cfg, "head_frames")
+        self.n_hist = cfg["history"]
+        extra = (3 * cfg["history"] if self.history else 0) + self.frames * cfg["history"]
+        self.frame = nn.Linear(c, self.frames) if self.frames else None
+        self.fc1 = nn.Linear(c + extra, h)
         self.fc2 = nn.Linear(h, h)
         self.traj = nn.Linear(h, self.k * self.t * 2)
         self.disp = nn.Linear(h, self.k)
+        self.score = nn.Linear(h, self.k) if head_option(cfg, "mode_scores") else None
 
-    def forward(self, g):
+    def forward(self, g, hist=None, slots=None):
+        """``g`` [A, C] pooled features (and ``hist`` [A, 3H] with ``head_history``, ``slots`` [A, H, C] block-4
+        features per observed frame with ``head_frames``, valid [A, H]) -> traj [A, K, T, 2] (the agent's frame with
+        ``head_history``), disp [A, K], score [A, K] logits or None."""
+        parts = [g]
+        if self.history:
+            parts.append(hist)
+        if self.frames:
+            sf, valid = slots
+            parts.append((torch.relu(self.frame(sf)) * valid[..., None]).reshape(len(g), -1))
+        g = torch.cat(parts, 1)
         h1 = _act(self, "h1", torch.relu(self.fc1(g)))
         h = _act(self, "h2", torch.relu(self.fc2(h1)))
-        return self.traj(h).reshape(-1, self.k, self.t, 2), self.disp(h)
+        score = self.score(h) if self.score is not None else None
+        return self.traj(h).reshape(-1, self.k, self.t, 2), self.disp(h), score
 
 
 class TPCN(nn.Module):
@@ -566,7 +654,7 @@ class TPCN(nn.Module):
         the activations by about 2.4x per ReLU layer) leaves the ~40 layers between input and head with a vanishing
         signal. The output layers (head.traj, head.disp) keep PyTorch's default small init."""
         for name, mod in self.named_modules():
-            if isinstance(mod, nn.Linear) and name not in ("head.traj", "head.disp"):
+            if isinstance(mod, nn.Linear) and name not in ("head.traj", "head.disp", "head.score"):  # head.frame too
                 nn.init.kaiming_normal_(mod.weight, nonlinearity="relu")
                 nn.init.zeros_(mod.bias)
             elif isinstance(mod, SubmConv):
@@ -585,7 +673,16 @@ class TPCN(nn.Module):
 
     def forward(self, x: dict, return_blocks: bool = False):
         """``traj`` [A, K, T, 2] (offsets from the anchors, local frame, mode order of the head) and ``disp`` [A, K];
-        with ``return_blocks`` also the list of (S_b, F_{b+1}) per block."""
+        with ``return_blocks`` also the list of (S_b, F_{b+1}) per block. :meth:`run` also gives the mode scores."""
+        out = self.run(x, return_blocks)
+        if return_blocks:
+            return out["traj"], out["disp"], out["blocks"]
+        return out["traj"], out["disp"]
+
+    def run(self, x: dict, return_blocks: bool = False) -> dict:
+        """The forward pass as a dict: ``traj``, ``disp``, ``score`` (logits [A, K], or None without
+        ``mode_scores``) and with ``return_blocks`` ``blocks``. With ``head_history`` the head's agent-frame
+        trajectory is rotated to the local frame here (``w = (c*tx - s*ty, s*tx + c*ty)``)."""
         geo = self.geometry(x)
         f = x["features"]
         blocks = []
@@ -594,18 +691,41 @@ class TPCN(nn.Module):
             if return_blocks:
                 blocks.append((s, f))
         gm = _mean(self, "gm", scatter_mean(f, x["instance"], x["n_instances"]), f)
-        traj, disp = self.head(gm[x["agent_instance"]])
+        slots = frame_slots(f, x, self.cfg["history"]) if self.head.frames else None
+        traj, disp, score = self.head(gm[x["agent_instance"]], x.get("history"), slots)
+        if self.head.history:
+            c, s = x["head_rot"][:, None, None, 0], x["head_rot"][:, None, None, 1]
+            tx, ty = traj[..., 0], traj[..., 1]
+            traj = torch.stack([c * tx - s * ty, s * tx + c * ty], -1)
+        out = {"traj": traj, "disp": disp, "score": score}
         if return_blocks:
-            return traj, disp, blocks
-        return traj, disp
+            out["blocks"] = blocks
+        return out
 
 
-def postprocess(traj: np.ndarray, disp: np.ndarray, inp: SceneInput):
-    """One scene: modes sorted by disp (stable), anchor added (local f32) and world f64.
+def frame_slots(f: torch.Tensor, x: dict, history: int):
+    """Block-4 features of each forecast agent's point at each observed frame: ([A, history, C], valid [A, history]);
+    an agent has at most one point per frame (MODEL.md section 1), missing frames are zeros."""
+    n_ins = x["n_instances"]
+    slot = torch.zeros(n_ins * history, f.shape[1], dtype=f.dtype, device=f.device)
+    valid = torch.zeros(n_ins * history, dtype=f.dtype, device=f.device)
+    kt = x["key_frame"].clamp(0, history - 1)
+    idx = x["instance"] * history + kt
+    agent_pt = x["features"][:, 7] == 0  # lane points (is_lane) stay out
+    slot[idx[agent_pt]] = f[agent_pt]
+    valid[idx[agent_pt]] = 1.0
+    slot = slot.reshape(n_ins, history, -1)[x["agent_instance"]]
+    return slot, valid.reshape(n_ins, history)[x["agent_instance"]]
+
+
+def postprocess(traj: np.ndarray, disp: np.ndarray, inp: SceneInput, score: np.ndarray | None = None):
+    """One scene: modes sorted by disp (stable; by descending ``score`` where given), anchor added (local f32) and
+    world f64.
 
     Returns (disp_sorted [A, K] f32, traj_local [A, K, T, 2] f32, traj_world [A, K, T, 2] f64, order [A, K])."""
     disp = np.asarray(disp, dtype=np.float32)
-    order = np.argsort(disp, axis=1, kind="stable")
+    key = disp if score is None else -np.asarray(score, dtype=np.float32)
+    order = np.argsort(key, axis=1, kind="stable")
     d = np.take_along_axis(disp, order, 1)
     tr = np.take_along_axis(np.asarray(traj, dtype=np.float32), order[:, :, None, None], 1)
     local = (tr + inp.anchor[:, None, None, :]).astype(np.float32)

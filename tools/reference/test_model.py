@@ -682,6 +682,108 @@ def test_retarget_candidates_and_frame():
     assert D.retarget(s2, np.random.default_rng(0), 1.0) is s2
 
 
+def test_history_head_frames_and_scores():
+    """Issue 19's candidate head (model.HEAD_OPTIONS): each agent's own frame and ordered history by hand, the
+    agent-frame trajectory rotated back to the local frame, the score cross-entropy and the score ranking."""
+    base = np.array([100.0, 50.0])
+    tgt = [(*(base + [t - 19.0, 0.0]), t) for t in range(20)]
+    tfut = [(*(base + [t - 19.0, 0.0]), t) for t in range(20, 50)]
+    # agent a heads world +y at 0.25 m per frame, seen at frames 10..19 but 12 (a gap); agent b is parked
+    a = [(*(base + [3.0, 0.25 * (t - 19)]), t) for t in range(10, 20) if t != 12]
+    b = [(*(base + [-4.0, 2.0]), t) for t in range(5, 20)]
+    s = make_scene([(0, tgt, tfut), (1, a, []), (1, b, [])], 0)
+    inp = M.preprocess(s)
+    # target: heading +x (the scene frame); slot t holds ((t - 19) / 10, 0, 1)
+    assert_close(inp.head_rot[0], [1.0, 0.0], 1e-7, 1e-7)
+    assert_close(inp.history[0, :, 0], (np.arange(20) - 19) / 10.0, 1e-6, 1e-6)
+    assert np.all(inp.history[0, :, 1] == 0) and np.all(inp.history[0, :, 2] == 1)
+    # a: anchor (3, 0); the first earlier point at >= 0.5 m is frame 17 (0.5 m back): heading local +y, (c, s) = (0, 1)
+    assert_close(inp.head_rot[1], [0.0, 1.0], 1e-6, 1e-6)
+    want = np.zeros((20, 3), np.float32)
+    for t in [t for t in range(10, 20) if t != 12]:
+        want[t] = (0.25 * (t - 19) / 10.0, 0.0, 1.0)  # behind the anchor along its own +x
+    assert_close(inp.history[1], want, 1e-6, 1e-6)
+    # b never moves 0.5 m: heading (1, 0), history slots 5..19 all (0, 0, 1)
+    assert_close(inp.head_rot[2], [1.0, 0.0], 0, 0)
+    assert np.all(inp.history[2, 5:, 2] == 1) and np.all(inp.history[2, :5] == 0)
+
+    cfg = M.make_config(width=8, bottleneck=4, temporal=4, head=16, head_history=1, mode_scores=1)
+    torch.manual_seed(0)
+    net = M.TPCN(cfg).eval()
+    assert net.head.fc1.weight.shape == (16, 8 + 60) and net.head.score.weight.shape == (6, 16)
+    x = M.collate([inp])
+    out = net.run(x)
+    # the head's own output, rotated by hand: agent a's frame (c, s) = (0, 1) maps (tx, ty) to (-ty, tx)
+    with torch.no_grad():
+        f = x["features"]
+        geo = net.geometry(x)
+        for blk, g in zip(net.blocks, geo):
+            _, f = blk(f, x, g)
+        gm = M.scatter_mean(f, x["instance"], x["n_instances"])[x["agent_instance"]]
+        raw, disp, score = net.head(gm, x["history"])
+    assert_close(out["traj"][1, ..., 0].detach().numpy(), -raw[1, ..., 1].numpy(), 1e-6, 1e-6)
+    assert_close(out["traj"][1, ..., 1].detach().numpy(), raw[1, ..., 0].numpy(), 1e-6, 1e-6)
+    assert_close(out["traj"][0].detach().numpy(), raw[0].numpy(), 1e-6, 1e-6)
+    # score loss: one agent, mode 2 is the best; the CE term is -log softmax(score)[2], added with its weight
+    import train as TR
+
+    tr = torch.zeros(1, 6, 30, 2)
+    tr[0, 2] = 1.0
+    gt = torch.ones(1, 30, 2)
+    disp = torch.zeros(1, 6)
+    sc = torch.tensor([[0.0, 1.0, 2.0, 0.5, -1.0, 0.0]])
+    mask = torch.tensor([True])
+    tg = torch.tensor([True])
+    base_loss, _, _ = TR.loss_fn(tr, disp, gt, mask, tg, 4.0)
+    with_sc, _, _ = TR.loss_fn(tr, disp, gt, mask, tg, 4.0, score=sc, score_weight=0.5)
+    ce = -math.log(math.exp(2.0) / sum(math.exp(v) for v in [0.0, 1.0, 2.0, 0.5, -1.0, 0.0]))
+    assert_close(float(with_sc - base_loss), 0.5 * ce, 1e-6, 1e-6)
+    # ranking by score: descending, stable
+    _, _, _, order = M.postprocess(np.zeros((1, 6, 30, 2)), np.zeros((1, 6)), inp_one(inp), sc.numpy())
+    assert order[0].tolist() == [2, 1, 3, 0, 5, 4]
+
+
+def test_history_head_export_round_trip_and_frame_slots():
+    """The head options survive export -> load_weights (names, shapes, config); frame slots hold each agent's own
+    block-4 feature at its frame and nothing at frames it lacks."""
+    rng = np.random.default_rng(3)
+    inp = M.preprocess(random_scene(rng, n_agents=4, n_lanes=3))
+    cfg = M.make_config(width=8, bottleneck=4, temporal=4, head=16, head_history=1, mode_scores=1, head_frames=3)
+    torch.manual_seed(1)
+    net = M.TPCN(cfg).eval()
+    x = M.collate([inp])
+    with torch.no_grad():
+        want = net.run(x)
+        f = x["features"]
+        for blk, g in zip(net.blocks, net.geometry(x)):
+            _, f = blk(f, x, g)
+        slots, valid = M.frame_slots(f, x, 20)
+    for a, ins in enumerate(x["agent_instance"].tolist()):
+        pts = [i for i in range(len(f)) if int(x["instance"][i]) == ins]
+        frames = {int(x["key_frame"][i]): i for i in pts}
+        for t in range(20):
+            if t in frames:
+                assert valid[a, t] == 1 and torch.equal(slots[a, t], f[frames[t]])
+            else:
+                assert valid[a, t] == 0 and not slots[a, t].any()
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "h.safetensors")
+        E.export(net, path)
+        back = M.load_weights(path)
+        assert back.cfg == net.cfg
+        with torch.no_grad():
+            got = back.run(x)
+    for k in ("traj", "disp", "score"):
+        assert torch.equal(got[k], want[k]), k
+
+
+def inp_one(inp):
+    """``inp`` with only its first forecast agent (for postprocess checks on one row)."""
+    from dataclasses import replace
+
+    return replace(inp, anchor=inp.anchor[:1], agent_instance=inp.agent_instance[:1])
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]

@@ -38,7 +38,7 @@ import qat as Q  # noqa: E402
 
 
 def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, full=None, top1_weight: float = 0.0,
-            rank: str = "disp"):
+            rank: str = "disp", score=None, score_weight: float = 1.0):
     """MODEL.md section 4 loss; returns (total, reg, disp) as weighted means over supervised agents.
 
     ``fmask`` [A, T] (which future frames are known) and ``full`` [A] (all 30 known) extend it to partial futures
@@ -54,7 +54,11 @@ def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, f
     paper's other ranking loss (its "loss design" table): the head's ``disp`` output is read as minus a logit and
     trained by cross-entropy towards ``k*`` (``L_cls = CE(-disp, k*)`` in place of ``L_disp``), so the ranking
     (ascending ``disp``) is the classifier's, and the output is no longer metres. An ablation of the reference only:
-    the core ranks by ``disp`` either way."""
+    the core ranks by ``disp`` either way.
+
+    ``score`` [A, K] (the ``mode_scores`` head's logits): adds ``score_weight`` times the cross-entropy of the
+    softmax over the K modes towards ``k*`` (weighted like ``L_disp``), so that the softmax is the probability that a
+    mode is the best of the K; the top-1 term, when on, then follows the highest score."""
     sel = mask
     if int(sel.sum()) == 0:
         z = traj.sum() * 0.0
@@ -79,11 +83,17 @@ def loss_fn(traj, disp, gt, mask, is_target, target_weight: float, fmask=None, f
     else:
         ld = Fn.smooth_l1_loss(dp, end.detach(), beta=1.0, reduction="none").mean(-1)  # [A]
     reg_m = reg_of(kstar)
+    sc = score[sel] if score is not None else None
     if top1_weight > 0:
-        reg_m = reg_m + top1_weight * reg_of(dp.detach().argmin(1))
+        top = sc.detach().argmax(1) if sc is not None else dp.detach().argmin(1)
+        reg_m = reg_m + top1_weight * reg_of(top)
     wd = w * fu.to(w.dtype)
     disp_m = (wd * ld).sum() / wd.sum().clamp_min(1e-12)
-    return reg_m + 1.0 * disp_m, reg_m.detach(), disp_m.detach()
+    total = reg_m + 1.0 * disp_m
+    if sc is not None:
+        ce = Fn.cross_entropy(sc, kstar, reduction="none")
+        total = total + score_weight * (wd * ce).sum() / wd.sum().clamp_min(1e-12)
+    return total, reg_m.detach(), disp_m.detach()
 
 
 def batch_tensors(samples: list[D.Sample], device):
@@ -112,12 +122,14 @@ def quick_eval(model, ds, indices, device, batch, crop):
         if not samples:
             continue
         x, _, _, _ = batch_tensors(samples, device)
-        traj, disp = model(x)
-        traj, disp = traj.cpu().numpy(), disp.cpu().numpy()
+        out = model.run(x)
+        traj, disp = out["traj"].cpu().numpy(), out["disp"].cpu().numpy()
+        score = out["score"].cpu().numpy() if out["score"] is not None else None
         off = 0
         for s in samples:
             a_n = len(s.inp.agent_instance)
-            _, _, world, _ = M.postprocess(traj[off : off + a_n], disp[off : off + a_n], s.inp)
+            sc = score[off : off + a_n] if score is not None else None
+            _, _, world, _ = M.postprocess(traj[off : off + a_n], disp[off : off + a_n], s.inp, sc)
             preds.append(world[0])
             gts.append(s.gt_world[0])
             off += a_n
@@ -134,6 +146,14 @@ def parse_args(argv=None):
     p.add_argument("--resume", help="checkpoint to resume from (model, optimiser, step, RNG)")
     p.add_argument("--init", help="start from these weights (a .pt checkpoint or exported .safetensors; their config "
                    "and ablations) with a fresh optimiser and schedule: a fine-tune")
+    p.add_argument("--init-partial", help="start from these weights where names and shapes allow (issue 19's head: "
+                   "the blocks and the head layers that keep their shape; head.fc1 keeps its pooled columns and its "
+                   "new history columns start at 0; new layers keep their initialisation), this run's config")
+    p.add_argument("--head-history", type=int, default=0, help="1: the head reads each agent's ordered history in "
+                   "its own frame (model.HEAD_OPTIONS; reference only)")
+    p.add_argument("--mode-scores", type=int, default=0, help="1: a head.score layer, mode probabilities by softmax, "
+                   "ranked by them (model.HEAD_OPTIONS; reference only)")
+    p.add_argument("--score-weight", type=float, default=1.0, help="weight of the mode-score cross-entropy")
     p.add_argument("--qat", action="store_true",
                    help="quantization-aware training: int8 fake quantization of weights and activations (qat.py)")
     p.add_argument("--qat-decay", type=float, default=0.995,
@@ -197,7 +217,28 @@ def config_from_args(a) -> dict:
             conv = float if isinstance(v[0], float) else int
             val = [conv(x) for x in str(val).split(",") if x]
         over[k] = val
+    over["head_history"], over["mode_scores"] = a.head_history, a.mode_scores
     return M.make_config(**over)
+
+
+def init_partial(model: M.TPCN, path: str) -> None:
+    """``--init-partial``: copy every tensor of ``path`` whose name exists in ``model`` with the same shape; where
+    head.fc1 only gains the history columns (same head width), the old weight fills its leading columns and the new
+    ones start at 0 (with the old head width the network then starts as the old one). Prints what was not copied."""
+    src = M.load_weights(path).state_dict()
+    dst = model.state_dict()
+    skipped = []
+    with torch.no_grad():
+        for name, t in dst.items():
+            s = src.get(name)
+            if s is not None and s.shape == t.shape:
+                t.copy_(s)
+            elif name == "head.fc1.weight" and s is not None and s.shape[0] == t.shape[0] and s.shape[1] < t.shape[1]:
+                t.zero_()
+                t[:, : s.shape[1]].copy_(s)
+            else:
+                skipped.append(name)
+    print(f"--init-partial {path}: new or reshaped (not copied): {skipped}", flush=True)
 
 
 def save_checkpoint(path, model, opt, cfg, state, args):
@@ -229,8 +270,8 @@ def main(argv=None):
     val = D.Dataset(a.val) if a.val else None
     n_scenes = min(len(ds), a.limit) if a.limit else len(ds)
 
-    if a.resume and a.init:
-        raise SystemExit("--resume and --init exclude each other")
+    if sum(map(bool, (a.resume, a.init, a.init_partial))) > 1:
+        raise SystemExit("--resume, --init and --init-partial exclude each other")
     init = M.load_weights(a.init) if a.init else None
     if a.resume:
         ck = torch.load(a.resume, map_location="cpu", weights_only=False)
@@ -247,8 +288,11 @@ def main(argv=None):
     model = M.TPCN(cfg, ablate=ablate).to(a.device)
     if init is not None:
         model.load_state_dict(init.state_dict())
-    head_out = [p for n, p in model.named_parameters() if n.startswith(("head.traj.", "head.disp."))]
-    rest = [p for n, p in model.named_parameters() if not n.startswith(("head.traj.", "head.disp."))]
+    if a.init_partial:
+        init_partial(model, a.init_partial)
+    outs = ("head.traj.", "head.disp.", "head.score.")
+    head_out = [p for n, p in model.named_parameters() if n.startswith(outs)]
+    rest = [p for n, p in model.named_parameters() if not n.startswith(outs)]
     opt = torch.optim.Adam([{"params": rest, "mult": 1.0}, {"params": head_out, "mult": a.head_lr_mult}], lr=a.lr)
     if a.resume:
         model.load_state_dict(ck["model"])
@@ -303,9 +347,9 @@ def main(argv=None):
                 g["lr"] = lr * g["mult"]
             opt.zero_grad(set_to_none=True)
             with wq:
-                traj, disp = model(x)
-                loss, lreg, ldisp = loss_fn(traj, disp, gt, mask, tgt, a.target_weight, fm, fu, a.top1_weight,
-                                            a.rank)
+                out = model.run(x)
+                loss, lreg, ldisp = loss_fn(out["traj"], out["disp"], gt, mask, tgt, a.target_weight, fm, fu,
+                                            a.top1_weight, a.rank, out["score"], a.score_weight)
                 loss.backward()
             if a.clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)

@@ -1,0 +1,99 @@
+"""Stability of a model's forecast under tiny input changes (issue 19), f32 reference.
+
+Every observed input coordinate (x and y of every point of every instance, world metres) is moved by independent
+uniform noise in ``[-MM, +MM]`` millimetres; the scene is forecast again and compared with the unperturbed forecast
+of the same model (target agent only, modes ranked as the model ranks them: by score where it has mode scores, else by
+disp). Per draw:
+
+* ``top_move``: distance between the old and the new top-ranked mode's endpoint (m);
+* ``set_move``: symmetric Hausdorff distance between the old and the new set of K mode endpoints (m);
+* ``top_change``: the new top mode's endpoint lies nearer another old mode's endpoint than the old top mode's.
+
+Reported: mean and p99 of the two distances, and the fraction of draws whose top mode changed.
+
+    python tools/reference/stability.py models/av1-agents.safetensors $DATA/av1_val.tpcnd --scenes 200 \\
+        --draws 8 --mm 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import data as D  # noqa: E402
+import model as M  # noqa: E402
+
+
+def endpoints(model, scenes: list) -> np.ndarray:
+    """Ranked target mode endpoints [S, K, 2] (world) of each scene."""
+    samples = [D.make_sample(s, model.cfg["crop"]) for s in scenes]
+    x = M.collate([s.inp for s in samples])
+    with torch.no_grad():
+        out = model.run(x)
+    traj, disp = out["traj"].numpy(), out["disp"].numpy()
+    score = out["score"].numpy() if out["score"] is not None else None
+    res, off = [], 0
+    for s in samples:
+        n = len(s.inp.agent_instance)
+        sc = score[off : off + n] if score is not None else None
+        _, _, world, _ = M.postprocess(traj[off : off + n], disp[off : off + n], s.inp, sc)
+        res.append(world[0, :, -1])
+        off += n
+    return np.stack(res)
+
+
+def compare(old: np.ndarray, new: np.ndarray) -> tuple[float, float, bool]:
+    """(top_move, set_move, top_change) of one draw: ``old``, ``new`` [K, 2] ranked endpoints."""
+    top = float(np.linalg.norm(new[0] - old[0]))
+    d = np.linalg.norm(old[:, None, :] - new[None, :, :], axis=-1)  # [K old, K new]
+    haus = float(max(d.min(1).max(), d.min(0).max()))
+    return top, haus, bool(np.argmin(d[:, 0]) != 0)
+
+
+def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0) -> dict:
+    model = M.load_weights(weights)
+    ds = D.Dataset(dataset)
+    base = [ds.scene(i) for i in range(min(scenes, len(ds)))]
+    base = [s for s in base if D.make_sample(s, model.cfg["crop"]).mask[0]]
+    old = endpoints(model, base)
+    rng = np.random.default_rng(seed)
+    tops, sets, changes = [], [], []
+    for _ in range(draws):
+        moved = [replace(s, xy=s.xy + rng.uniform(-mm * 1e-3, mm * 1e-3, size=s.xy.shape)) for s in base]
+        new = endpoints(model, moved)
+        for k in range(len(base)):
+            t, h, c = compare(old[k], new[k])
+            tops.append(t)
+            sets.append(h)
+            changes.append(c)
+    return {
+        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm,
+        "top_move_mean": float(np.mean(tops)), "top_move_p99": float(np.quantile(tops, 0.99)),
+        "set_move_mean": float(np.mean(sets)), "set_move_p99": float(np.quantile(sets, 0.99)),
+        "top_change": float(np.mean(changes)),
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("weights")
+    p.add_argument("dataset")
+    p.add_argument("--scenes", type=int, default=200, help="first N scenes (those whose target has a full future)")
+    p.add_argument("--draws", type=int, default=8)
+    p.add_argument("--mm", type=float, default=1.0, help="half width of the uniform noise, millimetres")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    print(json.dumps(run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed)))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,153 @@
+"""Train issue 19's history head on a frozen TPCN body (reference only).
+
+The four blocks of a trained pooled-head model (``--body``, e.g. ``models/av1-agents.safetensors``) are kept as they
+are; a new head (``model.HEAD_OPTIONS``: ``head_history`` 1, ``mode_scores`` 1, width ``--head``) is trained on top.
+Because the body does not change, each supervised agent's head input (its pooled block-4 feature ``g``, its ordered
+agent-frame history and its frame) is computed once per training scene, without augmentation, and the head is then
+trained on those rows like the history MLP (``mlp_baseline.py``): batches of agents, Adam, step decay. The loss is
+train.py's (``loss_fn``: best-mode smooth-L1, ``L_disp``, the score cross-entropy, the top-1 term) on the trajectory
+rotated back to the scene frame, with the target weighted ``--target-weight``. The result is a whole model
+(``.pt``, train.py's checkpoint layout), evaluated end to end on ``--val`` with evaluate.py's code.
+
+    python tools/reference/train_head.py --body models/av1-agents.safetensors --data $DATA/av1_train.tpcnd \\
+        --val $DATA/av1_val.tpcnd --out $RUNS/head --epochs 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import data as D  # noqa: E402
+import evaluate as EV  # noqa: E402
+import metrics  # noqa: E402
+import model as M  # noqa: E402
+import train as TR  # noqa: E402
+
+
+@torch.no_grad()
+def head_rows(body: M.TPCN, ds: D.Dataset, batch: int = 16) -> dict:
+    """Every supervised agent of ``ds`` (all 30 future frames): pooled feature, history, frame, local ground truth."""
+    cols = {"g": [], "hist": [], "rot": [], "gt": [], "is_target": [], "slots": [], "valid": []}
+    for a in range(0, len(ds), batch):
+        samples = [D.make_sample(ds.scene(i)) for i in range(a, min(a + batch, len(ds)))]
+        x = M.collate([s.inp for s in samples])
+        f = x["features"]
+        for blk, geo in zip(body.blocks, body.geometry(x)):
+            _, f = blk(f, x, geo)
+        g = M.scatter_mean(f, x["instance"], x["n_instances"])[x["agent_instance"]]
+        mask = np.concatenate([s.mask for s in samples])
+        sl, va = M.frame_slots(f, x, body.cfg["history"])
+        cols["slots"].append(sl.numpy()[mask].astype(np.float16))
+        cols["valid"].append(va.numpy()[mask])
+        cols["g"].append(g.numpy()[mask])
+        cols["hist"].append(x["history"].numpy()[mask])
+        cols["rot"].append(x["head_rot"].numpy()[mask])
+        cols["gt"].append(np.concatenate([s.gt for s in samples])[mask])
+        cols["is_target"].append(np.concatenate([s.is_target for s in samples])[mask])
+    return {k: torch.from_numpy(np.concatenate(v)) for k, v in cols.items()}
+
+
+def to_local(traj: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
+    """Agent-frame trajectories [A, K, T, 2] -> the scene frame, as ``TPCN.run`` does."""
+    c, s = rot[:, None, None, 0], rot[:, None, None, 1]
+    return torch.stack([c * traj[..., 0] - s * traj[..., 1], s * traj[..., 0] + c * traj[..., 1]], -1)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--body", required=True, help="trained pooled-head model whose blocks are kept (.safetensors/.pt)")
+    p.add_argument("--data", required=True)
+    p.add_argument("--val", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--head", type=int, default=256, help="head width H")
+    p.add_argument("--frames", type=int, default=0, help="head_frames Cf: per-frame block-4 features (0: off)")
+    p.add_argument("--epochs", type=int, default=40)
+    p.add_argument("--batch", type=int, default=128, help="agents per step")
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--milestones", default="0.7,0.9")
+    p.add_argument("--target-weight", type=float, default=4.0)
+    p.add_argument("--top1-weight", type=float, default=0.5)
+    p.add_argument("--score-weight", type=float, default=1.0)
+    p.add_argument("--cache", help="file for the head rows of --data (computed once, then read back)")
+    p.add_argument("--no-pooled", action="store_true", help="zero the pooled feature (history only: an ablation)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    M.fast_malloc()
+    os.makedirs(a.out, exist_ok=True)
+    body = M.load_weights(a.body)
+    over = {k: v for k, v in body.cfg.items() if k not in ("version", "in_features")}
+    over.update(head=a.head, head_history=1, mode_scores=1, head_frames=a.frames)
+    cfg = M.make_config(**over)
+    net = M.TPCN(cfg)
+    sd = net.state_dict()
+    for k, v in body.state_dict().items():
+        if k.startswith("blocks."):
+            sd[k].copy_(v)
+    for prm in net.blocks.parameters():
+        prm.requires_grad_(False)
+    t0 = time.time()
+    if a.cache and os.path.exists(a.cache):
+        rows = torch.load(a.cache)
+    else:
+        rows = head_rows(body, D.Dataset(a.data))
+        if a.cache:
+            torch.save(rows, a.cache)
+    if a.no_pooled:
+        rows["g"] = torch.zeros_like(rows["g"])
+    n = len(rows["g"])
+    print(f"{n} supervised training agents ({int(rows['is_target'].sum())} targets), {time.time() - t0:.0f} s",
+          flush=True)
+    opt = torch.optim.Adam(net.head.parameters(), lr=a.lr)
+    miles = [int(float(m) * a.epochs) for m in a.milestones.split(",") if m]
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, miles, 0.1)
+    gen = torch.Generator().manual_seed(a.seed)
+    log = open(os.path.join(a.out, "log.jsonl"), "a")
+    net.head.train()
+    for ep in range(a.epochs):
+        perm = torch.randperm(n, generator=gen)
+        tot = 0.0
+        for b in range(0, n, a.batch):
+            i = perm[b : b + a.batch]
+            slots = (rows["slots"][i].float(), rows["valid"][i]) if a.frames else None
+            traj, disp, score = net.head(rows["g"][i], rows["hist"][i], slots)
+            loss, _, _ = TR.loss_fn(to_local(traj, rows["rot"][i]), disp, rows["gt"][i],
+                                    torch.ones(len(i), dtype=torch.bool), rows["is_target"][i], a.target_weight,
+                                    top1_weight=a.top1_weight, score=score, score_weight=a.score_weight)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            tot += float(loss) * len(i)
+        sched.step()
+        rec = {"epoch": ep + 1, "loss": tot / n, "wall_s": time.time() - t0}
+        print(json.dumps(rec), flush=True)
+        log.write(json.dumps(rec) + "\n")
+        log.flush()
+    net.eval()
+    if a.no_pooled:  # the columns that read g never saw a non-zero input: make the end-to-end model ignore g too
+        with torch.no_grad():
+            net.head.fc1.weight[:, : cfg["width"]] = 0.0
+    ck = os.path.join(a.out, "last.pt")
+    torch.save({"model": net.state_dict(), "config": cfg, "config_json": json.dumps(cfg), "ablate": [],
+                "state": {"step": 0, "epoch": a.epochs, "wall_s": time.time() - t0}, "args": vars(a)}, ck)
+    res = {"args": vars(a), "train_agents": n}
+    for rank in ("score", "disp"):
+        r = EV.run(ck, a.val, rank=rank)
+        res[rank] = {k: r[k] for k in ("model", "top_is_best", "calibration") if k in r}
+    with open(os.path.join(a.out, "result.json"), "w") as f:
+        json.dump(res, f, indent=1)
+    print(json.dumps({k: res[k]["model"] for k in ("score", "disp")}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
