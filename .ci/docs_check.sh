@@ -29,7 +29,7 @@ fi
 heads=$(awk '
   /^[[:space:]]*```/ { fence = !fence; next }
   fence { next }
-  /^#{1,6}[[:space:]]/ || /^\*\*/ {
+  /^#+[[:space:]]/ || /^\*\*/ {
     line = $0
     if (match(line, /^\*\*[^*]*\*\*/)) line = substr(line, RSTART, RLENGTH)
     if (line ~ /[Ss]ession [0-9]/ || line ~ /(^|[^0-9])20[0-9][0-9]-[0-9][0-9]/) print FILENAME ":" FNR ": " $0
