@@ -55,7 +55,9 @@ fn quoted_sizes(line: &str) -> Vec<(usize, usize)> {
             i += 1;
         }
         let text = &line[start..i];
-        let grouped = text.contains(',') && text.split(',').skip(1).all(|g| g.len() == 3) && text.split(',').next().is_some_and(|g| g.len() <= 3);
+        let grouped = text.contains(',')
+            && text.split(',').skip(1).all(|g| g.len() == 3)
+            && text.split(',').next().is_some_and(|g| g.len() <= 3);
         let unit = line[i..].starts_with(" B") && !line[i + 2..].starts_with(|c: char| c.is_ascii_alphanumeric());
         if grouped && unit {
             out.push((text.replace(',', "").parse().unwrap(), start));
