@@ -24,7 +24,8 @@ use tpcn::output::Macs;
 use tpcn::preprocess::Frame;
 
 use crate::dataset::{self, Dataset, Instance, Kind, Scene};
-use crate::eval::{self, flat};
+use crate::error::flat;
+use crate::eval;
 use crate::import::av1::Split;
 
 /// Arguments of `tpcn-tools bench`.
@@ -105,7 +106,7 @@ impl Stamp {
 }
 
 /// The 8 symmetries of the square, as local-frame maps `(x, y) -> (a x + b y, c x + d y)`.
-const SYMMETRIES: [[f64; 4]; 8] = [
+const SYMMETRIES: [[f32; 4]; 8] = [
     [1.0, 0.0, 0.0, 1.0],
     [0.0, -1.0, 1.0, 0.0],
     [-1.0, 0.0, 0.0, -1.0],
@@ -119,21 +120,18 @@ const SYMMETRIES: [[f64; 4]; 8] = [
 /// Track ids of copy `k` are `track + k * TILE_TRACK_STEP`.
 pub const TILE_TRACK_STEP: i64 = 1 << 40;
 
-/// The target's frame of `scene` (MODEL.md 2.1-2.3).
+/// The target's frame of `scene` (MODEL.md 2.1-2.3, the core's rule).
 fn frame_of(scene: &Scene) -> Result<Frame> {
-    let target = scene.target().ok_or_else(|| anyhow!("scene {}: no single target", scene.id))?;
-    let xy: Vec<[f64; 2]> = target.points.iter().map(|p| [p.x, p.y]).collect();
-    Ok(Frame::of_target(&xy))
+    scene.frame().ok_or_else(|| anyhow!("scene {}: no single target", scene.id))
 }
 
-/// Local f64 coordinates of `p` in frame `f` (MODEL.md 2.3 before the cast to f32).
+/// Local coordinates of `p` in frame `f`, as the core computes them ([`Frame::to_local`]).
 fn local(f: &Frame, p: &dataset::Point) -> (f64, f64) {
-    let (dx, dy) = (p.x - f.origin[0], p.y - f.origin[1]);
-    (f.c * dx + f.s * dy, -f.s * dx + f.c * dy)
+    let [x, y] = f.to_local(p.xy());
+    (f64::from(x), f64::from(y))
 }
 
-/// Observed points of `scene` inside the crop square of half side `crop` (f64: a point on the border may count
-/// differently from the engine's f32 test).
+/// Observed points of `scene` inside the crop square of half side `crop`, in the core's f32 local coordinates.
 pub fn points_in_crop(scene: &Scene, crop: f64) -> Result<usize> {
     let f = frame_of(scene)?;
     let inside = |p: &dataset::Point| {
@@ -161,10 +159,10 @@ pub fn tile(scene: &Scene, k: usize, crop: f64) -> Result<Scene> {
             x.abs() <= crop + 1.0 && y.abs() <= crop + 1.0
         })
     };
-    let map = |g: &[f64; 4], p: &dataset::Point| {
-        let (lx, ly) = local(&f, p);
-        let (mx, my) = (g[0] * lx + g[1] * ly, g[2] * lx + g[3] * ly);
-        dataset::Point { x: f.origin[0] + f.c * mx - f.s * my, y: f.origin[1] + f.s * mx + f.c * my, frame: p.frame }
+    let map = |g: &[f32; 4], p: &dataset::Point| {
+        let [lx, ly] = f.to_local(p.xy());
+        let [x, y] = f.to_world([g[0] * lx + g[1] * ly, g[2] * lx + g[3] * ly]);
+        dataset::Point { x, y, frame: p.frame }
     };
     let mut out = Scene { id: scene.id, name: scene.name.clone(), instances: Vec::new() };
     for (copy, g) in SYMMETRIES.iter().enumerate().take(k) {
@@ -191,19 +189,6 @@ pub fn tile(scene: &Scene, k: usize, crop: f64) -> Result<Scene> {
 
 /// One scene as the core takes it.
 type CoreScene = Vec<(tpcn::Kind, i64, Vec<tpcn::Point>)>;
-
-fn core_scene(scene: &Scene) -> CoreScene {
-    let kind = |k: Kind| match k {
-        Kind::Target => tpcn::Kind::Target,
-        Kind::Agent => tpcn::Kind::Agent,
-        Kind::Lane => tpcn::Kind::Lane,
-    };
-    scene
-        .instances
-        .iter()
-        .map(|i| (kind(i.kind), i.track, i.points.iter().map(|p| tpcn::Point::new(p.x, p.y, p.frame)).collect()))
-        .collect()
-}
 
 /// Active (voxel, neighbour voxel) pairs of the submanifold conv, the voxel itself included, per block: the voxels
 /// of the points the engine used (`positions`, [`tpcn::Engine::points`]) under each block's voxel size.
@@ -357,7 +342,7 @@ pub fn measure(
     }
     let model = tpcn::Model::from_bytes(model_bytes).map_err(|e| anyhow!("{e}"))?;
     let cfg = *model.config();
-    let core: Vec<CoreScene> = scenes.iter().map(core_scene).collect();
+    let core: Vec<CoreScene> = scenes.iter().map(|s| s.core_instances().collect()).collect();
     let jobs = scenes.len() * passes;
     let next = AtomicUsize::new(0);
     let stats: Mutex<Vec<Option<SceneStats>>> = Mutex::new(vec![None; scenes.len()]);

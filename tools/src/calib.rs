@@ -13,8 +13,8 @@ use tpcn::blob::{ActScales, TensorSource};
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
 use tpcn::{Config, Model, Observer, Tap};
 
-use crate::convert::{to_blob, Tensors};
-use crate::dataset::{Kind, Scene};
+use crate::dataset::Scene;
+use crate::weights::{to_blob, Tensors};
 
 pub mod equalize;
 
@@ -184,21 +184,9 @@ impl Hist {
 static F32_ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
 static SCENE: Mutex<tpcn::Scene> = Mutex::new(tpcn::Scene::new());
 
-/// Loads a dataset scene into the core's scene.
+/// Loads a dataset scene into the core's scene ([`Scene::load_into`]); the error names the scene.
 pub fn load_core(scene: &Scene, core: &mut tpcn::Scene) -> Result<()> {
-    core.clear();
-    let mut pts = Vec::new();
-    for inst in &scene.instances {
-        pts.clear();
-        pts.extend(inst.points.iter().map(|p| tpcn::Point::new(p.x, p.y, p.frame)));
-        let kind = match inst.kind {
-            Kind::Target => tpcn::Kind::Target,
-            Kind::Agent => tpcn::Kind::Agent,
-            Kind::Lane => tpcn::Kind::Lane,
-        };
-        core.add(kind, inst.track, &pts).map_err(|e| anyhow!("scene {}: {e}", scene.id))?;
-    }
-    Ok(())
+    scene.load_into(core).map_err(|e| anyhow!("scene {}: {e}", scene.id))
 }
 
 /// Activation scales from the f32 `model` over `scenes`, for each of `methods` (in that order).

@@ -11,11 +11,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use safetensors::tensor::Dtype;
 use safetensors::SafeTensors;
-use tpcn::blob::{self, Precision, TensorSource};
+use tpcn::blob::Precision;
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
 use tpcn::{Config, Model, TensorId};
 
 use crate::calib::{self, Method};
+pub use crate::weights::{to_blob, Tensors};
 
 /// Weight precision of the blob.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -165,15 +166,6 @@ impl ConfigJson {
     }
 }
 
-/// Tensors by id, f32 values.
-pub struct Tensors(pub BTreeMap<TensorId, Vec<f32>>);
-
-impl TensorSource for Tensors {
-    fn tensor(&self, id: TensorId) -> Option<&[f32]> {
-        self.0.get(&id).map(|v| v.as_slice())
-    }
-}
-
 /// Parses safetensors bytes: the config and every tensor, checked against MODEL.md section 6.
 pub fn read_weights(bytes: &[u8]) -> Result<(Config, Tensors)> {
     let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| anyhow!("not a safetensors file: {e:?}"))?;
@@ -208,15 +200,6 @@ pub fn read_weights(bytes: &[u8]) -> Result<(Config, Tensors)> {
         out.insert(*id, vals);
     }
     Ok((cfg, Tensors(out)))
-}
-
-/// Blob bytes for a config and tensors; read back by the core before they are returned.
-pub fn to_blob(cfg: &Config, tensors: &dyn TensorSource, precision: Precision) -> Result<Vec<u8>> {
-    let mut buf = vec![0u8; blob::encoded_len(cfg, precision)];
-    let n = blob::write(cfg, precision, tensors, &mut buf).map_err(|e| anyhow!("{e}"))?;
-    buf.truncate(n);
-    Model::from_bytes(&buf).map_err(|e| anyhow!("the written blob does not read back: {e}"))?;
-    Ok(buf)
 }
 
 /// Converts safetensors bytes to blob bytes.

@@ -14,7 +14,8 @@ pub const HISTORY: i32 = 20;
 /// Future frames (t = 20..49).
 pub const HORIZON: i32 = 30;
 
-/// What an instance is.
+/// What an instance is: the stored byte of the dataset format; [`tpcn::Kind`] is the core's (converted by
+/// `From` both ways).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]
 pub enum Kind {
@@ -86,6 +87,65 @@ impl Scene {
             None
         } else {
             Some(t)
+        }
+    }
+
+    /// The target-centred frame of the scene, by the core's rule ([`tpcn::preprocess::Frame::of_target`],
+    /// docs/MODEL.md 2.1-2.3), if exactly one target exists.
+    pub fn frame(&self) -> Option<tpcn::preprocess::Frame> {
+        let xy: Vec<[f64; 2]> = self.target()?.points.iter().map(Point::xy).collect();
+        Some(tpcn::preprocess::Frame::of_target(&xy))
+    }
+
+    /// Every instance as the core's [`tpcn::Scene::add`] takes it (kind, track, observed points), in scene order.
+    pub fn core_instances(&self) -> impl Iterator<Item = (tpcn::Kind, i64, Vec<tpcn::Point>)> + '_ {
+        self.instances
+            .iter()
+            .map(|i| (tpcn::Kind::from(i.kind), i.track, i.points.iter().map(Point::to_core).collect()))
+    }
+
+    /// Clears `core` and adds every instance (observed points only) in scene order: the one dataset -> core
+    /// conversion. The error is the core's for the first instance it refuses.
+    pub fn load_into<const P: usize, const I: usize>(
+        &self,
+        core: &mut tpcn::Scene<P, I>,
+    ) -> Result<(), tpcn::SceneError> {
+        core.clear();
+        for (kind, track, points) in self.core_instances() {
+            core.add(kind, track, &points)?;
+        }
+        Ok(())
+    }
+}
+
+impl Point {
+    /// World position `[x, y]`, m.
+    pub fn xy(&self) -> [f64; 2] {
+        [self.x, self.y]
+    }
+
+    /// The same point as the core's [`tpcn::Point`].
+    pub fn to_core(&self) -> tpcn::Point {
+        tpcn::Point::new(self.x, self.y, self.frame)
+    }
+}
+
+impl From<Kind> for tpcn::Kind {
+    fn from(k: Kind) -> tpcn::Kind {
+        match k {
+            Kind::Target => tpcn::Kind::Target,
+            Kind::Agent => tpcn::Kind::Agent,
+            Kind::Lane => tpcn::Kind::Lane,
+        }
+    }
+}
+
+impl From<tpcn::Kind> for Kind {
+    fn from(k: tpcn::Kind) -> Kind {
+        match k {
+            tpcn::Kind::Target => Kind::Target,
+            tpcn::Kind::Agent => Kind::Agent,
+            tpcn::Kind::Lane => Kind::Lane,
         }
     }
 }

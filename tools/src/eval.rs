@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::dataset::{self, Scene};
+use crate::error::flat;
 use crate::import::{self, av1::Split};
 use crate::metrics::{self, Accumulator, Metrics};
 use crate::predict::{Baseline, Forecaster};
@@ -62,12 +63,6 @@ pub fn load(path: &Path, split: Split) -> anyhow::Result<Data> {
         );
     }
     Ok(Data { scenes: dataset::read(path).map_err(flat)?.scenes, skipped: 0 })
-}
-
-/// One line for an error whose message already names its cause (the dataset and import errors carry their I/O
-/// cause both in the message and as `source`; `{:#}` would print it twice).
-pub(crate) fn flat(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("{e}")
 }
 
 /// The result of [`evaluate`].

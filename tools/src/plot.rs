@@ -12,8 +12,10 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use tpcn::preprocess::Frame;
+
 use crate::dataset::{Kind, Point, Scene};
-use crate::predict::SceneForecast;
+use crate::forecast::SceneForecast;
 
 /// Picture side in pixels.
 pub const SIZE: u32 = 800;
@@ -22,41 +24,10 @@ pub const SIZE: u32 = 800;
 const MIN_HALF: f64 = 30.0;
 /// Largest half side of the view, m.
 const MAX_HALF: f64 = 80.0;
-/// Heading rule of docs/MODEL.md section 2: the first earlier point at least this far from "now".
-const HEADING_MIN_DIST: f64 = 0.5;
-
-/// World -> target-centred frame (docs/MODEL.md section 2: origin, heading with the 0.5 m rule, rotation).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Frame {
-    /// Origin (the target at t = 19), world m.
-    pub origin: [f64; 2],
-    /// cos of the heading.
-    pub c: f64,
-    /// sin of the heading.
-    pub s: f64,
-}
-
-impl Frame {
-    /// The frame of a target given its observed points (last one at t = 19).
-    pub fn of_target(points: &[Point]) -> Frame {
-        let Some(o) = points.last() else { return Frame { origin: [0.0, 0.0], c: 1.0, s: 0.0 } };
-        let q = points.iter().rev().skip(1).find(|q| (o.x - q.x).hypot(o.y - q.y) >= HEADING_MIN_DIST);
-        let (c, s) = match q {
-            Some(q) => {
-                let (hx, hy) = (o.x - q.x, o.y - q.y);
-                let n = hx.hypot(hy);
-                (hx / n, hy / n)
-            }
-            None => (1.0, 0.0),
-        };
-        Frame { origin: [o.x, o.y], c, s }
-    }
-
-    /// A world point in this frame.
-    pub fn local(&self, x: f64, y: f64) -> (f64, f64) {
-        let (dx, dy) = (x - self.origin[0], y - self.origin[1]);
-        (self.c * dx + self.s * dy, -self.s * dx + self.c * dy)
-    }
+/// A world point in the target-centred `frame` (the core's [`Frame::to_local`]), as plot coordinates.
+fn plot_xy(frame: &Frame, x: f64, y: f64) -> (f64, f64) {
+    let [lx, ly] = frame.to_local([x, y]);
+    (f64::from(lx), f64::from(ly))
 }
 
 fn rgb(r: u8, g: u8, b: u8) -> RGBColor {
@@ -169,9 +140,9 @@ pub fn draw(path: &Path, scene: &Scene, forecast: &SceneForecast) -> anyhow::Res
 
 fn draw_inner(path: &Path, scene: &Scene, forecast: &SceneForecast) -> Result<(), String> {
     let target = scene.target().ok_or("the scene has no single target")?;
-    let frame = Frame::of_target(&target.points);
-    let local = |p: &Point| frame.local(p.x, p.y);
-    let local_xy = |p: &[f64; 2]| frame.local(p[0], p[1]);
+    let frame = scene.frame().ok_or("the scene has no single target")?;
+    let local = |p: &Point| plot_xy(&frame, p.x, p.y);
+    let local_xy = |p: &[f64; 2]| plot_xy(&frame, p[0], p[1]);
 
     // View: everything about the target (history, future, forecasts), at least MIN_HALF, at most MAX_HALF.
     let mut half = MIN_HALF;
@@ -337,18 +308,23 @@ mod tests {
     }
 
     #[test]
-    fn frame_uses_the_first_point_half_a_metre_back() {
+    fn the_picture_is_in_the_cores_target_frame() {
         let pt = |x: f64, y: f64, frame: i32| Point { x, y, frame };
+        let target = |points: Vec<Point>| Scene {
+            id: 0,
+            name: String::new(),
+            instances: vec![crate::dataset::Instance { kind: Kind::Target, track: 1, points, future: vec![] }],
+        };
         // Heading +y (the 0.3 m jitter step at frame 18 is skipped: it is closer than 0.5 m).
-        let f = Frame::of_target(&[pt(5.0, 1.0, 10), pt(5.3, 2.7, 18), pt(5.0, 3.0, 19)]);
+        let f = target(vec![pt(5.0, 1.0, 10), pt(5.3, 2.7, 18), pt(5.0, 3.0, 19)]).frame().unwrap();
         assert_eq!((f.origin, f.c, f.s), ([5.0, 3.0], 0.0, 1.0));
         // A point 2 m ahead of the target maps to local (2, 0); one to the world's -x to local (0, 1): its left.
-        let (ax, ay) = f.local(5.0, 5.0);
+        let (ax, ay) = plot_xy(&f, 5.0, 5.0);
         assert!((ax - 2.0).abs() < 1e-12 && ay.abs() < 1e-12);
-        let (lx, ly) = f.local(4.0, 3.0);
+        let (lx, ly) = plot_xy(&f, 4.0, 3.0);
         assert!(lx.abs() < 1e-12 && (ly - 1.0).abs() < 1e-12);
         // Stationary: world axes.
-        let f = Frame::of_target(&[pt(1.0, 1.0, 18), pt(1.1, 1.0, 19)]);
+        let f = target(vec![pt(1.0, 1.0, 18), pt(1.1, 1.0, 19)]).frame().unwrap();
         assert_eq!((f.c, f.s), (1.0, 0.0));
     }
 

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use crate::dataset::{self, Kind, Scene, HISTORY, HORIZON};
-use crate::eval::flat;
+use crate::error::flat;
+pub use crate::forecast::{AgentForecast, Mode, SceneForecast};
 use crate::metrics;
 
 /// Arguments of `tpcn-tools predict`.
@@ -40,51 +41,6 @@ pub enum Baseline {
     Cv,
 }
 
-/// One forecast trajectory.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct Mode {
-    /// World positions for frames 20..49, m.
-    pub trajectory: Vec<[f64; 2]>,
-    /// The model's predicted endpoint displacement error, m (`None` for a baseline, which predicts none).
-    pub displacement: Option<f64>,
-}
-
-/// The forecast of one agent.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct AgentForecast {
-    /// Index of the instance in the scene.
-    pub instance: usize,
-    /// Track id.
-    pub track: i64,
-    /// `target` or `agent`.
-    #[serde(serialize_with = "kind_name")]
-    pub kind: Kind,
-    /// Modes, best first.
-    pub modes: Vec<Mode>,
-}
-
-fn kind_name<S: serde::Serializer>(k: &Kind, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_str(match k {
-        Kind::Target => "target",
-        Kind::Agent => "agent",
-        Kind::Lane => "lane",
-    })
-}
-
-/// The forecasts of one scene: the target first, then the other agents in scene order.
-#[derive(Clone, Debug, PartialEq, Default)]
-pub struct SceneForecast {
-    /// One entry per forecast agent.
-    pub agents: Vec<AgentForecast>,
-}
-
-impl SceneForecast {
-    /// The target's forecast.
-    pub fn target(&self) -> Option<&AgentForecast> {
-        self.agents.iter().find(|a| a.kind == Kind::Target)
-    }
-}
-
 /// The engine and the scene buffer of the model path. Both are large (docs/ENGINE.md) and `const`-constructible,
 /// so they live in statics (`.bss`), never on the stack; one forecast runs at a time.
 pub(crate) static ENGINE: Mutex<tpcn::Engine> = Mutex::new(tpcn::Engine::new());
@@ -101,22 +57,6 @@ pub enum Forecaster {
         /// The validated model. Its bytes are leaked: one model per process, alive until it exits.
         model: Box<tpcn::Model<'static>>,
     },
-}
-
-fn dataset_kind(k: tpcn::Kind) -> Kind {
-    match k {
-        tpcn::Kind::Target => Kind::Target,
-        tpcn::Kind::Agent => Kind::Agent,
-        tpcn::Kind::Lane => Kind::Lane,
-    }
-}
-
-fn core_kind(k: Kind) -> tpcn::Kind {
-    match k {
-        Kind::Target => tpcn::Kind::Target,
-        Kind::Agent => tpcn::Kind::Agent,
-        Kind::Lane => tpcn::Kind::Lane,
-    }
 }
 
 impl Forecaster {
@@ -190,13 +130,7 @@ impl Forecaster {
             Forecaster::Model { model, .. } => {
                 let mut engine = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
                 let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
-                core.clear();
-                let mut pts = Vec::new();
-                for inst in &scene.instances {
-                    pts.clear();
-                    pts.extend(inst.points.iter().map(|p| tpcn::Point::new(p.x, p.y, p.frame)));
-                    core.add(core_kind(inst.kind), inst.track, &pts).map_err(|e| e.to_string())?;
-                }
+                scene.load_into(&mut *core).map_err(|e| e.to_string())?;
                 let pred = engine.predict(model, &core).map_err(|e| e.to_string())?;
                 let agents = pred
                     .agents
@@ -204,7 +138,7 @@ impl Forecaster {
                     .map(|a| AgentForecast {
                         instance: a.instance as usize,
                         track: a.track,
-                        kind: core.instances().get(a.instance as usize).map_or(Kind::Agent, |i| dataset_kind(i.kind)),
+                        kind: core.instances().get(a.instance as usize).map_or(Kind::Agent, |i| i.kind.into()),
                         modes: a
                             .world()
                             .iter()

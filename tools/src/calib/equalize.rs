@@ -21,8 +21,8 @@ use anyhow::{anyhow, Result};
 use tpcn::config::BLOCKS;
 use tpcn::{Config, Model, Observer, Tap, TensorId};
 
-use crate::convert::Tensors;
 use crate::dataset::Scene;
+use crate::weights::Tensors;
 
 /// Per-channel statistic of every observed activation (`Tap` -> one value per channel).
 pub type ChannelStats = HashMap<Tap, Vec<f64>>;
