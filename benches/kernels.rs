@@ -8,15 +8,15 @@
 //!   accumulators; i8 x i8 -> i16 products summed pairwise into 8 i32 lanes), written for the compiler's auto-vectoriser: the rate a straightforward kernel
 //!   reaches with the build's target features (baseline x86-64 = SSE2 unless `RUSTFLAGS="-C target-cpu=native"`).
 //!   Each processes a 64 x 64 matrix (4 KiB int8 / 16 KiB f32: in L1) times a vector, repeatedly.
-//! - `engine_i8_tile/RxC`, `portable_i8_tile/RxC`: the int8 path's tile product (`tpcn::kernels::tile_i8_fast`,
-//!   SSE2 `pmaddwd` on x86-64, and `tile_i8_portable`) on the same shapes, `TILE` input rows per weight read;
+//! - `engine_i8_tile/RxC`, `portable_i8_tile/RxC`: the int8 path's tile product (`tpcn::kernels::Native`,
+//!   SSE2 `pmaddwd` on x86-64, and `Portable`) on the same shapes, `TILE` input rows per weight read;
 //!   elements = MACs of the tile.
 //! - `attainable_i8_tile`: the ceiling of that kernel form, i.e. its inner loop alone: weights already widened
 //!   to i16 (outside the timing), `TILE` input rows, 16 i32 lanes of i16 products (`pmaddwd` after LLVM's
 //!   reduction rewrite), 64 x 64.
 
 use criterion::{black_box, BenchmarkId, Criterion, Throughput};
-use tpcn::kernels::{padded, tile_i8_fast, tile_i8_portable, DType, Kernel, Matrix, Scalar, TILE};
+use tpcn::kernels::{padded, DType, Kernel, Matrix, Native, Portable, TileSpec, TILE};
 
 fn dot_f32(w: &[f32], x: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
@@ -68,7 +68,7 @@ fn main() {
             g.bench_function(BenchmarkId::new(name, format!("{rows}x{cols}")), |b| {
                 b.iter(|| {
                     out.fill(0.0);
-                    Scalar.matvec_add(&m, &[black_box(&x)], &mut out);
+                    Native.matvec_add(&m, &[black_box(&x)], &mut out);
                     out[0]
                 })
             });
@@ -82,15 +82,16 @@ fn main() {
         let x: Vec<i16> = (0..TILE * kp).map(|i| (i * 13 % 251) as i32 as i8 as i16).collect();
         let mut acc = vec![0i32; TILE * rows];
         g.throughput(Throughput::Elements((TILE * n) as u64));
+        let spec = TileSpec { w: &m, k0: 0, kp, rows, xstride: kp, astride: rows };
         g.bench_function(BenchmarkId::new("engine_i8_tile", format!("{rows}x{cols}")), |b| {
             b.iter(|| {
-                tile_i8_fast::<TILE>(&m, 0, black_box(&x), kp, kp, &mut acc, rows, rows);
+                Native.tile_i8::<TILE>(&spec, black_box(&x), &mut acc);
                 acc[0]
             })
         });
         g.bench_function(BenchmarkId::new("portable_i8_tile", format!("{rows}x{cols}")), |b| {
             b.iter(|| {
-                tile_i8_portable::<TILE>(&m, 0, black_box(&x), kp, kp, &mut acc, rows, rows);
+                Portable.tile_i8::<TILE>(&spec, black_box(&x), &mut acc);
                 acc[0]
             })
         });

@@ -95,7 +95,13 @@ fn main() {
         let target = core.validate().expect("scene");
         let run_pre =
             |pos: &mut [[f32; 2]], feat: &mut [[f32; 64]], ins: &mut [u32], kt: &mut [u8], inst: &mut [Instance]| {
-                preprocess::run(&core, target, cfg.crop, Points { pos, feat, ins, kt, inst }).expect("preprocess").1
+                preprocess::run(&core, target, cfg.crop, Points { pos, ins, kt, inst }, |i, f| {
+                    if let Some(row) = feat.get_mut(i) {
+                        row[..8].copy_from_slice(f);
+                    }
+                })
+                .expect("preprocess")
+                .1
             };
         let n = run_pre(&mut pos, &mut feat, &mut ins, &mut kt, &mut inst).points;
         g.bench_function(BenchmarkId::new("preprocess", name), |b| {

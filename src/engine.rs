@@ -1,21 +1,22 @@
-//! The engine: fixed-capacity buffers and the forecast pipeline scene -> preprocess -> 4 x (spatial, temporal) ->
-//! head -> output.
+//! The engine: fixed-capacity buffers and the forecast pipeline scene -> preprocess -> 4 x (plan, spatial,
+//! temporal) -> head -> output, written once for every backend ([`crate::backend`]): the geometry
+//! ([`crate::geometry`]) is shared, the arithmetic is the backend's (f32 [`Float`], int8 [`Int8`], or
+//! [`AnyPrecision`], which picks one per model).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::ball_query::Grid;
+use crate::backend::Backend;
 use crate::blob::Model;
-use crate::config::BLOCKS;
+use crate::config::{BLOCKS, IN_FEATURES};
 use crate::error::{Error, Resource};
-use crate::head;
-use crate::kernels::{Kernel, Scalar};
-use crate::observer::{NoObserver, Observer, Tap};
+use crate::geometry::{Block, Geometry};
+use crate::head::Agents;
+use crate::kernels::{Kernel, Native};
+use crate::observer::{NoObserver, Observer};
 use crate::output::{AgentForecast, Counters, Prediction};
-use crate::preprocess::{self, Frame, Instance, Points};
-use crate::quant::engine::{self as qengine, Rows, Shared};
 use crate::scene::Scene;
-use crate::spatial::{self, Widths};
-use crate::temporal;
-use crate::voxel_hash::CellTable;
+
+pub use crate::float::Float;
+pub use crate::quant::engine::{Int8, INT8_DEFAULT_AGENTS, INT8_DEFAULT_VOXELS};
 
 /// Default point capacity (points surviving the crop).
 pub const DEFAULT_POINTS: usize = 8192;
@@ -34,8 +35,9 @@ pub const DEFAULT_HEAD: usize = 128;
 
 /// The forecasting engine, all memory inside, capacities fixed at compile time:
 /// `P` points after the crop, `I` instances, `V` voxels per block, `A` forecast agents, `NS` max nsample,
-/// `W` max row width (max(8, C, Cb, 2Cm)), `H` max head width. `size_of::<Engine<..>>()` is all the memory a
-/// forecast uses besides a few KiB of stack (docs/ENGINE.md, "Memory").
+/// `W` max row width (max(8, C, Cb, 2Cm)), `H` max head width; `B` the arithmetic ([`AnyPrecision`]: f32, f16
+/// and int8 models; [`Int8Engine`] is the engine with the int8 backend alone). `size_of::<Engine<..>>()` is all
+/// the memory a forecast uses besides a few KiB of stack (docs/ENGINE.md, "Memory").
 ///
 /// Large: put it in a `static` ([`Engine::new`] is `const` and the value is all zeros, so it lands in `.bss`) or in
 /// memory the caller provides. Reusable: every call overwrites what it reads; nothing leaks between scenes.
@@ -48,26 +50,86 @@ pub struct Engine<
     const NS: usize = DEFAULT_NSAMPLE,
     const W: usize = DEFAULT_WIDTH,
     const H: usize = DEFAULT_HEAD,
+    B = AnyPrecision<P, V, W, H>,
 > {
-    pos: [[f32; 2]; P],
-    feat: [[f32; W]; P],
-    pre: [[f32; W]; P],
-    mil: [[f32; W]; P],
-    ins: [u32; P],
-    kt: [u8; P],
-    inst: [Instance; I],
-    grid: Grid<P>,
-    vtable: CellTable<V>,
-    vox_of: [u32; P],
-    vcount: [u32; V],
-    va: [[f32; W]; V],
-    ub: [[f32; W]; V],
-    wb: [[f32; W]; V],
-    tmp: [[f32; W]; 4],
-    hid: [[f32; H]; 2],
+    geo: Geometry<P, I, V>,
+    backend: B,
     agents: [AgentForecast; A],
-    q8: Rows<P, V, W>,
-    n_points: usize,
+}
+
+/// An engine for int8 models only (docs/QUANTIZATION.md), its buffers in int8: at the Argoverse capacity (8192
+/// points, 1024 instances, 4096 voxels, 56 agents) it is under 2 MiB ([`Engine::MEMORY_BYTES`], docs/ENGINE.md).
+/// Capacities as [`Engine`]'s. Its results are bit-identical to [`Engine`]'s on the same int8 model. A float model
+/// is refused (`Error::Capacity { resource: Precision }`).
+pub type Int8Engine<
+    const P: usize = DEFAULT_POINTS,
+    const I: usize = DEFAULT_INSTANCES,
+    const V: usize = INT8_DEFAULT_VOXELS,
+    const A: usize = INT8_DEFAULT_AGENTS,
+    const NS: usize = DEFAULT_NSAMPLE,
+    const W: usize = DEFAULT_WIDTH,
+    const H: usize = DEFAULT_HEAD,
+> = Engine<P, I, V, A, NS, W, H, Int8<P, V, W>>;
+
+/// The backend of an engine that runs every precision: an f32 model (or f16, widened on the fly) on [`Float`], an
+/// int8 model on [`Int8`] (bit-identical to [`Int8Engine`]). Holds the buffers of both.
+#[derive(Clone, Debug)]
+pub struct AnyPrecision<const P: usize, const V: usize, const W: usize, const H: usize> {
+    float: Float<P, V, W, H>,
+    int8: Int8<P, V, W>,
+}
+
+impl<const P: usize, const V: usize, const W: usize, const H: usize> Backend<P, V, W, H> for AnyPrecision<P, V, W, H> {
+    const ZERO: Self = AnyPrecision { float: Float::ZERO, int8: <Int8<P, V, W> as Backend<P, V, W, H>>::ZERO };
+
+    fn accepts(_model: &Model<'_>) -> Result<(), Error> {
+        Ok(())
+    }
+
+    #[inline]
+    fn input(&mut self, model: &Model<'_>, i: usize, f: &[f32; IN_FEATURES]) {
+        if model.is_int8() {
+            <Int8<P, V, W> as Backend<P, V, W, H>>::input(&mut self.int8, model, i, f);
+        } else {
+            self.float.input(model, i, f);
+        }
+    }
+
+    fn observe_input<O: Observer>(&self, model: &Model<'_>, n: usize, obs: &mut O) {
+        if model.is_int8() {
+            <Int8<P, V, W> as Backend<P, V, W, H>>::observe_input(&self.int8, model, n, obs);
+        } else {
+            self.float.observe_input(model, n, obs);
+        }
+    }
+
+    fn block<K: Kernel, O: Observer, const NS: usize>(
+        &mut self,
+        kernel: &K,
+        model: &Model<'_>,
+        geo: Block<'_, P, V>,
+        obs: &mut O,
+    ) -> usize {
+        if model.is_int8() {
+            <Int8<P, V, W> as Backend<P, V, W, H>>::block::<K, O, NS>(&mut self.int8, kernel, model, geo, obs)
+        } else {
+            self.float.block::<K, O, NS>(kernel, model, geo, obs)
+        }
+    }
+
+    fn head<K: Kernel, O: Observer>(
+        &mut self,
+        kernel: &K,
+        model: &Model<'_>,
+        agents: Agents<'_, '_>,
+        obs: &mut O,
+    ) -> Result<usize, Error> {
+        if model.is_int8() {
+            <Int8<P, V, W> as Backend<P, V, W, H>>::head(&mut self.int8, kernel, model, agents, obs)
+        } else {
+            self.float.head(kernel, model, agents, obs)
+        }
+    }
 }
 
 impl<
@@ -78,7 +140,8 @@ impl<
         const NS: usize,
         const W: usize,
         const H: usize,
-    > Default for Engine<P, I, V, A, NS, W, H>
+        B: Backend<P, V, W, H>,
+    > Default for Engine<P, I, V, A, NS, W, H, B>
 {
     fn default() -> Self {
         Self::new()
@@ -93,38 +156,21 @@ impl<
         const NS: usize,
         const W: usize,
         const H: usize,
-    > Engine<P, I, V, A, NS, W, H>
+        B: Backend<P, V, W, H>,
+    > Engine<P, I, V, A, NS, W, H, B>
 {
     /// Bytes of memory the engine occupies (all of it; nothing else is allocated).
     pub const MEMORY_BYTES: usize = core::mem::size_of::<Self>();
 
     /// A new engine (all zeros; `const`, so it can initialise a `static`).
     pub const fn new() -> Self {
-        Engine {
-            pos: [[0.0; 2]; P],
-            feat: [[0.0; W]; P],
-            pre: [[0.0; W]; P],
-            mil: [[0.0; W]; P],
-            ins: [0; P],
-            kt: [0; P],
-            inst: [Instance::EMPTY; I],
-            grid: Grid::new(),
-            vtable: CellTable::new(),
-            vox_of: [0; P],
-            vcount: [0; V],
-            va: [[0.0; W]; V],
-            ub: [[0.0; W]; V],
-            wb: [[0.0; W]; V],
-            tmp: [[0.0; W]; 4],
-            hid: [[0.0; H]; 2],
-            agents: [AgentForecast::ZERO; A],
-            q8: Rows::new(),
-            n_points: 0,
-        }
+        Engine { geo: Geometry::new(), backend: B::ZERO, agents: [AgentForecast::ZERO; A] }
     }
 
-    /// Checks that `model` fits this engine's capacities (widths, head width, nsample).
+    /// Checks that `model` fits this engine: its backend runs the model's precision ([`Int8Engine`]: int8 only),
+    /// and the widths, head width and nsample fit the capacities.
     pub fn check(&self, model: &Model<'_>) -> Result<(), Error> {
+        B::accepts(model)?;
         let c = model.config();
         let need = |resource, capacity: usize, needed: usize| {
             if needed > capacity {
@@ -142,28 +188,27 @@ impl<
     /// instance index and key frame of each point, in canonical order. Empty before the first forecast; after a
     /// failed one it may hold a partial scene.
     pub fn points(&self) -> (&[[f32; 2]], &[u32], &[u8]) {
-        let n = self.n_points;
-        (self.pos.get(..n).unwrap_or(&[]), self.ins.get(..n).unwrap_or(&[]), self.kt.get(..n).unwrap_or(&[]))
+        self.geo.points()
     }
 
-    /// Forecasts every agent of `scene` (portable scalar kernel, no observer). An int8 model runs on the integer
-    /// path (docs/QUANTIZATION.md), bit-identical to [`crate::Int8Engine`]; f32 and f16 models in f32.
+    /// Forecasts every agent of `scene` (the build's default kernel, no observer). With [`AnyPrecision`] an int8
+    /// model runs on the integer path (docs/QUANTIZATION.md), f32 and f16 models in f32.
     pub fn predict<const SP: usize, const SI: usize>(
         &mut self,
         model: &Model<'_>,
         scene: &Scene<SP, SI>,
     ) -> Result<Prediction<'_>, Error> {
-        self.predict_with(&Scalar, model, scene, &mut NoObserver)
+        self.predict_with(&Native, model, scene, &mut NoObserver)
     }
 
-    /// As [`Engine::predict`], reporting every activation to `obs`.
+    /// As [`Engine::predict`], reporting every activation to `obs` (an int8 model's dequantized).
     pub fn predict_observed<const SP: usize, const SI: usize, O: Observer>(
         &mut self,
         model: &Model<'_>,
         scene: &Scene<SP, SI>,
         obs: &mut O,
     ) -> Result<Prediction<'_>, Error> {
-        self.predict_with(&Scalar, model, scene, obs)
+        self.predict_with(&Native, model, scene, obs)
     }
 
     /// As [`Engine::predict`] with a chosen kernel and observer.
@@ -174,123 +219,31 @@ impl<
         scene: &Scene<SP, SI>,
         obs: &mut O,
     ) -> Result<Prediction<'_>, Error> {
+        self.geo.reset();
         self.check(model)?;
-        self.n_points = 0;
-        if model.is_int8() {
-            let sh = Shared {
-                pos: &mut self.pos,
-                ins: &mut self.ins,
-                kt: &mut self.kt,
-                inst: &mut self.inst,
-                grid: &mut self.grid,
-                vtable: &mut self.vtable,
-                vox_of: &mut self.vox_of,
-                vcount: &mut self.vcount,
-            };
-            return qengine::run::<K, O, SP, SI, P, V, NS, W, H>(
-                kernel,
-                model,
-                scene,
-                sh,
-                &mut self.q8,
-                &mut self.agents,
-                &mut self.n_points,
-                obs,
-            );
-        }
-        let target = scene.validate()?;
         let cfg = model.config();
-        let (frame, counts): (Frame, preprocess::Counts) = preprocess::run(
-            scene,
-            target,
-            cfg.crop,
-            Points {
-                pos: &mut self.pos,
-                feat: &mut self.feat,
-                ins: &mut self.ins,
-                kt: &mut self.kt,
-                inst: &mut self.inst,
-            },
-        )?;
+        let be = &mut self.backend;
+        let (frame, counts) = self.geo.prepare(scene, cfg.crop, |i, f| be.input(model, i, f))?;
         let n = counts.points;
-        self.n_points = n;
-        for (i, row) in self.feat.iter().enumerate().take(n) {
-            obs.row(Tap::Input, i, row.get(..cfg.in_features).unwrap_or(&[]));
-        }
+        self.backend.observe_input(model, n, obs);
         let mut counters = Counters {
             points_used: n,
             points_cropped: counts.cropped,
             instances: counts.instances,
             ..Counters::default()
         };
-        let inst = self.inst.get(..counts.instances).unwrap_or(&[]);
-        for (b, w) in model.blocks.iter().enumerate().take(BLOCKS) {
-            let cin = if b == 0 { cfg.in_features } else { cfg.width };
-            let wd = Widths { cin, c: cfg.width, cb: cfg.bottleneck };
-            let radius = cfg.radii.get(b).copied().unwrap_or(1.0);
-            let voxel = cfg.voxel_sizes.get(b).copied().unwrap_or(1.0);
-            let (nv, nb) = spatial::run::<K, O, P, V, NS, W>(
-                kernel,
-                w,
-                b,
-                wd,
-                radius,
-                voxel,
-                cfg.nsample,
-                n,
-                spatial::Buffers {
-                    pos: &self.pos,
-                    feat: &self.feat,
-                    out: &mut self.pre,
-                    pt: &mut self.mil,
-                    grid: &mut self.grid,
-                    vtable: &mut self.vtable,
-                    vox_of: &mut self.vox_of,
-                    vcount: &mut self.vcount,
-                    va: &mut self.va,
-                    ub: &mut self.ub,
-                    wb: &mut self.wb,
-                    tmp: &mut self.tmp,
-                },
-                obs,
-            )?;
+        for b in 0..BLOCKS {
+            let plan = self.geo.plan(b, cfg, &counts)?;
+            let nv = plan.voxels();
+            let kept = self.backend.block::<K, O, NS>(kernel, model, plan, obs);
             if let (Some(v), Some(k)) = (counters.voxels.get_mut(b), counters.neighbours.get_mut(b)) {
                 *v = nv;
-                *k = nb;
+                *k = kept;
             }
-            temporal::run(
-                kernel,
-                w,
-                b,
-                cfg.width,
-                cfg.temporal,
-                cfg.intervals(),
-                n,
-                temporal::Buffers {
-                    s: &self.pre,
-                    o: &mut self.mil,
-                    out: &mut self.feat,
-                    ins: &self.ins,
-                    kt: &self.kt,
-                    inst,
-                    tmp: &mut self.tmp,
-                },
-                obs,
-            );
         }
-        let na = head::run(
-            kernel,
-            &model.head,
-            cfg,
-            &self.feat,
-            &self.pos,
-            inst,
-            &frame,
-            &mut self.agents,
-            &mut self.tmp,
-            &mut self.hid,
-            obs,
-        )?;
+        let (pos, _, _) = self.geo.points();
+        let agents = Agents { pos, inst: self.geo.instances(&counts), frame: &frame, out: &mut self.agents };
+        let na = self.backend.head(kernel, model, agents, obs)?;
         counters.agents = na;
         Ok(Prediction { agents: self.agents.get(..na).unwrap_or(&[]), counters, frame })
     }

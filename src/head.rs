@@ -1,8 +1,8 @@
 //! MODEL.md 3.4: per forecast agent the mean of `F_4`, the MLP, mode ranking, anchors and world coordinates.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::blob::HeadWeights;
-use crate::config::{Config, HORIZON, MAX_MODES};
+use crate::blob::Model;
+use crate::config::{HORIZON, MAX_MODES};
 use crate::error::{Error, Resource};
 use crate::kernels::{linear, Kernel, Layer};
 use crate::observer::{Observer, Tap};
@@ -40,21 +40,53 @@ pub fn agents(inst: &[Instance]) -> impl Iterator<Item = (usize, &Instance)> {
     target.chain(inst.iter().enumerate().filter(|i| i.1.kind == Kind::Agent))
 }
 
-/// Fills one agent's forecast from the head's raw outputs (`disp` and `raw` trajectories in head mode order, `k`
-/// used): ranks the modes, anchors them at the instance's last point and converts them to world coordinates.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn finish(
-    fc: &mut AgentForecast,
-    q: usize,
-    ins: &Instance,
-    k: usize,
-    pos: &[[f32; 2]],
-    disp: &[f32; MAX_MODES],
-    raw: &[[[f32; 2]; HORIZON]; MAX_MODES],
-    frame: &Frame,
-) {
+/// Where the head's results go: the points' local positions (for the anchors), the surviving instances, the
+/// scene's frame and the forecast slots.
+pub struct Agents<'a, 'o> {
+    /// Local position of each point.
+    pub pos: &'a [[f32; 2]],
+    /// Surviving instances.
+    pub inst: &'a [Instance],
+    /// The scene's local frame.
+    pub frame: &'a Frame,
+    /// One slot per forecast agent.
+    pub out: &'o mut [AgentForecast],
+}
+
+impl Agents<'_, '_> {
+    /// The number of forecast agents, or the capacity error if they do not fit `out`.
+    pub fn count(&self) -> Result<usize, Error> {
+        let count = agents(self.inst).count();
+        if count > self.out.len() {
+            return Err(Error::Capacity { resource: Resource::Agents, capacity: self.out.len(), needed: count });
+        }
+        Ok(count)
+    }
+}
+
+/// The head's raw outputs for one agent: `disp` and the trajectories in head mode order, `k` modes used.
+pub(crate) struct Modes {
+    /// Modes used.
+    pub k: usize,
+    /// Expected endpoint error of each mode.
+    pub disp: [f32; MAX_MODES],
+    /// Trajectory offsets of each mode.
+    pub raw: [[[f32; 2]; HORIZON]; MAX_MODES],
+}
+
+impl Modes {
+    /// `k` modes, all zeros.
+    pub fn new(k: usize) -> Self {
+        Modes { k: k.min(MAX_MODES), disp: [0.0; MAX_MODES], raw: [[[0.0; 2]; HORIZON]; MAX_MODES] }
+    }
+}
+
+/// Fills one agent's forecast from the head's raw outputs: ranks the modes, anchors them at the instance's last
+/// point and converts them to world coordinates. `q` is the instance's index among the surviving ones.
+pub(crate) fn finish(fc: &mut AgentForecast, q: usize, ins: &Instance, m: &Modes, pos: &[[f32; 2]], frame: &Frame) {
+    let k = m.k;
     let mut order = [0u8; MAX_MODES];
-    rank_modes(disp.get(..k).unwrap_or(&[]), &mut order);
+    rank_modes(m.disp.get(..k).unwrap_or(&[]), &mut order);
     let anchor = pos.get(ins.range().end.wrapping_sub(1)).copied().unwrap_or([0.0; 2]);
     fc.track = ins.track;
     fc.instance = ins.source;
@@ -62,10 +94,10 @@ pub(crate) fn finish(
     fc.anchor = anchor;
     fc.modes = k;
     fc.order = order;
-    for (r, &m) in order.iter().enumerate().take(k) {
-        let src = raw.get(m as usize).copied().unwrap_or([[0.0; 2]; HORIZON]);
+    for (r, &o) in order.iter().enumerate().take(k) {
+        let src = m.raw.get(o as usize).copied().unwrap_or([[0.0; 2]; HORIZON]);
         if let (Some(d), Some(loc), Some(wor)) = (fc.disp.get_mut(r), fc.local.get_mut(r), fc.world.get_mut(r)) {
-            *d = disp.get(m as usize).copied().unwrap_or(0.0);
+            *d = m.disp.get(o as usize).copied().unwrap_or(0.0);
             for ((l, w), s) in loc.iter_mut().zip(wor.iter_mut()).zip(src.iter()) {
                 *l = [anchor[0] + s[0], anchor[1] + s[1]];
                 *w = frame.to_world(*l);
@@ -74,29 +106,33 @@ pub(crate) fn finish(
     }
 }
 
-/// Runs the head; fills `out` and returns the number of forecast agents.
-#[allow(clippy::too_many_arguments)]
+/// The rows of `traj` that produce mode `m`'s trajectory (`2 T` outputs).
+pub(crate) fn traj_mode<'a>(traj: &Layer<'a>, m: usize) -> Layer<'a> {
+    let rows = HORIZON * 2;
+    Layer {
+        weight: traj.weight.row_block(m * rows, rows),
+        bias: traj.bias.slice(m * rows, rows),
+        q: traj.q.slice(m * rows, rows),
+    }
+}
+
+/// Runs the head (f32) on `F_4` in `feat`; fills `ag.out` and returns the number of forecast agents. `tmp` and
+/// `hid` are scratch rows.
 pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     kernel: &K,
-    hw: &HeadWeights<'_>,
-    cfg: &Config,
+    model: &Model<'_>,
     feat: &[[f32; W]],
-    pos: &[[f32; 2]],
-    inst: &[Instance],
-    frame: &Frame,
-    out: &mut [AgentForecast],
+    ag: Agents<'_, '_>,
     tmp: &mut [[f32; W]; 4],
     hid: &mut [[f32; H]; 2],
     obs: &mut O,
 ) -> Result<usize, Error> {
-    let (c, h, k) = (cfg.width, cfg.head, cfg.modes.min(MAX_MODES));
-    let count = agents(inst).count();
-    if count > out.len() {
-        return Err(Error::Capacity { resource: Resource::Agents, capacity: out.len(), needed: count });
-    }
+    let (cfg, hw) = (model.config(), &model.head);
+    let (c, h) = (cfg.width, cfg.head);
+    let count = ag.count()?;
     let [g, _, _, _] = tmp;
     let [h1, h2] = hid;
-    for (a, ((q, ins), fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
+    for (a, ((q, ins), fc)) in agents(ag.inst).zip(ag.out.iter_mut()).enumerate() {
         let g = g.get_mut(..c).unwrap_or(&mut []);
         run_mean(feat.get(ins.range()).unwrap_or(&[]), 0, c, g);
         obs.row(Tap::HeadMean, a, g);
@@ -106,23 +142,17 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         let h2 = h2.get_mut(..h).unwrap_or(&mut []);
         linear(kernel, &hw.fc2, &[h1], h2, true);
         obs.row(Tap::HeadHidden2, a, h2);
-        let mut disp = [0.0f32; MAX_MODES];
-        let dm = disp.get_mut(..k).unwrap_or(&mut []);
+        let mut modes = Modes::new(cfg.modes);
+        let k = modes.k;
+        let dm = modes.disp.get_mut(..k).unwrap_or(&mut []);
         linear(kernel, &hw.disp, &[h2], dm, false);
         obs.row(Tap::HeadDisp, a, dm);
-        let mut raw = [[[0.0f32; 2]; HORIZON]; MAX_MODES];
-        for (m, r) in raw.iter_mut().enumerate().take(k) {
-            let rows = HORIZON * 2;
-            let layer = Layer {
-                weight: hw.traj.weight.row_block(m * rows, rows),
-                bias: hw.traj.bias.slice(m * rows, rows),
-                q: hw.traj.q.slice(m * rows, rows),
-            };
+        for (m, r) in modes.raw.iter_mut().enumerate().take(k) {
             let flat = r.as_flattened_mut();
-            linear(kernel, &layer, &[h2], flat, false);
+            linear(kernel, &traj_mode(&hw.traj, m), &[h2], flat, false);
             obs.row(Tap::HeadTraj, a * k + m, flat);
         }
-        finish(fc, q, ins, k, pos, &disp, &raw, frame);
+        finish(fc, q, ins, &modes, ag.pos, ag.frame);
     }
     Ok(count)
 }

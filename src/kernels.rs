@@ -1,8 +1,10 @@
-//! The f32 matrix-vector kernel behind every `Linear` of the network.
+//! The kernels behind every layer of the network: the f32 matrix-vector product and the int8 tile product.
 //!
 //! Weights are read in place from the model blob (a `&[u8]` that may live in flash), little-endian, decoded on the
-//! fly: no alignment requirement, no `unsafe`. [`Kernel`] is the one interface the network calls; the portable
-//! [`Scalar`] kernel implements it for f32 and f16 weights, and int8 or SIMD kernels can implement it later.
+//! fly: no alignment requirement, no `unsafe` outside the SIMD dot products. [`Kernel`] is the one interface the
+//! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
+//! implementation per instruction set ([`Portable`] the reference, [`Sse2`], [`Avx2`]) and [`Native`], the best one
+//! the build enables.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 /// Element type of a stored tensor.
@@ -251,32 +253,106 @@ impl Layer<'_> {
     }
 }
 
-/// The matrix-vector product every layer of the network goes through.
+/// The shape of one int8 tile product (the kernel's spec; the data go beside it): `acc[p * astride + o] +=
+/// sum_{k < kp} W[o, k0 + k] * x[p * xstride + k]` for input rows `p < N` and outputs `o < rows`, exact in i32.
+/// `x` holds the `N` input rows, 8-bit activations (int8 or uint8) widened to i16, each `kp` long (columns past
+/// the matrix or past the layer's inputs must be zero in `x`; `kp` a multiple of [`KSTEP`] is fastest).
+/// Out-of-range pieces (a short `x` or `acc`) contribute nothing; nothing panics.
+#[derive(Clone, Copy, Debug)]
+pub struct TileSpec<'a, 'w> {
+    /// The int8 weights.
+    pub w: &'a Matrix<'w>,
+    /// First weight column multiplied.
+    pub k0: usize,
+    /// Columns multiplied.
+    pub kp: usize,
+    /// Output rows (weight rows `0..rows`).
+    pub rows: usize,
+    /// Distance between two input rows in `x`.
+    pub xstride: usize,
+    /// Distance between two accumulator rows in `acc`.
+    pub astride: usize,
+}
+
+/// The products every layer of the network goes through: the f32 matrix-vector product of the float path
+/// (portable, shared by every implementation) and the int8 tile product of the int8 path, which each
+/// implementation computes with its instruction set ([`Portable`], [`Sse2`], [`Avx2`], [`Native`]: the best
+/// one the build enables). The int8 product is exact, so every implementation gives the same sums (tested).
 pub trait Kernel {
     /// `out[o] += sum_i W[o, i] * x[i]` for `o < out.len()`, where `x` is the concatenation of `parts`
     /// (`W.cols()` values in all). Summation order: parts in order, inputs ascending.
-    fn matvec_add(&self, w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]);
-
-    /// The int8 tile product of `N` input rows (8-bit activations widened to i16; exact for any i16 input whose
-    /// pairs of products fit i32, so for uint8 `0..=255` as for int8) by the columns `k0 .. k0 + kp` of `W`, as
-    /// [`tile_i8_portable`] (which documents the layout; the default is [`tile_i8_fast`]); exact, so every
-    /// implementation gives the same sums.
-    #[allow(clippy::too_many_arguments)]
     #[inline]
-    fn tile_i8<const N: usize>(
-        &self,
-        w: &Matrix<'_>,
-        k0: usize,
-        x: &[i16],
-        xstride: usize,
-        kp: usize,
-        acc: &mut [i32],
-        astride: usize,
-        rows: usize,
-    ) where
-        Self: Sized,
-    {
-        tile_i8_fast::<N>(w, k0, x, xstride, kp, acc, astride, rows);
+    fn matvec_add(&self, w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]) {
+        match w.dtype {
+            DType::F32 => matvec_f32(w, parts, out),
+            DType::F16 => matvec_f16(w, parts, out),
+            // integer matrices are the int8 path's ([`Kernel::tile_i8`]); the float path never gets one
+            DType::I8 | DType::I32 => {}
+        }
+    }
+
+    /// The int8 tile product of `N` input rows described by `spec` ([`TileSpec`]; exact for any i16 input whose
+    /// pairs of products fit i32, so for uint8 `0..=255` as for int8). Each weight row is widened once per tile
+    /// and used for all `N` rows.
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32])
+    where
+        Self: Sized;
+}
+
+/// The reference kernel: portable loops only (LLVM vectorises the int8 dot products with what the target has:
+/// SSE2 `pmaddwd`, NEON `smlal`).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Portable;
+
+impl Kernel for Portable {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        tile_core::<N>(spec, x, acc, |_, _| None);
+    }
+}
+
+/// x86-64 SSE2 (`pmaddwd`, in every x86-64 CPU): the weight chunk kept in a register across the `N` rows.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Sse2;
+
+#[cfg(target_arch = "x86_64")]
+impl Kernel for Sse2 {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        tile_core::<N>(spec, x, acc, simd::dots_sse2::<N>);
+    }
+}
+
+/// x86-64 AVX2 (`vpmaddwd` on 256-bit registers), SSE2 for a length that is not a multiple of 16. Exists where the
+/// build enables AVX2 (`-C target-cpu=native` or `-C target-feature=+avx2`; chosen at compile time, as the no_std
+/// core has no run-time detection).
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Avx2;
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+impl Kernel for Avx2 {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        tile_core::<N>(spec, x, acc, |w, xs| simd::dots_avx2::<N>(w, xs).or_else(|| simd::dots_sse2::<N>(w, xs)));
+    }
+}
+
+/// The best kernel the build enables, the engine's default: [`Avx2`] where the build enables AVX2, else [`Sse2`]
+/// on x86-64, else [`Portable`].
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Native;
+
+impl Kernel for Native {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        Avx2.tile_i8::<N>(spec, x, acc);
+        #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
+        Sse2.tile_i8::<N>(spec, x, acc);
+        #[cfg(not(target_arch = "x86_64"))]
+        Portable.tile_i8::<N>(spec, x, acc);
     }
 }
 
@@ -293,59 +369,18 @@ pub const fn padded(n: usize) -> usize {
     n.div_ceil(KSTEP) * KSTEP
 }
 
-/// The portable int8 tile product: for `p < N` and `o < rows`,
-/// `acc[p * astride + o] += sum_{k < kp} W[o, k0 + k] * x[p * xstride + k]`, exact in i32. `x` holds the `N`
-/// input rows, 8-bit activations (int8 or uint8) widened to i16, each `kp` long (columns past the matrix or past
-/// the layer's inputs must be zero in `x`; `kp` a multiple of [`KSTEP`] is fastest). Each weight row is widened
-/// once per tile and used for all `N` rows; the inner loop is i16 products summed into i32 lanes (SSE2 `pmaddwd`,
-/// NEON `smlal`).
-/// Out-of-range pieces (a short `x` or `acc`) contribute nothing; nothing panics.
-#[allow(clippy::too_many_arguments)]
-#[inline]
-pub fn tile_i8_portable<const N: usize>(
-    w: &Matrix<'_>,
-    k0: usize,
-    x: &[i16],
-    xstride: usize,
-    kp: usize,
-    acc: &mut [i32],
-    astride: usize,
-    rows: usize,
-) {
-    tile_core::<N, false>(w, k0, x, xstride, kp, acc, astride, rows);
-}
-
-/// [`tile_i8_portable`] with the target's SIMD dot products where there are any (x86-64: SSE2 `pmaddwd` with
-/// the weight chunk kept in a register across the `N` rows, [`simd`]); the same sums, bit for bit (tested).
-#[allow(clippy::too_many_arguments)]
-#[inline]
-pub fn tile_i8_fast<const N: usize>(
-    w: &Matrix<'_>,
-    k0: usize,
-    x: &[i16],
-    xstride: usize,
-    kp: usize,
-    acc: &mut [i32],
-    astride: usize,
-    rows: usize,
-) {
-    tile_core::<N, true>(w, k0, x, xstride, kp, acc, astride, rows);
-}
-
-#[allow(clippy::too_many_arguments)]
+/// The tile product of [`TileSpec`] with the dot products of `dots` (an instruction set's; `None`: not for these
+/// lengths, the portable loop runs).
 #[inline(always)]
-fn tile_core<const N: usize, const SIMD: bool>(
-    w: &Matrix<'_>,
-    k0: usize,
+fn tile_core<const N: usize>(
+    spec: &TileSpec<'_, '_>,
     x: &[i16],
-    xstride: usize,
-    kp: usize,
     acc: &mut [i32],
-    astride: usize,
-    rows: usize,
+    dots: impl Fn(&[i16], &[&[i16]; N]) -> Option<[i32; N]>,
 ) {
     /// Weight columns widened per pass (a stack buffer; wider inputs take several passes).
     const KB: usize = 256;
+    let TileSpec { w, k0, kp, rows, xstride, astride } = *spec;
     let mut wb = [0i16; KB];
     let mut kb = 0;
     while kb < kp {
@@ -360,8 +395,7 @@ fn tile_core<const N: usize, const SIMD: bool>(
                 *d = s as i8 as i16;
             }
             pad.fill(0);
-            let sums = if SIMD { simd::dots::<N>(wbk, &xr) } else { None };
-            match sums {
+            match dots(wbk, &xr) {
                 Some(sums) => {
                     for (p, s) in sums.iter().enumerate() {
                         if let Some(a) = acc.get_mut(p * astride + o) {
@@ -382,22 +416,10 @@ fn tile_core<const N: usize, const SIMD: bool>(
     }
 }
 
-/// SIMD dot products of one widened weight row with `N` input rows (`None`: not available for this target or
-/// these lengths; the caller then takes the portable loop).
+/// SIMD dot products of one widened weight row with `N` input rows (`None`: not for these lengths; the caller
+/// then takes the portable loop).
+#[cfg(target_arch = "x86_64")]
 mod simd {
-    /// `[sum_k w[k] x_p[k] for p < N]`: the AVX2 form ([`dots_avx2`], 16 products per `vpmaddwd`) where the
-    /// build enables AVX2 (`-C target-cpu=native` or `-C target-feature=+avx2`; chosen at compile time, as the
-    /// no_std core has no run-time detection) and the length allows, else the SSE2 form ([`dots_sse2`]).
-    #[cfg(target_arch = "x86_64")]
-    #[inline(always)]
-    pub(super) fn dots<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
-        #[cfg(target_feature = "avx2")]
-        if let Some(s) = dots_avx2::<N>(w, xs) {
-            return Some(s);
-        }
-        dots_sse2::<N>(w, xs)
-    }
-
     /// [`dots_sse2`] on 256-bit registers (AVX2 `vpmaddwd`, the weight chunk kept in a register across the `N`
     /// rows); `None` unless `w.len()` is a multiple of 16 and every `x_p` is at least as long. The same exact
     /// sums (integer additions in another order), tested against the portable loop.
@@ -476,13 +498,6 @@ mod simd {
         }
         Some(out)
     }
-
-    /// No SIMD dot products for this target: the portable loop runs.
-    #[cfg(not(target_arch = "x86_64"))]
-    #[inline(always)]
-    pub(super) fn dots<const N: usize>(_w: &[i16], _xs: &[&[i16]; N]) -> Option<[i32; N]> {
-        None
-    }
 }
 
 /// `sum w[k] x[k]` over the common length: whole [`KSTEP`]-chunks into [`KSTEP`] i32 lanes (LLVM turns the
@@ -504,22 +519,6 @@ fn dot_i16(w: &[i16], x: &[i16]) -> i32 {
         s += wv as i32 * xv as i32;
     }
     s
-}
-
-/// Portable scalar kernel (f32 and f16 weights, f32 accumulation).
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Scalar;
-
-impl Kernel for Scalar {
-    #[inline]
-    fn matvec_add(&self, w: &Matrix<'_>, parts: &[&[f32]], out: &mut [f32]) {
-        match w.dtype {
-            DType::F32 => matvec_f32(w, parts, out),
-            DType::F16 => matvec_f16(w, parts, out),
-            // integer matrices are the int8 path's ([`Kernel::tile_i8`]); the float path never gets one
-            DType::I8 | DType::I32 => {}
-        }
-    }
 }
 
 /// Lanes of independent partial sums (lets the compiler vectorise; the summation order is fixed: lane `l` sums the
@@ -609,9 +608,9 @@ mod tests {
             q: Quant::EMPTY,
         };
         let mut out = [0.0; 2];
-        linear(&Scalar, &layer, &[&[1.0, 2.0], &[3.0]], &mut out, false);
+        linear(&Portable, &layer, &[&[1.0, 2.0], &[3.0]], &mut out, false);
         assert_eq!(out, [0.5 + 1.0 + 4.0 + 9.0, -10.0 - 1.0 + 1.0 + 12.0]);
-        linear(&Scalar, &layer, &[&[1.0, 2.0, -5.0]], &mut out, true);
+        linear(&Portable, &layer, &[&[1.0, 2.0, -5.0]], &mut out, true);
         // row 0: 0.5 + 1 + 4 - 15 = -9.5 -> 0; row 1: -10 - 1 + 1 - 20 = -30 -> 0
         assert_eq!(out, [0.0, 0.0]);
         assert_eq!(layer.weight.get(1, 2), 4.0);
@@ -653,40 +652,56 @@ mod tests {
                 let naive = |p: usize, o: usize| -> i64 {
                     (0..k).map(|j| (w[o * cols + k0 + j] as i8 as i64) * x[p * stride + j] as i64).sum()
                 };
-                let mut a = std::vec![7i32; TILE * rows];
-                let mut b = a.clone();
-                let mut c1 = a.clone();
-                tile_i8_portable::<TILE>(&m, k0, &x, stride, kp, &mut a, rows, rows);
-                tile_i8_fast::<TILE>(&m, k0, &x, stride, kp, &mut b, rows, rows);
-                for p in 0..TILE {
-                    tile_i8_fast::<1>(&m, k0, &x[p * stride..], stride, kp, &mut c1[p * rows..], rows, rows);
-                }
-                for p in 0..TILE {
-                    for o in 0..rows {
-                        let want = 7 + naive(p, o);
-                        assert_eq!(a[p * rows + o] as i64, want, "portable rows {rows} cols {cols} kp {kp}");
-                        assert_eq!(b[p * rows + o] as i64, want, "fast rows {rows} cols {cols} kp {kp}");
-                        assert_eq!(c1[p * rows + o] as i64, want, "fast N=1 rows {rows} cols {cols} kp {kp}");
+                let spec = TileSpec { w: &m, k0, kp, rows, xstride: stride, astride: rows };
+                // every kernel of this build, a whole tile and row by row
+                let check = |name: &str, tile: &dyn Fn(&mut [i32]), one: &dyn Fn(usize, &mut [i32])| {
+                    let mut a = std::vec![7i32; TILE * rows];
+                    tile(&mut a);
+                    let mut c1 = std::vec![7i32; TILE * rows];
+                    for p in 0..TILE {
+                        one(p, &mut c1[p * rows..]);
                     }
+                    for p in 0..TILE {
+                        for o in 0..rows {
+                            let want = 7 + naive(p, o);
+                            assert_eq!(a[p * rows + o] as i64, want, "{name} rows {rows} cols {cols} kp {kp}");
+                            assert_eq!(c1[p * rows + o] as i64, want, "{name} N=1 rows {rows} cols {cols} kp {kp}");
+                        }
+                    }
+                };
+                macro_rules! each_kernel {
+                    ($($k:expr),*) => {$(
+                        check(
+                            stringify!($k),
+                            &|a| $k.tile_i8::<TILE>(&spec, &x, a),
+                            &|p, a| $k.tile_i8::<1>(&spec, &x[p * stride..], a),
+                        );
+                    )*};
                 }
+                each_kernel!(Portable, Native);
+                #[cfg(target_arch = "x86_64")]
+                each_kernel!(Sse2);
+                #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+                each_kernel!(Avx2);
             }
         }
         // the extreme products: -128 * -128 over 256 columns
         let w = [0x80u8; 256];
         let m = Matrix::new(DType::I8, 1, 256, &w).unwrap();
         let x = [-128i16; 256];
+        let one = |m| TileSpec { w: m, k0: 0, kp: 256, rows: 1, xstride: 256, astride: 1 };
         let mut a = [0i32; 1];
-        tile_i8_fast::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
+        Native.tile_i8::<1>(&one(&m), &x, &mut a);
         assert_eq!(a[0], 256 * 16_384);
         // and the largest uint8 ones: 255 * -128 and 255 * 127
         let x = [255i16; 256];
         let mut a = [0i32; 1];
-        tile_i8_fast::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
+        Native.tile_i8::<1>(&one(&m), &x, &mut a);
         assert_eq!(a[0], 256 * 255 * -128);
         let w = [0x7fu8; 256];
         let m = Matrix::new(DType::I8, 1, 256, &w).unwrap();
         let mut a = [0i32; 1];
-        tile_i8_portable::<1>(&m, 0, &x, 256, 256, &mut a, 1, 1);
+        Portable.tile_i8::<1>(&one(&m), &x, &mut a);
         assert_eq!(a[0], 256 * 255 * 127);
     }
 
@@ -699,7 +714,7 @@ mod tests {
         }
         let w = Matrix::new(DType::F16, 2, 2, &wb).unwrap();
         let mut out = [1.0, 1.0];
-        Scalar.matvec_add(&w, &[&[2.0, 4.0]], &mut out);
+        Portable.matvec_add(&w, &[&[2.0, 4.0]], &mut out);
         assert_eq!(out, [1.0 + 3.0 - 1.0, 1.0 + 4.0]);
         assert!(Matrix::new(DType::F16, 2, 3, &wb).is_none());
     }

@@ -5,7 +5,8 @@
 //! blob and `docs/ENGINE.md` for the engine's memory.
 //!
 //! ```text
-//! scene -> preprocess -> per block: ball_query + voxel_hash + scatter -> spatial -> temporal -> head -> output
+//! scene -> preprocess -> per block: geometry plan (voxel_hash, ball_query) -> backend (f32 or int8): spatial ->
+//!          temporal -> head -> output
 //! ```
 //!
 //! Use: [`Model::from_bytes`] once (validates everything), build a [`Scene`], call [`Engine::predict`]:
@@ -49,6 +50,7 @@
 #[cfg(any(test, feature = "std"))]
 extern crate std;
 
+mod backend;
 pub mod ball_query;
 pub mod blob;
 pub mod config;
@@ -56,6 +58,8 @@ pub mod engine;
 pub mod error;
 #[allow(unsafe_code)] // the C ABI: raw pointers from C, every unsafe block has a `// SAFETY:` comment
 pub mod ffi;
+mod float;
+mod geometry;
 pub mod head;
 pub mod kernels;
 pub mod observer;
@@ -70,11 +74,10 @@ pub mod voxel_hash;
 
 pub use blob::{Model, ModelError, Precision, TensorId};
 pub use config::Config;
-pub use engine::Engine;
+pub use engine::{Engine, Int8Engine};
 pub use error::{Error, Resource};
 pub use observer::{NoObserver, Observer, Tap};
 pub use output::{AgentForecast, Counters, Prediction};
-pub use quant::engine::Int8Engine;
 pub use scene::{Kind, Point, Scene, SceneError};
 
 /// Crate version, from `Cargo.toml`.

@@ -98,12 +98,11 @@ impl Instance {
     }
 }
 
-/// The per-point and per-instance outputs of preprocessing, in the engine's buffers.
-pub struct Points<'a, const W: usize> {
+/// The per-point and per-instance outputs of preprocessing, in the engine's buffers (the input features go to a
+/// callback of [`run`]: each backend stores them in its own format).
+pub struct Points<'a> {
     /// Local positions (f32).
     pub pos: &'a mut [[f32; 2]],
-    /// Input features (first 8 columns).
-    pub feat: &'a mut [[f32; W]],
     /// Instance index of each point.
     pub ins: &'a mut [u32],
     /// Key frame of each point.
@@ -160,16 +159,18 @@ pub(crate) fn raw_feature(
     }
 }
 
-/// Runs MODEL.md section 2 on a validated scene whose target is instance `target`.
-pub fn run<const SP: usize, const SI: usize, const W: usize>(
+/// Runs MODEL.md section 2 on a validated scene whose target is instance `target`; the input features (MODEL.md
+/// 2.7) of surviving point `i` go to `feat(i, features)`, in point order.
+pub fn run<const SP: usize, const SI: usize>(
     scene: &Scene<SP, SI>,
     target: usize,
     crop: f32,
-    out: Points<'_, W>,
+    out: Points<'_>,
+    mut feat: impl FnMut(usize, &[f32; IN_FEATURES]),
 ) -> Result<(Frame, Counts), Error> {
     let infos = scene.instances();
     let frame = infos.get(target).map_or(Frame::IDENTITY, |t| Frame::of_target(scene.xy(t)));
-    let cap_p = out.pos.len().min(out.feat.len()).min(out.ins.len()).min(out.kt.len());
+    let cap_p = out.pos.len().min(out.ins.len()).min(out.kt.len());
     let cap_i = out.inst.len();
     let mut counts = Counts::default();
     for (si, info) in infos.iter().enumerate() {
@@ -208,11 +209,7 @@ pub fn run<const SP: usize, const SI: usize, const W: usize>(
             if let Some(p) = out.pos.get_mut(i) {
                 *p = l;
             }
-            if let Some(row) = out.feat.get_mut(i) {
-                for (d, s) in row.iter_mut().zip(f) {
-                    *d = s;
-                }
-            }
+            feat(i, &f);
             if let Some(v) = out.ins.get_mut(i) {
                 *v = ins;
             }
@@ -308,8 +305,10 @@ mod tests {
         let mut inst = [Instance::EMPTY; 4];
         let t = s.validate().unwrap();
         let (frame, c) =
-            run(&s, t, 48.0, Points { pos: &mut pos, feat: &mut feat, ins: &mut ins, kt: &mut kt, inst: &mut inst })
-                .unwrap();
+            run(&s, t, 48.0, Points { pos: &mut pos, ins: &mut ins, kt: &mut kt, inst: &mut inst }, |i, f| {
+                feat[i] = *f;
+            })
+            .unwrap();
         assert_eq!((frame.c, frame.s), (1.0, 0.0));
         assert_eq!(c, Counts { points: 8, cropped: 4, instances: 3 });
         assert_eq!(feat[0], [-3.0 / 48.0, 0.0, 0.0, 0.0, -3.0f32 / 19.0, 1.0, 0.0, 0.0]);

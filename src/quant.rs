@@ -1,13 +1,16 @@
 //! Integer arithmetic of the int8 path (docs/QUANTIZATION.md): requantization by a fixed-point multiplier and
-//! shift with TFLite Micro's rounding (gemmlowp `SaturatingRoundingDoublingHighMul` then `RoundingDivideByPOT`),
-//! saturation, the rounding division of scatter-means, and the quantization of geometry values.
+//! shift with TFLite Micro's rounding (gemmlowp `SaturatingRoundingDoublingHighMul` then `RoundingDivideByPOT`;
+//! [`requantize`] is the definition, [`requantize_right`] its branch-free form, `Requant` a layer's channels
+//! decoded once), saturation, the rounding division of scatter-means, and the quantization of geometry values.
 //!
 //! Every function here is total: no input panics, overflows wrap nowhere (all intermediate products are i64 or
 //! saturated explicitly).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 pub mod engine;
-pub mod net;
+pub(crate) mod net;
+
+use crate::kernels::Layer;
 
 /// Scale of the geometry inputs (ball-query offsets `e / r` and in-voxel offsets, both in `[-1, 1]`): a value `v`
 /// is stored as `round(v * GEO_ONE)`, saturated to `-GEO_ONE..=GEO_ONE`.
@@ -54,6 +57,106 @@ pub fn requantize(x: i32, mult: i32, shift: i32) -> i32 {
     let shift = shift.clamp(-31, 31);
     let (left, right) = if shift > 0 { (shift, 0) } else { (0, -shift) };
     rdbpot(srdhm(shl_sat(x, left), mult), right)
+}
+
+/// [`requantize`]`(x, mult, -(e as i32))` for `mult >= 0` and `e <= 31`, bit for bit, written without branches so
+/// that a per-channel loop vectorises: the high multiply with its nudge, the division by `2^31` toward zero,
+/// then the rounding right shift by `e` (ties away from zero). `mult >= 0` rules out `srdhm`'s one saturating
+/// case (`i32::MIN * i32::MIN`). Tested against [`requantize`].
+#[inline(always)]
+pub fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
+    let e = e.min(31);
+    let ab = x as i64 * mult as i64;
+    let neg = ab >> 63; // 0 or -1
+    let t = ab + ((1i64 << 30) + (neg & (1 - (1i64 << 31))));
+    let hi = ((t + ((t >> 63) & ((1i64 << 31) - 1))) >> 31) as i32;
+    let mask = ((1i64 << e) - 1) as i32;
+    let rem = hi & mask;
+    let thr = (mask >> 1) + ((hi >> 31) & 1);
+    (hi >> e) + i32::from(rem > thr)
+}
+
+/// One fixed-point multiplier and shift, decoded once: applies [`requantize`], through [`requantize_right`] where
+/// the multiplier is `>= 0` and the shift a right shift.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Multiplier {
+    mult: i32,
+    /// Clamped to `-31..=31`.
+    shift: i32,
+    right: bool,
+}
+
+impl Multiplier {
+    /// `(mult, shift)` as stored.
+    #[inline]
+    pub(crate) fn new((mult, shift): (i32, i32)) -> Self {
+        let shift = shift.clamp(-31, 31);
+        Multiplier { mult, shift, right: mult >= 0 && shift <= 0 }
+    }
+
+    /// `requantize(x, mult, shift)`.
+    #[inline(always)]
+    pub(crate) fn apply(self, x: i32) -> i32 {
+        if self.right {
+            requantize_right(x, self.mult, self.shift.unsigned_abs())
+        } else {
+            requantize(x, self.mult, self.shift)
+        }
+    }
+}
+
+/// A layer's per-output-channel integers (the first `N` channels), decoded from the blob once per block: bias,
+/// multiplier, shift, and whether every channel takes [`requantize_right`] (multiplier `>= 0`, shift `<= 0`: the
+/// blob's validation allows only multipliers `>= 0`, and the converter's shifts are right shifts for every layer
+/// of a trained model). The one requantization of the int8 network's layers.
+pub(crate) struct Requant<const N: usize> {
+    /// Bias in accumulator units.
+    pub(crate) bias: [i32; N],
+    mult: [i32; N],
+    shift: [i32; N],
+    /// `-shift` where `right`.
+    e: [u32; N],
+    right: bool,
+}
+
+impl<const N: usize> Requant<N> {
+    /// Decodes `l`'s record and bias.
+    pub(crate) fn of(l: &Layer<'_>) -> Self {
+        let mut p = Requant { bias: [0; N], mult: [0; N], shift: [0; N], e: [0; N], right: true };
+        for (o, (((b, m), s), e)) in
+            p.bias.iter_mut().zip(p.mult.iter_mut()).zip(p.shift.iter_mut()).zip(p.e.iter_mut()).enumerate()
+        {
+            let ch = l.q.channel(o);
+            (*b, *m, *s) = (l.bias.get_i32(o), ch.mult, ch.shift.clamp(-31, 31));
+            *e = (*s).min(0).unsigned_abs();
+            p.right &= *m >= 0 && *s <= 0;
+        }
+        p
+    }
+
+    /// Requantizes `acc` channel by channel into `out` (as [`requantize`]).
+    #[inline]
+    pub(crate) fn rq(&self, acc: &[i32], out: &mut [i32]) {
+        if self.right {
+            for (((d, &a), &m), &e) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.e.iter()) {
+                *d = requantize_right(a, m, e);
+            }
+        } else {
+            for (((d, &a), &m), &s) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.shift.iter()) {
+                *d = requantize(a, m, s);
+            }
+        }
+    }
+
+    /// `out = ReLU(requant(acc))` as uint8.
+    #[inline]
+    pub(crate) fn relu_out(&self, acc: &[i32], out: &mut [u8]) {
+        let mut r = [0i32; N];
+        self.rq(acc, &mut r);
+        for (d, &v) in out.iter_mut().zip(r.iter()).take(acc.len()) {
+            *d = relu_u8(v);
+        }
+    }
 }
 
 /// Saturates to the int8 range `-128..=127`.
@@ -128,7 +231,7 @@ pub fn quantize_geo(v: f32) -> i32 {
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// The exact rational result of `x * mult * 2^(shift-31)` rounded half away from zero, by a second method
@@ -142,6 +245,41 @@ mod tests {
         let den = 1i128 << den_exp;
         let q = (num.abs() + den / 2) / den;
         (if num < 0 { -q } else { q }) as i64
+    }
+
+    /// A deterministic stream of pseudo-random 64-bit values (splitmix64).
+    pub(crate) struct Rng(pub(crate) u64);
+    impl Rng {
+        pub(crate) fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        }
+    }
+
+    #[test]
+    fn requantize_right_is_requantize() {
+        let edges = [i32::MIN, i32::MIN + 1, -(1 << 30), -65_536, -3, -1, 0, 1, 2, 3, 1 << 20, i32::MAX - 1, i32::MAX];
+        let mults = [0, 1, 3 << 29, 1 << 30, (1 << 30) + 12_345, i32::MAX - 1, i32::MAX];
+        for &x in &edges {
+            for &m in &mults {
+                for e in 0..=31u32 {
+                    assert_eq!(requantize_right(x, m, e), requantize(x, m, -(e as i32)), "x {x} m {m} e {e}");
+                }
+            }
+        }
+        let mut r = Rng(7);
+        // fewer random cases under Miri, which interprets each one (the edge cases above all run)
+        for _ in 0..if cfg!(miri) { 2_000 } else { 200_000 } {
+            let x = r.next() as i32 >> (r.next() % 24);
+            let m = (r.next() as u32 >> 1) as i32;
+            let e = (r.next() % 32) as u32;
+            assert_eq!(requantize_right(x, m, e), requantize(x, m, -(e as i32)), "x {x} m {m} e {e}");
+        }
+        // shifts past 31 clamp as `requantize` clamps them
+        assert_eq!(requantize_right(1 << 30, 1 << 30, 40), requantize(1 << 30, 1 << 30, -40));
     }
 
     #[test]

@@ -1,43 +1,22 @@
 //! MODEL.md 3.1-3.2: the spatial module of one block (point branch, voxel branch, fusion).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::ball_query::{Grid, Neighbours};
+use crate::ball_query::Neighbours;
 use crate::blob::BlockWeights;
-use crate::error::{Error, Resource};
+use crate::config::Config;
+use crate::geometry::Block;
 use crate::kernels::{linear, relu_in_place, Kernel};
 use crate::observer::{Observer, Tap};
-use crate::scatter::{copy, scatter_mean};
-use crate::voxel_hash::CellTable;
+use crate::scatter::copy;
 
-/// Widths of one block.
-#[derive(Clone, Copy, Debug)]
-pub struct Widths {
-    /// Input width `C_in(b)`.
-    pub cin: usize,
-    /// C.
-    pub c: usize,
-    /// Cb.
-    pub cb: usize,
-}
-
-/// Buffers the spatial module works in (owned by the engine).
-pub struct Buffers<'a, const P: usize, const V: usize, const W: usize> {
-    /// Local positions (`n` used).
-    pub pos: &'a [[f32; 2]],
+/// Buffers the spatial module works in (owned by the f32 backend).
+pub struct Buffers<'a, const W: usize> {
     /// `F_b` (input).
     pub feat: &'a [[f32; W]],
     /// Feature part of the point layer, then the output `S_b`.
     pub out: &'a mut [[f32; W]],
     /// Point branch output `pt`.
     pub pt: &'a mut [[f32; W]],
-    /// Ball-query grid.
-    pub grid: &'a mut Grid<P>,
-    /// Voxel table.
-    pub vtable: &'a mut CellTable<V>,
-    /// Voxel slot of each point.
-    pub vox_of: &'a mut [u32],
-    /// Points per voxel.
-    pub vcount: &'a mut [u32],
     /// `V0`, `V1`, `V2` per voxel.
     pub va: &'a mut [[f32; W]],
     /// `U` per voxel.
@@ -68,31 +47,23 @@ pub fn voxel_of(p: [f32; 2], s: f32) -> ([i32; 2], [f32; 2]) {
 /// Offsets `o_k = (dx, dy)` of the submanifold conv, `k = (dy + 1) * 3 + (dx + 1)`.
 pub const CONV_OFFSETS: [[i32; 2]; 9] = [[-1, -1], [0, -1], [1, -1], [-1, 0], [0, 0], [1, 0], [-1, 1], [0, 1], [1, 1]];
 
-/// Runs the spatial module of block `b` on `n` points; returns the number of voxels and of kept neighbours.
-#[allow(clippy::too_many_arguments)]
+/// Runs the spatial module (f32) of block `geo.b` on its plan; returns the number of kept neighbours.
 pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
     kernel: &K,
     w: &BlockWeights<'_>,
-    b: usize,
-    wd: Widths,
-    radius: f32,
-    voxel: f32,
-    ns: usize,
-    n: usize,
-    buf: Buffers<'_, P, V, W>,
+    cfg: &Config,
+    geo: &Block<'_, P, V>,
+    buf: Buffers<'_, W>,
     obs: &mut O,
-) -> Result<(usize, usize), Error> {
-    let Widths { cin, c, cb } = wd;
+) -> usize {
+    let (b, n, radius) = (geo.b, geo.n, geo.radius);
+    let cin = if b == 0 { cfg.in_features } else { cfg.width };
+    let (c, cb) = (cfg.width, cfg.bottleneck);
     let bt = b as u8;
-    let pos = buf.pos.get(..n).unwrap_or(&[]);
+    let pos = geo.pos;
     let [t0, t1, t2, t3] = buf.tmp;
 
     // ---- point branch ----
-    buf.grid.build(pos, radius).map_err(|e| Error::Capacity {
-        resource: Resource::Points,
-        capacity: e.capacity,
-        needed: e.capacity + 1,
-    })?;
     // feature part `Wp[:, 2:] F_j` once per point (the offset columns get a zero input)
     for (o, f) in buf.out.iter_mut().zip(buf.feat).take(n) {
         let o = head_mut(o, c);
@@ -109,7 +80,7 @@ pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let mut nb: Neighbours<NS> = Neighbours::new();
     let mut kept = 0;
     for (i, pt) in buf.pt.iter_mut().enumerate().take(n) {
-        buf.grid.query(pos, i, ns, &mut nb);
+        geo.grid.query(pos, i, cfg.nsample, &mut nb);
         let pt = head_mut(pt, c);
         kept += nb.as_slice().len();
         pt.fill(0.0); // ReLU outputs are >= 0 and i is its own neighbour: 0 is neutral for the max
@@ -125,19 +96,21 @@ pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     }
 
     // ---- voxel branch ----
-    buf.vtable.clear();
-    for (vo, p) in buf.vox_of.iter_mut().zip(pos) {
-        let (key, _) = voxel_of(*p, voxel);
-        *vo = buf.vtable.insert(key).map_err(|e| Error::Capacity {
-            resource: Resource::Voxels,
-            capacity: e.capacity,
-            needed: e.capacity + 1,
-        })?;
-    }
-    let nv = buf.vtable.len();
-    let feat = buf.feat.get(..n).unwrap_or(&[]);
-    scatter_mean(feat, buf.vox_of.get(..n).unwrap_or(&[]), cin, nv, buf.va, buf.vcount);
+    let nv = geo.voxels();
     for (v, row) in buf.va.iter_mut().enumerate().take(nv) {
+        // the voxel mean `V0`: the sum in point order, divided by the count
+        let mean = head_mut(row, cin);
+        mean.fill(0.0);
+        let members = geo.voxel_points(v);
+        for f in members.iter().filter_map(|&i| buf.feat.get(i as usize)) {
+            for (d, s) in mean.iter_mut().zip(f) {
+                *d += *s;
+            }
+        }
+        let d = members.len().max(1) as f32;
+        for x in mean.iter_mut() {
+            *x /= d;
+        }
         obs.row(Tap::VoxelMean(bt), v, head(row, cin));
         let t = head_mut(t0, c);
         linear(kernel, &w.proj, &[head(row, cin)], t, true);
@@ -152,11 +125,8 @@ pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     for (v, out) in buf.wb.iter_mut().enumerate().take(nv) {
         let out = head_mut(out, cb);
         out.fill(0.0);
-        let key = buf.vtable.key(v as u32).unwrap_or([0, 0]);
-        for (k, o) in CONV_OFFSETS.iter().enumerate() {
-            let nkey = [key[0].wrapping_add(o[0]), key[1].wrapping_add(o[1])];
-            let Some(nbv) = buf.vtable.get(nkey) else { continue };
-            let Some(u) = buf.ub.get(nbv as usize) else { continue };
+        for (k, nbv) in geo.conv_neighbours(v) {
+            let Some(u) = buf.ub.get(nbv) else { continue };
             kernel.matvec_add(&w.conv.weight.row_block(k * cb, cb), &[head(u, cb)], out);
         }
         for (o, bias) in out.iter_mut().zip(w.conv.bias.iter()) {
@@ -175,10 +145,8 @@ pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     }
 
     // ---- voxel -> point, fusion ----
-    for (i, ((p, vo), (out, pt))) in
-        pos.iter().zip(buf.vox_of.iter()).zip(buf.out.iter_mut().zip(buf.pt.iter())).enumerate()
-    {
-        let (_, e) = voxel_of(*p, voxel);
+    for (i, (vo, (out, pt))) in geo.vox_of.iter().zip(buf.out.iter_mut().zip(buf.pt.iter())).enumerate() {
+        let e = geo.in_voxel(i);
         let v2 = buf.va.get(*vo as usize).map_or(&[][..], |r| head(r, c));
         let vx = head_mut(t0, c);
         linear(kernel, &w.to_point, &[v2, &e], vx, true);
@@ -188,7 +156,7 @@ pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         copy(head_mut(out, c), s);
         obs.row(Tap::Spatial(bt), i, s);
     }
-    Ok((nv, kept))
+    kept
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::blob::BlockWeights;
+use crate::config::Config;
 use crate::kernels::{linear, Kernel};
 use crate::observer::{Observer, Tap};
 use crate::preprocess::Instance;
@@ -15,7 +16,7 @@ pub struct Buffers<'a, const W: usize> {
     pub o: &'a mut [[f32; W]],
     /// `F_{b+1}` (output, width C).
     pub out: &'a mut [[f32; W]],
-    /// Instance index per point.
+    /// Instance index per point (one per point: its length is the number of points).
     pub ins: &'a [u32],
     /// Key frame per point.
     pub kt: &'a [u8],
@@ -25,19 +26,17 @@ pub struct Buffers<'a, const W: usize> {
     pub tmp: &'a mut [[f32; W]; 4],
 }
 
-/// Runs the temporal module of block `b` on `n` points with widths `c` (C) and `cm` (Cm).
-#[allow(clippy::too_many_arguments)]
+/// Runs the temporal module (f32) of block `b` on the points of `buf` (`buf.ins.len()` of them), widths C and Cm
+/// and the intervals from `cfg`.
 pub fn run<K: Kernel, O: Observer, const W: usize>(
     kernel: &K,
     w: &BlockWeights<'_>,
+    cfg: &Config,
     b: usize,
-    c: usize,
-    cm: usize,
-    intervals: &[u32],
-    n: usize,
     buf: Buffers<'_, W>,
     obs: &mut O,
 ) {
+    let (c, cm, intervals, n) = (cfg.width, cfg.temporal, cfg.intervals(), buf.ins.len());
     let bt = b as u8;
     let [t0, t1, _, _] = buf.tmp;
     let o = buf.o.get_mut(..n).unwrap_or(&mut []);
@@ -85,7 +84,7 @@ pub fn run<K: Kernel, O: Observer, const W: usize>(
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
 mod tests {
     use super::*;
-    use crate::kernels::{DType, Layer, Matrix, Quant, Scalar, Vector};
+    use crate::kernels::{DType, Layer, Matrix, Portable, Quant, Vector};
     use crate::observer::NoObserver;
     use crate::scene::Kind;
 
@@ -122,14 +121,14 @@ mod tests {
         let mut o = [[0.0f32; 4]; 7];
         let mut f = [[0.0f32; 4]; 7];
         let mut tmp = [[0.0f32; 4]; 4];
+        let mut intervals = [0; crate::config::MAX_INTERVALS];
+        intervals[0] = 2;
+        let cfg = Config { width: 1, temporal: 1, intervals, n_intervals: 1, ..Config::default() };
         run(
-            &Scalar,
+            &Portable,
             &w,
+            &cfg,
             0,
-            1,
-            1,
-            &[2],
-            7,
             Buffers { s: &s, o: &mut o, out: &mut f, ins: &ins, kt: &kt, inst: &inst, tmp: &mut tmp },
             &mut NoObserver,
         );

@@ -15,36 +15,16 @@
 //! ```
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::ball_query::{Grid, Neighbours};
+use crate::ball_query::Neighbours;
 use crate::blob::{input_feature_scale, BlockWeights, Model};
-use crate::config::{Config, BLOCKS, HORIZON, IN_FEATURES, MAX_MODES, NOW};
-use crate::error::{Error, Resource};
-use crate::head::{agents, finish};
-use crate::kernels::{padded, Kernel, Layer, Matrix, TILE};
+use crate::config::{Config, HORIZON, IN_FEATURES, MAX_MODES};
+use crate::error::Error;
+use crate::geometry::Block;
+use crate::head::{agents, finish, traj_mode, Agents, Modes};
+use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
 use crate::observer::{Observer, Tap};
-use crate::output::{AgentForecast, Counters};
-use crate::preprocess::{self, raw_feature, Frame, Instance, Points};
-use crate::quant::{div_round, quantize, quantize_geo, relu_u8, requantize, sat_i8};
+use crate::quant::{div_round, quantize, quantize_geo, relu_u8, sat_i8, Multiplier, Requant};
 use crate::scatter::for_each_run;
-use crate::scene::{Kind, Scene};
-use crate::spatial::{voxel_of, CONV_OFFSETS};
-use crate::voxel_hash::CellTable;
-
-/// The buffers of the int8 path (owned by an engine).
-pub(crate) struct Work<'a, const P: usize, const V: usize, const W: usize> {
-    pub pos: &'a mut [[f32; 2]; P],
-    pub ins: &'a mut [u32; P],
-    pub kt: &'a mut [u8; P],
-    pub inst: &'a mut [Instance],
-    pub grid: &'a mut Grid<P>,
-    pub vtable: &'a mut CellTable<V>,
-    pub vox_of: &'a mut [u32; P],
-    pub vcount: &'a mut [u32; V],
-    pub vorder: &'a mut [u32; P],
-    pub fa: &'a mut [[u8; W]; P],
-    pub fb: &'a mut [[u8; W]; P],
-    pub xv: &'a mut [[u8; W]; V],
-}
 
 #[inline]
 fn sat32(x: i64) -> i32 {
@@ -69,7 +49,8 @@ fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[u8]], acc: &mut [i32]
     let rows = acc.len();
     let (mut k0, mut k) = (0, 0);
     let mut run = |x: &mut [i16; AFFINE_MAX], k0: usize, k: usize| {
-        kernel.tile_i8::<1>(&l.weight, k0, x, AFFINE_MAX, padded(k), acc, rows, rows);
+        let spec = TileSpec { w: &l.weight, k0, kp: padded(k), rows, xstride: AFFINE_MAX, astride: rows };
+        kernel.tile_i8::<1>(&spec, x, acc);
         x.fill(0);
     };
     for part in parts {
@@ -89,21 +70,6 @@ fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[u8]], acc: &mut [i32]
     }
     for (o, a) in acc.iter_mut().enumerate() {
         *a = a.saturating_add(l.bias.get_i32(o));
-    }
-}
-
-/// Requantizes channel `o` of `l`'s accumulator to its output scale.
-#[inline]
-fn rq(l: &Layer<'_>, o: usize, acc: i32) -> i32 {
-    let ch = l.q.channel(o);
-    requantize(acc, ch.mult, ch.shift)
-}
-
-/// `out = ReLU(requant(acc))` as uint8.
-#[inline]
-fn relu_out(l: &Layer<'_>, acc: &[i32], out: &mut [u8]) {
-    for (o, (d, &a)) in out.iter_mut().zip(acc).enumerate() {
-        *d = relu_u8(rq(l, o, a));
     }
 }
 
@@ -154,131 +120,37 @@ fn tap_as<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[u8]
     obs.row(t, i, buf.get(..row.len()).unwrap_or(&[]));
 }
 
-/// Quantizes the input features of every surviving point into `f` (MODEL.md 2.4-2.7, the f32 values of
-/// `preprocess::run` rounded at the input scale).
-fn input_features<const SP: usize, const SI: usize, const W: usize>(
-    scene: &Scene<SP, SI>,
-    frame: &Frame,
-    crop: f32,
-    inst: &[Instance],
-    dxdy: f32,
-    f: &mut [[u8; W]],
-) {
-    let mut inv = [0f32; IN_FEATURES];
-    for (k, v) in inv.iter_mut().enumerate() {
-        *v = 1.0 / input_feature_scale(k, dxdy);
-    }
-    let infos = scene.instances();
-    for ins in inst {
-        let Some(info) = infos.get(ins.source as usize) else { continue };
-        let xy = scene.xy(info);
-        let fr = scene.frames(info);
-        let n = xy.len();
-        let loc = |k: usize| xy.get(k).map_or([0.0, 0.0], |p| frame.to_local(*p));
-        let frm = |k: usize| fr.get(k).copied().unwrap_or(0);
-        let mut i = ins.start as usize;
-        for k in 0..n {
-            let l = loc(k);
-            if !(libm::fabsf(l[0]) <= crop && libm::fabsf(l[1]) <= crop) {
-                continue;
-            }
-            let raw = raw_feature(info.kind, k, n, loc, frm);
-            let mut v = [0.0f32; IN_FEATURES];
-            v[0] = l[0] / crop;
-            v[1] = l[1] / crop;
-            v[2] = raw[0];
-            v[3] = raw[1];
-            if info.kind.is_agent() {
-                v[4] = (frm(k) as f32 - NOW as f32) / NOW as f32;
-            }
-            match info.kind {
-                Kind::Target => v[5] = 1.0,
-                Kind::Agent => v[6] = 1.0,
-                Kind::Lane => v[7] = 1.0,
-            }
-            if let Some(row) = f.get_mut(i) {
-                for ((d, s), i) in row.iter_mut().zip(v).zip(inv) {
-                    *d = quantize(s, i) as u8;
-                }
-            }
-            i += 1;
-        }
+/// Quantizes the input features `f` of one point (MODEL.md 2.7) into `row` at the input scales of `model`
+/// (`blob::input_feature_scale`): signed int8, stored as bytes.
+#[inline]
+pub(crate) fn quantize_input(model: &Model<'_>, f: &[f32; IN_FEATURES], row: &mut [u8]) {
+    let s_in0 = model.blocks[0].point.q.s_in();
+    for (k, (d, &s)) in row.iter_mut().zip(f).enumerate() {
+        *d = quantize(s, 1.0 / input_feature_scale(k, s_in0)) as u8;
     }
 }
 
-/// Runs the int8 network on `scene`; fills `agents` and returns (points used, counters, frame).
-pub(crate) fn predict<
-    K: Kernel,
-    O: Observer,
-    const SP: usize,
-    const SI: usize,
-    const P: usize,
-    const V: usize,
-    const NS: usize,
-    const W: usize,
-    const H: usize,
->(
-    kernel: &K,
-    model: &Model<'_>,
-    scene: &Scene<SP, SI>,
-    wk: Work<'_, P, V, W>,
-    out: &mut [AgentForecast],
-    n_points: &mut usize,
-    obs: &mut O,
-) -> Result<(Counters, Frame), Error> {
-    let target = scene.validate()?;
-    let cfg = model.config();
-    let mut nofeat = [[0f32; 0]; P];
-    let (frame, counts) = preprocess::run(
-        scene,
-        target,
-        cfg.crop,
-        Points { pos: wk.pos, feat: &mut nofeat, ins: wk.ins, kt: wk.kt, inst: wk.inst },
-    )?;
-    let n = counts.points;
-    *n_points = n;
+/// Reports the quantized input features of the first `n` rows of `fa` to `obs`, dequantized.
+pub(crate) fn observe_input<O: Observer, const W: usize>(model: &Model<'_>, fa: &[[u8; W]], n: usize, obs: &mut O) {
     let s_in0 = model.blocks[0].point.q.s_in();
-    input_features(scene, &frame, cfg.crop, wk.inst.get(..counts.instances).unwrap_or(&[]), s_in0, wk.fa);
-    for (i, row) in wk.fa.iter().enumerate().take(n) {
+    for (i, row) in fa.iter().enumerate().take(n) {
         let mut buf = [0f32; IN_FEATURES];
         for (k, (d, &v)) in buf.iter_mut().zip(row.iter()).enumerate() {
             *d = Act::I8.widen(v) as f32 * input_feature_scale(k, s_in0);
         }
         obs.row(Tap::Input, i, &buf);
     }
-    let mut counters =
-        Counters { points_used: n, points_cropped: counts.cropped, instances: counts.instances, ..Counters::default() };
-    let inst = wk.inst.get(..counts.instances).unwrap_or(&[]);
-    for (b, w) in model.blocks.iter().enumerate().take(BLOCKS) {
-        let (f, g) = if b % 2 == 0 { (&mut *wk.fa, &mut *wk.fb) } else { (&mut *wk.fb, &mut *wk.fa) };
-        let geo = Geo {
-            pos: wk.pos,
-            grid: &mut *wk.grid,
-            vtable: &mut *wk.vtable,
-            vox_of: &mut *wk.vox_of,
-            vcount: &mut *wk.vcount,
-            vorder: &mut *wk.vorder,
-        };
-        let (nv, nb) = spatial::<K, O, P, V, NS, W>(kernel, w, b, cfg, n, geo, f, g, wk.xv, obs)?;
-        if let (Some(v), Some(k)) = (counters.voxels.get_mut(b), counters.neighbours.get_mut(b)) {
-            *v = nv;
-            *k = nb;
-        }
-        temporal::<K, O, W>(kernel, w, b, cfg, n, wk.ins, wk.kt, inst, g, f, obs);
-    }
-    // F_4 is in `fa` (blocks 0, 2 write `fb`, blocks 1, 3 write `fa`)
-    let na = head_run::<K, O, W, H>(kernel, model, wk.fa, wk.pos, inst, &frame, out, obs)?;
-    counters.agents = na;
-    Ok((counters, frame))
 }
 
-struct Geo<'a, const P: usize, const V: usize> {
-    pos: &'a [[f32; 2]; P],
-    grid: &'a mut Grid<P>,
-    vtable: &'a mut CellTable<V>,
-    vox_of: &'a mut [u32; P],
-    vcount: &'a mut [u32; V],
-    vorder: &'a mut [u32; P],
+/// The rows one block works in: `f` the block input `F_b`, `g` the other per-point array (`S_b`, then
+/// `F_{b+1}`), `xv` the per-voxel rows.
+pub(crate) struct Rows<'a, const P: usize, const V: usize, const W: usize> {
+    /// `F_b`.
+    pub f: &'a mut [[u8; W]; P],
+    /// `S_b`, `F_{b+1}`.
+    pub g: &'a mut [[u8; W]; P],
+    /// Per-voxel rows.
+    pub xv: &'a mut [[u8; W]; V],
 }
 
 /// A tile of rows (points or voxels) for the int8 tile kernel: each row's input widened to i16 (up to `2 W`
@@ -327,20 +199,21 @@ impl<const W: usize> Tile<W> {
     fn mul<K: Kernel>(&mut self, kernel: &K, w: &Matrix<'_>, k0: usize, kp: usize, m: usize, rows: usize) {
         let (xs, acc) = (self.x.as_flattened(), self.acc.as_flattened_mut());
         let rows = rows.min(W);
+        let spec = TileSpec { w, k0, kp, rows, xstride: 2 * W, astride: W };
         if m == TILE {
-            kernel.tile_i8::<TILE>(w, k0, xs, 2 * W, kp, acc, W, rows);
+            kernel.tile_i8::<TILE>(&spec, xs, acc);
         } else {
             for p in 0..m {
                 let x = xs.get(p * 2 * W..).unwrap_or(&[]);
                 let a = acc.get_mut(p * W..).unwrap_or(&mut []);
-                kernel.tile_i8::<1>(w, k0, x, 2 * W, kp, a, W, rows);
+                kernel.tile_i8::<1>(&spec, x, a);
             }
         }
     }
 
     /// `acc[p][..rows] = W[.., k0 .. k0 + kp] x[p] + b` (saturating bias add) for rows `p < m`.
     #[inline]
-    fn dense<K: Kernel>(&mut self, kernel: &K, l: &Layer<'_>, pre: &Pre<W>, kp: usize, m: usize, rows: usize) {
+    fn dense<K: Kernel>(&mut self, kernel: &K, l: &Layer<'_>, pre: &Requant<W>, kp: usize, m: usize, rows: usize) {
         for a in self.acc.iter_mut().take(m) {
             a.fill(0);
         }
@@ -350,7 +223,7 @@ impl<const W: usize> Tile<W> {
 
     /// Adds the bias to the first `m` accumulator rows (saturating).
     #[inline]
-    fn bias(&mut self, pre: &Pre<W>, m: usize, rows: usize) {
+    fn bias(&mut self, pre: &Requant<W>, m: usize, rows: usize) {
         for a in self.acc.iter_mut().take(m) {
             for (x, &b) in a.iter_mut().zip(pre.bias.iter()).take(rows) {
                 *x = x.saturating_add(b);
@@ -363,74 +236,6 @@ impl<const W: usize> Tile<W> {
     fn acc(&self, p: usize, rows: usize) -> &[i32] {
         self.acc.get(p).and_then(|a| a.get(..rows)).unwrap_or(&[])
     }
-}
-
-/// A layer's per-output-channel integers, decoded from the blob once per block: bias, multiplier, shift, and
-/// whether every channel takes [`requantize_right`] (multiplier `>= 0`, shift `<= 0`: the blob's validation
-/// allows only multipliers `>= 0`, and the converter's shifts are right shifts for every layer of a trained model).
-struct Pre<const W: usize> {
-    bias: [i32; W],
-    mult: [i32; W],
-    shift: [i32; W],
-    /// `-shift` where `right`.
-    e: [u32; W],
-    right: bool,
-}
-
-impl<const W: usize> Pre<W> {
-    fn of(l: &Layer<'_>) -> Self {
-        let mut p = Pre { bias: [0; W], mult: [0; W], shift: [0; W], e: [0; W], right: true };
-        for (o, (((b, m), s), e)) in
-            p.bias.iter_mut().zip(p.mult.iter_mut()).zip(p.shift.iter_mut()).zip(p.e.iter_mut()).enumerate()
-        {
-            let ch = l.q.channel(o);
-            (*b, *m, *s) = (l.bias.get_i32(o), ch.mult, ch.shift.clamp(-31, 31));
-            *e = (*s).min(0).unsigned_abs();
-            p.right &= *m >= 0 && *s <= 0;
-        }
-        p
-    }
-
-    /// Requantizes `acc` channel by channel into `out` (as [`requantize`]).
-    #[inline]
-    fn rq(&self, acc: &[i32], out: &mut [i32]) {
-        if self.right {
-            for (((d, &a), &m), &e) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.e.iter()) {
-                *d = requantize_right(a, m, e);
-            }
-        } else {
-            for (((d, &a), &m), &s) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.shift.iter()) {
-                *d = requantize(a, m, s);
-            }
-        }
-    }
-
-    /// `out = ReLU(requant(acc))` as uint8.
-    #[inline]
-    fn relu_out(&self, acc: &[i32], out: &mut [u8]) {
-        let mut r = [0i32; W];
-        self.rq(acc, &mut r);
-        for (d, &v) in out.iter_mut().zip(r.iter()).take(acc.len()) {
-            *d = relu_u8(v);
-        }
-    }
-}
-
-/// [`requantize`]`(x, mult, -(e as i32))` for `mult >= 0` and `e <= 31`, bit for bit, written without branches so
-/// that the per-channel loop vectorises: the high multiply with its nudge, the division by `2^31` toward zero,
-/// then the rounding right shift by `e` (ties away from zero). `mult >= 0` rules out `srdhm`'s one saturating
-/// case (`i32::MIN * i32::MIN`). Tested against [`requantize`] in this module's tests.
-#[inline(always)]
-fn requantize_right(x: i32, mult: i32, e: u32) -> i32 {
-    let e = e.min(31);
-    let ab = x as i64 * mult as i64;
-    let neg = ab >> 63; // 0 or -1
-    let t = ab + ((1i64 << 30) + (neg & (1 - (1i64 << 31))));
-    let hi = ((t + ((t >> 63) & ((1i64 << 31) - 1))) >> 31) as i32;
-    let mask = ((1i64 << e) - 1) as i32;
-    let rem = hi & mask;
-    let thr = (mask >> 1) + ((hi >> 31) & 1);
-    (hi >> e) + i32::from(rem > thr)
 }
 
 /// The point layer's feature part `Wp[:, 2:] F_j` of every point, kept in `count` slots laid over the free end of
@@ -489,84 +294,50 @@ fn neighbour_max_fast(m: &mut [i32], part: &[i32], geo: &[[i16; 2]], qo: [i32; 2
     }
 }
 
-/// The spatial module of block `b`: `F` in `f`, `S_b` into `g`; returns (voxels, kept neighbours).
-#[allow(clippy::too_many_arguments)]
-fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
+/// The spatial module of block `geo.b` on its plan: `F` in `rows.f`, `S_b` into `rows.g`; returns the kept
+/// neighbours.
+pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
     kernel: &K,
     w: &BlockWeights<'_>,
-    b: usize,
     cfg: &Config,
-    n: usize,
-    geo: Geo<'_, P, V>,
-    f: &mut [[u8; W]; P],
-    g: &mut [[u8; W]; P],
-    xv: &mut [[u8; W]; V],
+    geo: &mut Block<'_, P, V>,
+    rows: Rows<'_, P, V, W>,
     obs: &mut O,
-) -> Result<(usize, usize), Error> {
+) -> usize {
+    let Rows { f, g, xv } = rows;
+    let (b, n, radius) = (geo.b, geo.n, geo.radius);
     let bt = b as u8;
     let cin = if b == 0 { cfg.in_features } else { cfg.width };
     // the block's input: block 0's are the signed input features, the others a temporal module's ReLU output
     let fmt = if b == 0 { Act::I8 } else { Act::U8 };
     let (c, cb) = (cfg.width, cfg.bottleneck);
-    let radius = cfg.radii.get(b).copied().unwrap_or(1.0);
-    let vsize = cfg.voxel_sizes.get(b).copied().unwrap_or(1.0);
-    let pos = geo.pos.get(..n).unwrap_or(&[]);
+    let pos = geo.pos;
     let mut t: Tile<W> = Tile::new();
     let mut sum = [0i32; W];
     let mut r0 = [0u8; W];
 
-    // ---- voxels: hash, points grouped by voxel (counting sort), means ----
-    geo.vtable.clear();
-    for (vo, p) in geo.vox_of.iter_mut().zip(pos) {
-        let (key, _) = voxel_of(*p, vsize);
-        *vo = geo.vtable.insert(key).map_err(|e| Error::Capacity {
-            resource: Resource::Voxels,
-            capacity: e.capacity,
-            needed: e.capacity + 1,
-        })?;
-    }
-    let nv = geo.vtable.len();
-    let vox_of = geo.vox_of.get(..n).unwrap_or(&[]);
-    let vc = geo.vcount.get_mut(..nv).unwrap_or(&mut []);
-    vc.fill(0);
-    for &v in vox_of {
-        if let Some(c) = vc.get_mut(v as usize) {
-            *c += 1;
-        }
-    }
-    let mut run = 0;
-    for c in vc.iter_mut() {
-        run += *c;
-        *c = run;
-    }
-    for (i, &v) in vox_of.iter().enumerate().rev() {
-        if let Some(c) = vc.get_mut(v as usize) {
-            *c -= 1;
-            if let Some(o) = geo.vorder.get_mut(*c as usize) {
-                *o = i as u32;
-            }
-        }
-    }
+    // ---- voxel means (the points of each voxel from the plan) ----
+    let nv = geo.voxels();
     let (proj, down, conv, up) = (&w.proj, &w.down, &w.conv, &w.up);
-    let (pproj, pdown, pconv, pup) = (Pre::<W>::of(proj), Pre::<W>::of(down), Pre::<W>::of(conv), Pre::<W>::of(up));
+    let (pproj, pdown, pconv, pup) =
+        (Requant::<W>::of(proj), Requant::<W>::of(down), Requant::<W>::of(conv), Requant::<W>::of(up));
     let s_f = proj.q.s_in();
     for v0 in (0..nv).step_by(TILE) {
         let m = (nv - v0).min(TILE);
         let mut kp = 0;
         for p in 0..m {
             let v = v0 + p;
-            let start = vc.get(v).copied().unwrap_or(0) as usize;
-            let end = vc.get(v + 1).map_or(n, |&e| e as usize);
             let s = sum.get_mut(..cin).unwrap_or(&mut []);
             s.fill(0);
-            for &i in geo.vorder.get(start..end).unwrap_or(&[]) {
+            let members = geo.voxel_points(v);
+            for &i in members {
                 if let Some(row) = f.get(i as usize) {
                     for (s, &x) in s.iter_mut().zip(row) {
                         *s += fmt.widen(x) as i32;
                     }
                 }
             }
-            let cnt = (end - start) as u32;
+            let cnt = members.len() as u32;
             for (d, &s) in r0.iter_mut().zip(s.iter()) {
                 *d = fmt.store(div_round(s, cnt));
             }
@@ -588,9 +359,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         }
     }
     // ---- submanifold conv and residual, per voxel ----
-    let (am, ash) = up.q.aux();
-    let ash = ash.clamp(-31, 31);
-    let aux_right = am >= 0 && ash <= 0;
+    let aux = Multiplier::new(up.q.aux());
     for v0 in (0..nv).step_by(TILE) {
         let m = (nv - v0).min(TILE);
         let mut kp = 0;
@@ -599,15 +368,14 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             if let Some(a) = t.acc.get_mut(p) {
                 a.fill(0);
             }
-            let key = geo.vtable.key(v as u32).unwrap_or([0, 0]);
-            for (k, o) in CONV_OFFSETS.iter().enumerate() {
-                let nkey = [key[0].wrapping_add(o[0]), key[1].wrapping_add(o[1])];
-                let Some(nbv) = geo.vtable.get(nkey) else { continue };
-                let Some(u) = g.get(nbv as usize) else { continue };
+            for (k, nbv) in geo.conv_neighbours(v) {
+                let Some(u) = g.get(nbv) else { continue };
                 let kq = t.put(p, &[head(u, cb)]);
                 let xs = t.x.as_flattened().get(p * 2 * W..).unwrap_or(&[]);
                 let a = t.acc.as_flattened_mut().get_mut(p * W..).unwrap_or(&mut []);
-                kernel.tile_i8::<1>(&conv.weight.row_block(k * cb, cb), 0, xs, 2 * W, kq, a, W, cb);
+                let wk = conv.weight.row_block(k * cb, cb);
+                let spec = TileSpec { w: &wk, k0: 0, kp: kq, rows: cb, xstride: 2 * W, astride: W };
+                kernel.tile_i8::<1>(&spec, xs, a);
             }
         }
         t.bias(&pconv, m, cb);
@@ -622,25 +390,15 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
             let mut z = [0i32; W];
             pup.rq(t.acc(p, c), &mut z);
             for (d, &zz) in x.iter_mut().zip(z.iter()).take(c) {
-                let res = if aux_right {
-                    requantize_right(*d as i32, am, ash.unsigned_abs())
-                } else {
-                    requantize(*d as i32, am, ash)
-                };
-                *d = relu_u8(zz.saturating_add(res));
+                *d = relu_u8(zz.saturating_add(aux.apply(*d as i32)));
             }
             tap::<O, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
         }
     }
 
     // ---- point branch: the feature part once per point, then the max over neighbours ----
-    geo.grid.build(pos, radius).map_err(|e| Error::Capacity {
-        resource: Resource::Points,
-        capacity: e.capacity,
-        needed: e.capacity + 1,
-    })?;
     let (pl, tp, fu) = (&w.point, &w.to_point, &w.fuse);
-    let (ppl, ptp, pfu) = (Pre::<W>::of(pl), Pre::<W>::of(tp), Pre::<W>::of(fu));
+    let (ppl, ptp, pfu) = (Requant::<W>::of(pl), Requant::<W>::of(tp), Requant::<W>::of(fu));
     let s_pv = pl.q.s_out();
     // the point layer's geometry weights; fast: every sum fits i32 (|part| <= 255 * 127 cin < 2^23,
     // |bias| <= 2^28, |geo| < 2^15 so |geo * offset| < 2^22)
@@ -667,7 +425,7 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     let kp_pl = padded(cin);
     let order = geo.grid.order(n);
     let row = |q: usize| order.get(q).map_or(i32::MAX, |&j| geo.grid.row(j as usize));
-    // every point's position in that order (`vox_of` is free once the voxels are grouped)
+    // every point's position in that order (`vox_of` is free once the voxel means are taken)
     let at = &mut *geo.vox_of;
     for (q, &j) in order.iter().enumerate() {
         if let Some(d) = at.get_mut(j as usize) {
@@ -795,12 +553,9 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
         }
         t.dense(kernel, tp, &ptp, kp, m, c);
         for p in 0..m {
-            let v = v0 + p;
-            let start = vc.get(v).copied().unwrap_or(0) as usize;
-            let end = vc.get(v + 1).map_or(n, |&e| e as usize);
-            for &i in geo.vorder.get(start..end).unwrap_or(&[]) {
+            for &i in geo.voxel_points(v0 + p) {
                 let i = i as usize;
-                let (_, e) = voxel_of(pos.get(i).copied().unwrap_or([0.0; 2]), vsize);
+                let e = geo.in_voxel(i);
                 let qe = [quantize_geo(e[0]) as i64, quantize_geo(e[1]) as i64];
                 let mut a = [0i32; W];
                 for ((d, &x), gw) in a.iter_mut().zip(t.acc(p, c)).zip(tgeo.iter()) {
@@ -823,25 +578,21 @@ fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usi
     if m_f > 0 {
         flush(&mut tf, pending.get(..m_f).unwrap_or(&[]), kp_f, pts, obs);
     }
-    Ok((nv, kept))
+    kept
 }
 
-/// The temporal module of block `b`: `S_b` in `s`, `O` in `o`, `F_{b+1}` into `s`.
-#[allow(clippy::too_many_arguments)]
-fn temporal<K: Kernel, O: Observer, const W: usize>(
+/// The temporal module of block `geo.b`: `S_b` in `s`, `O` in `o`, `F_{b+1}` into `s`.
+pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, const W: usize>(
     kernel: &K,
     w: &BlockWeights<'_>,
-    b: usize,
     cfg: &Config,
-    n: usize,
-    ins: &[u32],
-    kt: &[u8],
-    inst: &[Instance],
+    geo: &Block<'_, P, V>,
     s: &mut [[u8; W]],
     o: &mut [[u8; W]],
     obs: &mut O,
 ) {
-    let bt = b as u8;
+    let (n, ins, kt, inst) = (geo.n, geo.ins, geo.kt, geo.inst);
+    let bt = geo.b as u8;
     let (c, cm) = (cfg.width, cfg.temporal);
     let mut t: Tile<W> = Tile::new();
     let mut acc = [0i32; W];
@@ -850,7 +601,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     let mut s_last = 1.0;
     for (j, (&iv, layer)) in cfg.intervals().iter().zip(w.mil.iter()).enumerate() {
         s_last = layer.q.s_out();
-        let pre = Pre::<W>::of(layer);
+        let pre = Requant::<W>::of(layer);
         for i0 in (0..n).step_by(TILE) {
             let m = (n - i0).min(TILE);
             let mut kp = 0;
@@ -897,7 +648,7 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     }
     let mut pool = [0u8; W];
     let out = &w.out;
-    let pout = Pre::<W>::of(out);
+    let pout = Requant::<W>::of(out);
     // `out`'s product with the pooled half of its input, `W[:, :2 Cm] pool`, once per instance (row 0 of `tp`);
     // each point's own half goes into the tile `t` (which may span instances: each row keeps its pool term)
     let mut tp: Tile<W> = Tile::new();
@@ -952,31 +703,26 @@ fn temporal<K: Kernel, O: Observer, const W: usize>(
     }
 }
 
-/// The head on `F_4` (int8); the trajectories and displacements are dequantized from their int32 accumulators.
-#[allow(clippy::too_many_arguments)]
-fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
+/// The head (int8) on `F_4` in `feat`; the trajectories and displacements are dequantized from their int32
+/// accumulators.
+pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     kernel: &K,
     model: &Model<'_>,
     feat: &[[u8; W]],
-    pos: &[[f32; 2]],
-    inst: &[Instance],
-    frame: &Frame,
-    out: &mut [AgentForecast],
+    ag: Agents<'_, '_>,
     obs: &mut O,
 ) -> Result<usize, Error> {
     let cfg = model.config();
     let hw = &model.head;
-    let (c, h, k) = (cfg.width, cfg.head, cfg.modes.min(MAX_MODES));
-    let count = agents(inst).count();
-    if count > out.len() {
-        return Err(Error::Capacity { resource: Resource::Agents, capacity: out.len(), needed: count });
-    }
+    let (c, h) = (cfg.width, cfg.head);
+    let count = ag.count()?;
     let mut sum = [0i32; W];
     let mut gm = [0u8; W];
     let mut acc = [0i32; H];
     let mut h1 = [0u8; H];
     let mut h2 = [0u8; H];
-    for (a, ((q, ins), fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
+    let (r1, r2) = (Requant::<H>::of(&hw.fc1), Requant::<H>::of(&hw.fc2));
+    for (a, ((q, ins), fc)) in agents(ag.inst).zip(ag.out.iter_mut()).enumerate() {
         let rows = feat.get(ins.range()).unwrap_or(&[]);
         let s = sum.get_mut(..c).unwrap_or(&mut []);
         s.fill(0);
@@ -991,29 +737,24 @@ fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         tap::<O, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
         let ac = acc.get_mut(..h).unwrap_or(&mut []);
         affine(kernel, &hw.fc1, &[head(&gm, c)], ac);
-        relu_out(&hw.fc1, ac, h1.get_mut(..h).unwrap_or(&mut []));
+        r1.relu_out(ac, h1.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
         affine(kernel, &hw.fc2, &[h1.get(..h).unwrap_or(&[])], ac);
-        relu_out(&hw.fc2, ac, h2.get_mut(..h).unwrap_or(&mut []));
+        r2.relu_out(ac, h2.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
         let x = h2.get(..h).unwrap_or(&[]);
-        let mut disp = [0.0f32; MAX_MODES];
+        let mut modes = Modes::new(cfg.modes);
+        let k = modes.k;
         let mut da = [0i32; MAX_MODES];
         let da = da.get_mut(..k).unwrap_or(&mut []);
         affine(kernel, &hw.disp, &[x], da);
         let s_h2 = hw.disp.q.s_in();
-        for (o, (d, &v)) in disp.iter_mut().zip(da.iter()).enumerate() {
+        for (o, (d, &v)) in modes.disp.iter_mut().zip(da.iter()).enumerate() {
             *d = v as f32 * (hw.disp.q.w_scale(o) * s_h2);
         }
-        obs.row(Tap::HeadDisp, a, disp.get(..k).unwrap_or(&[]));
-        let mut raw = [[[0.0f32; 2]; HORIZON]; MAX_MODES];
-        let rows = HORIZON * 2;
-        for (m, r) in raw.iter_mut().enumerate().take(k) {
-            let layer = Layer {
-                weight: hw.traj.weight.row_block(m * rows, rows),
-                bias: hw.traj.bias.slice(m * rows, rows),
-                q: hw.traj.q.slice(m * rows, rows),
-            };
+        obs.row(Tap::HeadDisp, a, modes.disp.get(..k).unwrap_or(&[]));
+        for (m, r) in modes.raw.iter_mut().enumerate().take(k) {
+            let layer = traj_mode(&hw.traj, m);
             let mut ta = [0i32; HORIZON * 2];
             affine(kernel, &layer, &[x], &mut ta);
             let flat = r.as_flattened_mut();
@@ -1022,7 +763,7 @@ fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
             }
             obs.row(Tap::HeadTraj, a * k + m, flat);
         }
-        finish(fc, q, ins, k, pos, &disp, &raw, frame);
+        finish(fc, q, ins, &modes, ag.pos, ag.frame);
     }
     Ok(count)
 }
@@ -1032,40 +773,7 @@ fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
 mod tests {
     use super::*;
 
-    /// A deterministic stream of pseudo-random 64-bit values (splitmix64).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-            z ^ (z >> 31)
-        }
-    }
-
-    #[test]
-    fn requantize_right_is_requantize() {
-        let edges = [i32::MIN, i32::MIN + 1, -(1 << 30), -65_536, -3, -1, 0, 1, 2, 3, 1 << 20, i32::MAX - 1, i32::MAX];
-        let mults = [0, 1, 3 << 29, 1 << 30, (1 << 30) + 12_345, i32::MAX - 1, i32::MAX];
-        for &x in &edges {
-            for &m in &mults {
-                for e in 0..=31u32 {
-                    assert_eq!(requantize_right(x, m, e), requantize(x, m, -(e as i32)), "x {x} m {m} e {e}");
-                }
-            }
-        }
-        let mut r = Rng(7);
-        // fewer random cases under Miri, which interprets each one (the edge cases above all run)
-        for _ in 0..if cfg!(miri) { 2_000 } else { 200_000 } {
-            let x = r.next() as i32 >> (r.next() % 24);
-            let m = (r.next() as u32 >> 1) as i32;
-            let e = (r.next() % 32) as u32;
-            assert_eq!(requantize_right(x, m, e), requantize(x, m, -(e as i32)), "x {x} m {m} e {e}");
-        }
-        // shifts past 31 clamp as `requantize` clamps them
-        assert_eq!(requantize_right(1 << 30, 1 << 30, 40), requantize(1 << 30, 1 << 30, -40));
-    }
+    use crate::quant::tests::Rng;
 
     #[test]
     fn neighbour_max_fast_is_neighbour_max() {
