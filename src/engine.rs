@@ -1,6 +1,6 @@
 //! The engine: fixed-capacity buffers and the forecast pipeline scene -> preprocess -> 4 x (plan, spatial,
-//! temporal) -> head -> output, written once for every backend ([`crate::backend`]): the geometry
-//! ([`crate::geometry`]) is shared, the arithmetic is the backend's (f32 [`Float`], int8 [`Int8`], or
+//! temporal) -> head -> output, written once for every backend (`backend.rs`): the geometry
+//! (`geometry.rs`) is shared, the arithmetic is the backend's (f32 [`Float`], int8 [`Int8`], or
 //! [`AnyPrecision`], which picks one per model).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 

@@ -3,7 +3,7 @@
 //! Weights are read in place from the model blob (a `&[u8]` that may live in flash), little-endian, decoded on the
 //! fly: no alignment requirement, no `unsafe` outside the SIMD dot products. [`Kernel`] is the one interface the
 //! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
-//! implementation per instruction set ([`Portable`] the reference, [`Sse2`], [`Avx2`]) and [`Native`], the best one
+//! implementation per instruction set ([`Portable`] the reference, [`Sse2`], `Avx2`) and [`Native`], the best one
 //! the build enables.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
@@ -276,7 +276,7 @@ pub struct TileSpec<'a, 'w> {
 
 /// The products every layer of the network goes through: the f32 matrix-vector product of the float path
 /// (portable, shared by every implementation) and the int8 tile product of the int8 path, which each
-/// implementation computes with its instruction set ([`Portable`], [`Sse2`], [`Avx2`], [`Native`]: the best
+/// implementation computes with its instruction set ([`Portable`], [`Sse2`], `Avx2`, [`Native`]: the best
 /// one the build enables). The int8 product is exact, so every implementation gives the same sums (tested).
 pub trait Kernel {
     /// `out[o] += sum_i W[o, i] * x[i]` for `o < out.len()`, where `x` is the concatenation of `parts`
@@ -339,7 +339,7 @@ impl Kernel for Avx2 {
     }
 }
 
-/// The best kernel the build enables, the engine's default: [`Avx2`] where the build enables AVX2, else [`Sse2`]
+/// The best kernel the build enables, the engine's default: `Avx2` where the build enables AVX2, else [`Sse2`]
 /// on x86-64, else [`Portable`].
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;

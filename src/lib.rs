@@ -55,21 +55,21 @@ pub mod ball_query;
 pub mod blob;
 pub mod config;
 pub mod engine;
-pub mod error;
+pub(crate) mod error;
 #[allow(unsafe_code)] // the C ABI: raw pointers from C, every unsafe block has a `// SAFETY:` comment
 pub mod ffi;
 mod float;
 mod geometry;
-pub mod head;
+pub(crate) mod head;
 pub mod kernels;
-pub mod observer;
+pub(crate) mod observer;
 pub mod output;
 pub mod preprocess;
 pub mod quant;
 pub mod scatter;
 pub mod scene;
 pub mod spatial;
-pub mod temporal;
+pub(crate) mod temporal;
 pub mod voxel_hash;
 
 pub use blob::{Model, ModelError, Precision, TensorId};

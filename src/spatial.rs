@@ -10,7 +10,7 @@ use crate::observer::{Observer, Tap};
 use crate::scatter::copy;
 
 /// Buffers the spatial module works in (owned by the f32 backend).
-pub struct Buffers<'a, const W: usize> {
+pub(crate) struct Buffers<'a, const W: usize> {
     /// `F_b` (input).
     pub feat: &'a [[f32; W]],
     /// Feature part of the point layer, then the output `S_b`.
@@ -48,7 +48,7 @@ pub fn voxel_of(p: [f32; 2], s: f32) -> ([i32; 2], [f32; 2]) {
 pub const CONV_OFFSETS: [[i32; 2]; 9] = [[-1, -1], [0, -1], [1, -1], [-1, 0], [0, 0], [1, 0], [-1, 1], [0, 1], [1, 1]];
 
 /// Runs the spatial module (f32) of block `geo.b` on its plan; returns the number of kept neighbours.
-pub fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
+pub(crate) fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
     kernel: &K,
     w: &BlockWeights<'_>,
     cfg: &Config,

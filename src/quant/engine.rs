@@ -1,5 +1,5 @@
 //! The int8 backend (docs/QUANTIZATION.md): the activations of every block in 8-bit rows, the layers through the
-//! tiled integer kernels of [`super::net`]. [`crate::Int8Engine`] is the engine with this backend alone (docs/ENGINE.md);
+//! tiled integer kernels of `quant/net.rs`. [`crate::Int8Engine`] is the engine with this backend alone (docs/ENGINE.md);
 //! [`crate::Engine`] holds it beside the f32 one.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
