@@ -4,15 +4,16 @@
 //! [`AnyPrecision`], which picks one per model).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::backend::Backend;
+use crate::backend::{Arith, Backend, Job};
 use crate::blob::Model;
-use crate::config::{BLOCKS, IN_FEATURES};
+use crate::config::BLOCKS;
 use crate::error::{Error, Resource};
-use crate::geometry::{Block, Geometry};
+use crate::geometry::Geometry;
 use crate::head::Agents;
 use crate::kernels::{Kernel, Native};
 use crate::observer::{NoObserver, Observer};
 use crate::output::{AgentForecast, Counters, Prediction};
+use crate::preprocess::Frame;
 use crate::scene::Scene;
 
 pub use crate::float::Float;
@@ -80,56 +81,87 @@ pub struct AnyPrecision<const P: usize, const V: usize, const W: usize, const H:
 }
 
 impl<const P: usize, const V: usize, const W: usize, const H: usize> Backend<P, V, W, H> for AnyPrecision<P, V, W, H> {
-    const ZERO: Self = AnyPrecision { float: Float::ZERO, int8: <Int8<P, V, W> as Backend<P, V, W, H>>::ZERO };
+    const ZERO: Self = AnyPrecision {
+        float: <Float<P, V, W, H> as Arith<P, V, W, H>>::ZERO,
+        int8: <Int8<P, V, W> as Arith<P, V, W, H>>::ZERO,
+    };
 
     fn accepts(_model: &Model<'_>) -> Result<(), Error> {
         Ok(())
     }
 
-    #[inline]
-    fn input(&mut self, model: &Model<'_>, i: usize, f: &[f32; IN_FEATURES]) {
-        if model.is_int8() {
-            <Int8<P, V, W> as Backend<P, V, W, H>>::input(&mut self.int8, model, i, f);
-        } else {
-            self.float.input(model, i, f);
-        }
-    }
-
-    fn observe_input<O: Observer>(&self, model: &Model<'_>, n: usize, obs: &mut O) {
-        if model.is_int8() {
-            <Int8<P, V, W> as Backend<P, V, W, H>>::observe_input(&self.int8, model, n, obs);
-        } else {
-            self.float.observe_input(model, n, obs);
-        }
-    }
-
-    fn block<K: Kernel, O: Observer, const NS: usize>(
+    fn run<K: Kernel, O: Observer, const I: usize, const NS: usize, const SP: usize, const SI: usize>(
         &mut self,
-        kernel: &K,
-        model: &Model<'_>,
-        geo: Block<'_, P, V>,
-        obs: &mut O,
-    ) -> usize {
-        if model.is_int8() {
-            <Int8<P, V, W> as Backend<P, V, W, H>>::block::<K, O, NS>(&mut self.int8, kernel, model, geo, obs)
+        geo: &mut Geometry<P, I, V>,
+        out: &mut [AgentForecast],
+        job: Job<'_, '_, K, O, SP, SI>,
+    ) -> Result<(Counters, Frame), Error> {
+        if job.model.is_int8() {
+            pipeline::<_, K, O, P, I, V, NS, W, H, SP, SI>(&mut self.int8, geo, out, job)
         } else {
-            self.float.block::<K, O, NS>(kernel, model, geo, obs)
+            pipeline::<_, K, O, P, I, V, NS, W, H, SP, SI>(&mut self.float, geo, out, job)
         }
+    }
+}
+
+/// An engine with one number format runs it directly.
+impl<const P: usize, const V: usize, const W: usize, const H: usize, T: Arith<P, V, W, H>> Backend<P, V, W, H> for T {
+    const ZERO: Self = <T as Arith<P, V, W, H>>::ZERO;
+
+    fn accepts(model: &Model<'_>) -> Result<(), Error> {
+        <T as Arith<P, V, W, H>>::accepts(model)
     }
 
-    fn head<K: Kernel, O: Observer>(
+    fn run<K: Kernel, O: Observer, const I: usize, const NS: usize, const SP: usize, const SI: usize>(
         &mut self,
-        kernel: &K,
-        model: &Model<'_>,
-        agents: Agents<'_, '_>,
-        obs: &mut O,
-    ) -> Result<usize, Error> {
-        if model.is_int8() {
-            <Int8<P, V, W> as Backend<P, V, W, H>>::head(&mut self.int8, kernel, model, agents, obs)
-        } else {
-            self.float.head(kernel, model, agents, obs)
+        geo: &mut Geometry<P, I, V>,
+        out: &mut [AgentForecast],
+        job: Job<'_, '_, K, O, SP, SI>,
+    ) -> Result<(Counters, Frame), Error> {
+        pipeline::<_, K, O, P, I, V, NS, W, H, SP, SI>(self, geo, out, job)
+    }
+}
+
+/// The forecast pipeline, once for every number format: preprocessing (the input features into `t`), per block
+/// the geometry plan then `t`'s spatial and temporal modules, the head into `out`.
+fn pipeline<
+    T: Arith<P, V, W, H>,
+    K: Kernel,
+    O: Observer,
+    const P: usize,
+    const I: usize,
+    const V: usize,
+    const NS: usize,
+    const W: usize,
+    const H: usize,
+    const SP: usize,
+    const SI: usize,
+>(
+    t: &mut T,
+    geo: &mut Geometry<P, I, V>,
+    out: &mut [AgentForecast],
+    job: Job<'_, '_, K, O, SP, SI>,
+) -> Result<(Counters, Frame), Error> {
+    let Job { kernel, model, scene, obs } = job;
+    let cfg = model.config();
+    let (frame, counts) = geo.prepare(scene, cfg.crop, |i, f| t.input(model, i, f))?;
+    let n = counts.points;
+    t.observe_input(model, n, obs);
+    let mut counters =
+        Counters { points_used: n, points_cropped: counts.cropped, instances: counts.instances, ..Counters::default() };
+    for b in 0..BLOCKS {
+        let plan = geo.plan(b, cfg, &counts)?;
+        let nv = plan.voxels();
+        let kept = t.block::<K, O, NS>(kernel, model, plan, obs);
+        if let (Some(v), Some(k)) = (counters.voxels.get_mut(b), counters.neighbours.get_mut(b)) {
+            *v = nv;
+            *k = kept;
         }
     }
+    let (pos, _, _) = geo.points();
+    let agents = Agents { pos, inst: geo.instances(&counts), frame: &frame, out };
+    counters.agents = t.head(kernel, model, agents, obs)?;
+    Ok((counters, frame))
 }
 
 impl<
@@ -221,30 +253,9 @@ impl<
     ) -> Result<Prediction<'_>, Error> {
         self.geo.reset();
         self.check(model)?;
-        let cfg = model.config();
-        let be = &mut self.backend;
-        let (frame, counts) = self.geo.prepare(scene, cfg.crop, |i, f| be.input(model, i, f))?;
-        let n = counts.points;
-        self.backend.observe_input(model, n, obs);
-        let mut counters = Counters {
-            points_used: n,
-            points_cropped: counts.cropped,
-            instances: counts.instances,
-            ..Counters::default()
-        };
-        for b in 0..BLOCKS {
-            let plan = self.geo.plan(b, cfg, &counts)?;
-            let nv = plan.voxels();
-            let kept = self.backend.block::<K, O, NS>(kernel, model, plan, obs);
-            if let (Some(v), Some(k)) = (counters.voxels.get_mut(b), counters.neighbours.get_mut(b)) {
-                *v = nv;
-                *k = kept;
-            }
-        }
-        let (pos, _, _) = self.geo.points();
-        let agents = Agents { pos, inst: self.geo.instances(&counts), frame: &frame, out: &mut self.agents };
-        let na = self.backend.head(kernel, model, agents, obs)?;
-        counters.agents = na;
+        let job = Job { kernel, model, scene, obs };
+        let (counters, frame) = self.backend.run::<K, O, I, NS, SP, SI>(&mut self.geo, &mut self.agents, job)?;
+        let na = counters.agents;
         Ok(Prediction { agents: self.agents.get(..na).unwrap_or(&[]), counters, frame })
     }
 }

@@ -2,7 +2,7 @@
 //! arithmetic, one row at a time through [`crate::kernels::Kernel::matvec_add`].
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::backend::Backend;
+use crate::backend::Arith;
 use crate::blob::Model;
 use crate::config::IN_FEATURES;
 use crate::error::Error;
@@ -31,7 +31,7 @@ pub struct Float<const P: usize, const V: usize, const W: usize, const H: usize>
     hid: [[f32; H]; 2],
 }
 
-impl<const P: usize, const V: usize, const W: usize, const H: usize> Backend<P, V, W, H> for Float<P, V, W, H> {
+impl<const P: usize, const V: usize, const W: usize, const H: usize> Arith<P, V, W, H> for Float<P, V, W, H> {
     const ZERO: Self = Float {
         feat: [[0.0; W]; P],
         pre: [[0.0; W]; P],

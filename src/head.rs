@@ -83,7 +83,7 @@ impl Modes {
 
 /// Fills one agent's forecast from the head's raw outputs: ranks the modes, anchors them at the instance's last
 /// point and converts them to world coordinates. `q` is the instance's index among the surviving ones.
-pub(crate) fn finish(fc: &mut AgentForecast, q: usize, ins: &Instance, m: &Modes, pos: &[[f32; 2]], frame: &Frame) {
+fn finish(fc: &mut AgentForecast, q: usize, ins: &Instance, m: &Modes, pos: &[[f32; 2]], frame: &Frame) {
     let k = m.k;
     let mut order = [0u8; MAX_MODES];
     rank_modes(m.disp.get(..k).unwrap_or(&[]), &mut order);
@@ -116,9 +116,26 @@ pub(crate) fn traj_mode<'a>(traj: &Layer<'a>, m: usize) -> Layer<'a> {
     }
 }
 
+/// For each forecast agent (`a`-th, instance `ins`) runs `mlp(a, ins, modes)`, which fills the head's raw outputs
+/// (`modes.k` modes of the model's `modes`), then ranks and anchors them into the agent's slot; returns the number
+/// of forecast agents.
+pub(crate) fn each_agent(
+    ag: Agents<'_, '_>,
+    modes: usize,
+    mut mlp: impl FnMut(usize, &Instance, &mut Modes),
+) -> Result<usize, Error> {
+    let count = ag.count()?;
+    for (a, ((q, ins), fc)) in agents(ag.inst).zip(ag.out.iter_mut()).enumerate() {
+        let mut m = Modes::new(modes);
+        mlp(a, ins, &mut m);
+        finish(fc, q, ins, &m, ag.pos, ag.frame);
+    }
+    Ok(count)
+}
+
 /// Runs the head (f32) on `F_4` in `feat`; fills `ag.out` and returns the number of forecast agents. `tmp` and
 /// `hid` are scratch rows.
-pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
+pub(crate) fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     kernel: &K,
     model: &Model<'_>,
     feat: &[[f32; W]],
@@ -129,10 +146,9 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
 ) -> Result<usize, Error> {
     let (cfg, hw) = (model.config(), &model.head);
     let (c, h) = (cfg.width, cfg.head);
-    let count = ag.count()?;
     let [g, _, _, _] = tmp;
     let [h1, h2] = hid;
-    for (a, ((q, ins), fc)) in agents(ag.inst).zip(ag.out.iter_mut()).enumerate() {
+    each_agent(ag, cfg.modes, |a, ins, modes| {
         let g = g.get_mut(..c).unwrap_or(&mut []);
         run_mean(feat.get(ins.range()).unwrap_or(&[]), 0, c, g);
         obs.row(Tap::HeadMean, a, g);
@@ -142,7 +158,6 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         let h2 = h2.get_mut(..h).unwrap_or(&mut []);
         linear(kernel, &hw.fc2, &[h1], h2, true);
         obs.row(Tap::HeadHidden2, a, h2);
-        let mut modes = Modes::new(cfg.modes);
         let k = modes.k;
         let dm = modes.disp.get_mut(..k).unwrap_or(&mut []);
         linear(kernel, &hw.disp, &[h2], dm, false);
@@ -152,9 +167,7 @@ pub fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
             linear(kernel, &traj_mode(&hw.traj, m), &[h2], flat, false);
             obs.row(Tap::HeadTraj, a * k + m, flat);
         }
-        finish(fc, q, ins, &modes, ag.pos, ag.frame);
-    }
-    Ok(count)
+    })
 }
 
 #[cfg(test)]

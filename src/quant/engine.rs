@@ -3,7 +3,7 @@
 //! [`crate::Engine`] holds it beside the f32 one.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::backend::Backend;
+use crate::backend::Arith;
 use crate::blob::Model;
 use crate::config::IN_FEATURES;
 use crate::error::{Error, Resource};
@@ -31,7 +31,7 @@ pub struct Int8<const P: usize, const V: usize, const W: usize> {
     xv: [[u8; W]; V],
 }
 
-impl<const P: usize, const V: usize, const W: usize, const H: usize> Backend<P, V, W, H> for Int8<P, V, W> {
+impl<const P: usize, const V: usize, const W: usize, const H: usize> Arith<P, V, W, H> for Int8<P, V, W> {
     const ZERO: Self = Int8 { fa: [[0; W]; P], fb: [[0; W]; P], xv: [[0; W]; V] };
 
     fn accepts(model: &Model<'_>) -> Result<(), Error> {

@@ -20,7 +20,7 @@ use crate::blob::{input_feature_scale, BlockWeights, Model};
 use crate::config::{Config, HORIZON, IN_FEATURES, MAX_MODES};
 use crate::error::Error;
 use crate::geometry::Block;
-use crate::head::{agents, finish, traj_mode, Agents, Modes};
+use crate::head::{each_agent, traj_mode, Agents};
 use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
 use crate::observer::{Observer, Tap};
 use crate::quant::{div_round, quantize, quantize_geo, relu_u8, sat_i8, Multiplier, Requant};
@@ -715,14 +715,13 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     let cfg = model.config();
     let hw = &model.head;
     let (c, h) = (cfg.width, cfg.head);
-    let count = ag.count()?;
     let mut sum = [0i32; W];
     let mut gm = [0u8; W];
     let mut acc = [0i32; H];
     let mut h1 = [0u8; H];
     let mut h2 = [0u8; H];
     let (r1, r2) = (Requant::<H>::of(&hw.fc1), Requant::<H>::of(&hw.fc2));
-    for (a, ((q, ins), fc)) in agents(ag.inst).zip(ag.out.iter_mut()).enumerate() {
+    each_agent(ag, cfg.modes, |a, ins, modes| {
         let rows = feat.get(ins.range()).unwrap_or(&[]);
         let s = sum.get_mut(..c).unwrap_or(&mut []);
         s.fill(0);
@@ -743,7 +742,6 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         r2.relu_out(ac, h2.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
         let x = h2.get(..h).unwrap_or(&[]);
-        let mut modes = Modes::new(cfg.modes);
         let k = modes.k;
         let mut da = [0i32; MAX_MODES];
         let da = da.get_mut(..k).unwrap_or(&mut []);
@@ -763,9 +761,7 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
             }
             obs.row(Tap::HeadTraj, a * k + m, flat);
         }
-        finish(fc, q, ins, &modes, ag.pos, ag.frame);
-    }
-    Ok(count)
+    })
 }
 
 #[cfg(test)]
