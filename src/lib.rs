@@ -5,7 +5,8 @@
 //! blob and `docs/ENGINE.md` for the engine's memory.
 //!
 //! ```text
-//! scene -> preprocess -> per block: ball_query + voxel_hash + scatter -> spatial -> temporal -> head -> output
+//! scene -> preprocess -> per block: geometry plan (voxel_hash, ball_query) -> backend (f32 or int8): spatial ->
+//!          temporal -> head -> output
 //! ```
 //!
 //! Use: [`Model::from_bytes`] once (validates everything), build a [`Scene`], call [`Engine::predict`]:
@@ -49,32 +50,34 @@
 #[cfg(any(test, feature = "std"))]
 extern crate std;
 
+mod backend;
 pub mod ball_query;
 pub mod blob;
 pub mod config;
 pub mod engine;
-pub mod error;
+pub(crate) mod error;
 #[allow(unsafe_code)] // the C ABI: raw pointers from C, every unsafe block has a `// SAFETY:` comment
 pub mod ffi;
-pub mod head;
+mod float;
+mod geometry;
+pub(crate) mod head;
 pub mod kernels;
-pub mod observer;
+pub(crate) mod observer;
 pub mod output;
 pub mod preprocess;
 pub mod quant;
 pub mod scatter;
 pub mod scene;
 pub mod spatial;
-pub mod temporal;
+pub(crate) mod temporal;
 pub mod voxel_hash;
 
 pub use blob::{Model, ModelError, Precision, TensorId};
 pub use config::Config;
-pub use engine::Engine;
+pub use engine::{Engine, Int8Engine};
 pub use error::{Error, Resource};
 pub use observer::{NoObserver, Observer, Tap};
 pub use output::{AgentForecast, Counters, Prediction};
-pub use quant::engine::Int8Engine;
 pub use scene::{Kind, Point, Scene, SceneError};
 
 /// Crate version, from `Cargo.toml`.
