@@ -8,6 +8,7 @@
 
 pub mod engine;
 pub mod net;
+pub mod plan;
 
 /// Scale of the geometry inputs (ball-query offsets `e / r` and in-voxel offsets, both in `[-1, 1]`): a value `v`
 /// is stored as `round(v * GEO_ONE)`, saturated to `-GEO_ONE..=GEO_ONE`.

@@ -2,15 +2,17 @@
 //! config key, the tensor table (with the per-channel scales of int8 weights), the checksum, whether the core
 //! accepts it, the engine memory that runs it and its MACs per point.
 //!
-//! The header, config and table are decoded here straight from the bytes, independently of
-//! [`tpcn::Model::from_bytes`], so a blob the core rejects (a flipped byte, a truncated file) still shows what it
-//! holds; the core's verdict is reported next to it and makes the command fail.
+//! The header, config and table are read through the core's lenient view ([`tpcn::blob::View::new_unchecked`],
+//! the same field map the reader and the writers use) rather than [`tpcn::Model::from_bytes`], so a blob the core
+//! rejects (a flipped byte, a truncated file) still shows what it holds; the core's verdict is reported next to it
+//! and makes the command fail.
 
 use std::path::{Path, PathBuf};
 
-use tpcn::blob::{self, CRC_OFFSET, CRC_START, ENTRY_LEN, HEADER_LEN, MAGIC, MAX_TENSORS};
+use tpcn::blob::field::record;
+use tpcn::blob::{field, View, HEADER_LEN, MAX_TENSORS};
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
-use tpcn::kernels::{Quant, QUANT_CHANNEL, QUANT_HEAD};
+use tpcn::kernels::Quant;
 use tpcn::{Config, Counters, TensorId};
 
 /// Arguments of `tpcn-tools inspect`.
@@ -229,28 +231,14 @@ pub struct Needs {
     pub nsample: usize,
 }
 
-fn u32_at(b: &[u8], off: usize) -> Option<u32> {
-    b.get(off..)?.first_chunk::<4>().map(|c| u32::from_le_bytes(*c))
-}
-
-fn f32_at(b: &[u8], off: usize) -> Option<f32> {
-    u32_at(b, off).map(f32::from_bits)
-}
-
 fn dtype_name(code: u8) -> String {
-    match code {
-        0 => "f32".into(),
-        1 => "f16".into(),
-        2 => "int8".into(),
-        3 => "int32".into(),
-        c => format!("code {c}"),
-    }
+    field::dtype::name(code).map_or_else(|| format!("code {code}"), str::to_string)
 }
 
 /// Why a file cannot be inspected at all (too short, not a blob). Anything past the magic is reported instead.
 fn not_a_blob(path: &Path, bytes: &[u8]) -> Option<anyhow::Error> {
     let p = path.display();
-    if bytes.get(..8) == Some(&MAGIC[..]) {
+    if View::new_unchecked(bytes).magic_ok() {
         return (bytes.len() < HEADER_LEN).then(|| {
             anyhow::anyhow!("{p}: truncated: {} bytes, a model blob's header alone is {HEADER_LEN}", bytes.len())
         });
@@ -270,51 +258,48 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> anyhow::Result<Report> {
     if let Some(e) = not_a_blob(path, bytes) {
         return Err(e);
     }
-    let word = |o: usize| u32_at(bytes, o).unwrap_or(0);
-    let fword = |o: usize| f32_at(bytes, o).unwrap_or(f32::NAN);
-    let n_intervals = word(112) as usize;
-    let intervals = (0..if (1..=MAX_INTERVALS).contains(&n_intervals) { n_intervals } else { MAX_INTERVALS })
-        .map(|k| word(116 + 4 * k));
+    let blob = View::new_unchecked(bytes);
+    // `not_a_blob` refused a file shorter than the header, so every config field is there
+    let stored = blob.config().unwrap_or_default();
+    let n_intervals = stored.n_intervals;
+    let used = if (1..=MAX_INTERVALS).contains(&n_intervals) { n_intervals } else { MAX_INTERVALS };
+    let word = |v: usize| v as u32;
     let config = RawConfig {
-        version: word(32),
-        in_features: word(36),
-        width: word(40),
-        bottleneck: word(44),
-        temporal: word(48),
-        head: word(52),
-        nsample: word(56),
-        modes: word(60),
-        horizon: word(64),
-        history: word(68),
-        crop: fword(72),
-        blocks: word(76),
-        radii: std::array::from_fn(|k| fword(80 + 4 * k)),
-        voxel_sizes: std::array::from_fn(|k| fword(96 + 4 * k)),
-        intervals: intervals.collect(),
+        version: stored.version,
+        in_features: word(stored.in_features),
+        width: word(stored.width),
+        bottleneck: word(stored.bottleneck),
+        temporal: word(stored.temporal),
+        head: word(stored.head),
+        nsample: word(stored.nsample),
+        modes: word(stored.modes),
+        horizon: word(stored.horizon),
+        history: word(stored.history),
+        crop: stored.crop,
+        blocks: blob.n_blocks(),
+        radii: stored.radii,
+        voxel_sizes: stored.voxel_sizes,
+        intervals: stored.intervals.iter().take(used).copied().collect(),
     };
-    let crc_stored = word(CRC_OFFSET);
-    let crc_computed = blob::crc32(bytes.get(CRC_START..).unwrap_or(&[]));
+    let (crc_stored, crc_computed) = (blob.crc_stored(), blob.crc_computed());
     let checksum = if crc_stored == crc_computed {
         "OK".to_string()
     } else {
         format!("MISMATCH: stored {crc_stored:#010x}, computed {crc_computed:#010x}")
     };
 
-    let table = word(20) as usize;
-    let count = word(24) as usize;
+    let count = blob.count();
     let mut tensors = Vec::new();
     for e in 0..count.min(MAX_TENSORS) {
-        let eo = table.saturating_add(e * ENTRY_LEN);
-        let Some(ent) = bytes.get(eo..eo.saturating_add(ENTRY_LEN)) else { break };
-        let w = |o: usize| u32_at(ent, o).unwrap_or(0);
-        let id = ent.first_chunk::<2>().map_or(u16::MAX, |c| u16::from_le_bytes(*c));
-        let code = ent.get(2).copied().unwrap_or(u8::MAX);
-        let rank = (ent.get(3).copied().unwrap_or(0) as usize).min(3);
-        let (q_off, q_len) = (w(24) as usize, w(28) as usize);
-        let scales = (code == 2 && q_len >= QUANT_HEAD)
+        let Some(ent) = blob.entry(e) else { break };
+        let id = ent.id().0;
+        let code = ent.dtype_code();
+        let rank = ent.rank().min(3);
+        let (q_off, q_len) = (ent.q_offset(), ent.q_length());
+        let scales = (code == field::dtype::I8 && q_len >= record::HEAD_LEN)
             .then(|| bytes.get(q_off..q_off.saturating_add(q_len)))
             .flatten()
-            .and_then(|rec| Quant::new(rec, (q_len - QUANT_HEAD) / QUANT_CHANNEL))
+            .and_then(|rec| Quant::new(rec, (q_len - record::HEAD_LEN) / record::CHANNEL_LEN))
             .map(|q| {
                 let ws: Vec<f32> = (0..q.channels()).map(|c| q.w_scale(c)).collect();
                 Scales {
@@ -330,10 +315,10 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> anyhow::Result<Report> {
             id,
             name: TensorId(id).to_string(),
             dtype: dtype_name(code),
-            shape: (0..rank).map(|k| w(4 + 4 * k)).collect(),
-            offset: w(16),
-            bytes: w(20),
-            record_bytes: q_len as u32,
+            shape: ent.dims().iter().take(rank).map(|&d| word(d)).collect(),
+            offset: word(ent.offset()),
+            bytes: word(ent.length()),
+            record_bytes: word(q_len),
             scales,
         });
     }
@@ -384,8 +369,8 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> anyhow::Result<Report> {
     Ok(Report {
         file: path.display().to_string(),
         file_bytes: bytes.len(),
-        format_version: word(8),
-        header_length: word(12),
+        format_version: blob.version(),
+        header_length: blob.length(),
         precision,
         checksum,
         crc_stored,
@@ -514,6 +499,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tpcn::blob;
 
     /// The default config (C 64, Cb 32, Cm 32, H 128, Cin 8 in block 0, L 5, nsample 16, K 6, T 30) by hand:
     /// - per point, block 0: C Cin 512 + voxel->point C (C + 2) 4224 + fusion 2 C C 8192 + MIL Cm C 2048 +
@@ -548,13 +534,13 @@ mod tests {
     fn damaged_headers_and_tables_never_panic() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default.tpcn");
         let good = std::fs::read(&path).unwrap();
-        let table_end = HEADER_LEN + ENTRY_LEN * u32_at(&good, 24).unwrap() as usize;
+        let table_end = HEADER_LEN + blob::ENTRY_LEN * View::new_unchecked(&good).count();
         let (mut rejected, mut tried) = (0, 0);
         for at in (8..table_end).step_by(5) {
             let mut b = good.clone();
             b[at] ^= 0xA5;
-            let crc = blob::crc32(&b[CRC_START..]);
-            b[CRC_OFFSET..CRC_OFFSET + 4].copy_from_slice(&crc.to_le_bytes());
+            let crc = View::new_unchecked(&b).crc_computed();
+            b[field::CRC].copy_from_slice(&crc.to_le_bytes());
             let r = inspect(Path::new("m.tpcn"), &b).unwrap();
             let core = tpcn::Model::from_bytes(&b);
             assert_eq!(r.validation == "OK", core.is_ok(), "byte {at}: {}", r.validation);
