@@ -1,0 +1,487 @@
+//! Unit tests of the C ABI: argument and model statuses, scenes, predictions and results through the `extern "C"`
+//! functions.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
+#![allow(clippy::undocumented_unsafe_blocks)] // tests: every call passes live, correctly sized buffers
+
+use super::fault::scene_info;
+use super::state::FfiScene;
+use super::*;
+use crate::blob::{Precision, TensorSource};
+use crate::config::{Config, MAX_INTERVALS};
+use crate::engine::DEFAULT_WIDTH;
+use crate::{Engine, Point, Scene, TensorId};
+use std::collections::BTreeMap;
+use std::sync::Mutex;
+use std::vec;
+use std::vec::Vec;
+
+/// The Rust API side of the comparisons (static: 14 MB, too large for a test thread's stack).
+static ENGINE: Mutex<Engine> = Mutex::new(Engine::new());
+static SCENE: Mutex<FfiScene> = Mutex::new(Scene::new());
+
+#[repr(C, align(16))]
+#[derive(Clone, Copy)]
+struct Chunk([u8; 16]);
+
+/// Engine memory, aligned to 16.
+struct Mem(Vec<Chunk>);
+impl Mem {
+    fn new() -> Mem {
+        Mem(vec![Chunk([0xA5; 16]); tpcn_engine_size().div_ceil(16) + 1])
+    }
+    fn ptr(&mut self) -> *mut c_void {
+        self.0.as_mut_ptr().cast()
+    }
+    fn len(&self) -> usize {
+        self.0.len() * 16
+    }
+}
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+struct Weights(BTreeMap<TensorId, Vec<f32>>);
+impl TensorSource for Weights {
+    fn tensor(&self, id: TensorId) -> Option<&[f32]> {
+        self.0.get(&id).map(|v| v.as_slice())
+    }
+}
+
+fn config(width: usize) -> Config {
+    let mut intervals = [0; MAX_INTERVALS];
+    intervals[..3].copy_from_slice(&[2, 5, 16]);
+    Config {
+        width,
+        bottleneck: 8,
+        temporal: 8,
+        head: 24,
+        nsample: 6,
+        radii: [0.5, 1.0, 2.0, 4.0],
+        voxel_sizes: [0.5, 1.0, 1.0, 2.0],
+        intervals,
+        n_intervals: 3,
+        modes: 3,
+        crop: 20.0,
+        ..Config::default()
+    }
+}
+
+fn blob_for(cfg: &Config) -> Vec<u8> {
+    let mut r = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut m = BTreeMap::new();
+    for (id, s) in TensorId::all(cfg) {
+        let b = 1.0 / ((s.numel() / s.dims[0]).max(1) as f64).sqrt();
+        m.insert(id, (0..s.numel()).map(|_| ((r.next() * 2.0 - 1.0) * b) as f32).collect());
+    }
+    let mut out = vec![0u8; blob::encoded_len(cfg, Precision::F32)];
+    blob::write(cfg, Precision::F32, &Weights(m), &mut out).unwrap();
+    out
+}
+
+fn blob() -> Vec<u8> {
+    blob_for(&config(16))
+}
+
+type Inst = (u32, i64, Vec<(f64, f64, i32)>);
+
+/// A target on a curve, two agents (one sparse), two lanes.
+fn scene(seed: u64) -> Vec<Inst> {
+    let mut r = Rng(seed * 7919 + 3);
+    let (x0, y0) = (100.0 + r.next() * 50.0, -40.0 + r.next() * 20.0);
+    let target = (3..20).map(|t| (x0 + 0.8 * t as f64, y0 + 0.02 * (t * t) as f64, t)).collect();
+    let a1 = (0..20).map(|t| (x0 + 5.0 - 0.5 * t as f64, y0 + 3.0 + r.next() * 0.1, t)).collect();
+    let a2 = (0..20).step_by(3).map(|t| (x0 - 4.0, y0 - 2.0 + 0.3 * t as f64, t)).collect();
+    let lane = |dy: f64| (0..25).map(|k| (x0 - 10.0 + 1.0 * k as f64, y0 + dy, 0)).collect();
+    vec![(1, 100, a1), (0, 7, target), (1, 101, a2), (2, 1000, lane(-1.5)), (2, 1001, lane(1.5))]
+}
+
+fn kind(k: u32) -> Kind {
+    kind_of(k).unwrap()
+}
+
+fn add(e: *mut TpcnEngine, k: u32, track: i64, pts: &[(f64, f64, i32)]) -> TpcnStatus {
+    let x: Vec<f64> = pts.iter().map(|p| p.0).collect();
+    let y: Vec<f64> = pts.iter().map(|p| p.1).collect();
+    let f: Vec<i32> = pts.iter().map(|p| p.2).collect();
+    let mut index = usize::MAX;
+    let s = unsafe { tpcn_scene_add(e, k, track, x.as_ptr(), y.as_ptr(), f.as_ptr(), pts.len(), &mut index) };
+    if s == TpcnStatus::Ok {
+        let mut n = 0;
+        unsafe { tpcn_scene_count(e, &mut n, ptr::null_mut()) };
+        assert_eq!(index + 1, n);
+    }
+    s
+}
+
+fn last_error(e: *mut TpcnEngine) -> TpcnErrorInfo {
+    let mut info = TpcnErrorInfo::new(TpcnStatus::Ok);
+    assert_eq!(unsafe { tpcn_engine_last_error(e, &mut info) }, TpcnStatus::Ok);
+    info
+}
+
+fn message(info: &TpcnErrorInfo) -> std::string::String {
+    let bytes: Vec<u8> = info.message.iter().take_while(|&&c| c != 0).map(|&c| c as u8).collect();
+    std::string::String::from_utf8(bytes).unwrap()
+}
+
+fn init(mem: &mut Mem, model: &[u8]) -> *mut TpcnEngine {
+    let mut e = ptr::null_mut();
+    let s = unsafe { tpcn_engine_init(mem.ptr(), mem.len(), model.as_ptr().cast(), model.len(), &mut e) };
+    assert_eq!(s, TpcnStatus::Ok);
+    assert_eq!(e.cast::<c_void>(), mem.ptr());
+    e
+}
+
+#[test]
+fn engine_size_matches_the_header() {
+    std::println!("size_of::<State>() = {} (align {})", size_of::<State>(), align_of::<State>());
+    assert_eq!(tpcn_engine_size(), TPCN_ENGINE_SIZE);
+    assert_eq!(tpcn_engine_align(), TPCN_ENGINE_ALIGN);
+    assert!(tpcn_engine_size() >= size_of::<Engine>() + size_of::<FfiScene>());
+    assert_eq!(tpcn_abi_version(), TPCN_ABI_VERSION);
+    assert_eq!(tpcn_blob_format_version(), blob::FORMAT_VERSION);
+    let v = unsafe { core::ffi::CStr::from_ptr(tpcn_version()) };
+    assert_eq!(v.to_str().unwrap(), crate::VERSION);
+}
+
+#[test]
+fn statuses_are_distinct_and_have_messages() {
+    let mut values: Vec<i32> = TpcnStatus::ALL.iter().map(|s| *s as i32).collect();
+    values.sort();
+    values.dedup();
+    assert_eq!(values.len(), TpcnStatus::ALL.len());
+    for s in TpcnStatus::ALL {
+        assert_eq!(TpcnStatus::from_i32(s as i32), Some(s));
+        let m = unsafe { core::ffi::CStr::from_ptr(tpcn_status_str(s as i32)) }.to_str().unwrap();
+        assert!(!m.is_empty() && m.is_ascii(), "{s:?}");
+        assert_eq!(m.len() + 1, s.message().len(), "{s:?}: one NUL, at the end");
+    }
+    for v in [-1, 10, 19, 77, i32::MAX] {
+        let m = unsafe { core::ffi::CStr::from_ptr(tpcn_status_str(v)) };
+        assert_eq!(m.to_str().unwrap(), "unknown status");
+    }
+}
+
+#[test]
+#[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
+fn init_rejects_bad_memory_and_models() {
+    let model = blob();
+    let mut mem = Mem::new();
+    let (m, ml, b, bl) = (mem.ptr(), mem.len(), model.as_ptr().cast::<c_void>(), model.len());
+    let mut e: *mut TpcnEngine = ptr::NonNull::dangling().as_ptr();
+    let init = |m, ml, b, bl, e: &mut *mut TpcnEngine| unsafe { tpcn_engine_init(m, ml, b, bl, e) };
+    assert_eq!(unsafe { tpcn_engine_init(m, ml, b, bl, ptr::null_mut()) }, TpcnStatus::NullPointer);
+    assert_eq!(init(ptr::null_mut(), ml, b, bl, &mut e), TpcnStatus::NullPointer);
+    assert!(e.is_null(), "a failed init writes NULL");
+    assert_eq!(init(m, ml, ptr::null(), bl, &mut e), TpcnStatus::NullPointer);
+    let odd = unsafe { m.cast::<u8>().add(8) }.cast::<c_void>();
+    assert_eq!(init(odd, ml - 8, b, bl, &mut e), TpcnStatus::Misaligned);
+    assert_eq!(init(m, tpcn_engine_size() - 1, b, bl, &mut e), TpcnStatus::MemoryTooSmall);
+    assert_eq!(init(m, 0, b, bl, &mut e), TpcnStatus::MemoryTooSmall);
+    // the blob inside the engine memory
+    assert_eq!(init(m, ml, unsafe { m.cast::<u8>().add(4096) }.cast(), 1000, &mut e), TpcnStatus::Overlap);
+    // none of the failures touched the memory
+    assert!(mem.0.iter().all(|c| c.0 == [0xA5; 16]));
+    // model faults, each its status, and the details from tpcn_model_check
+    let cases: Vec<(Vec<u8>, TpcnStatus)> = vec![
+        (model[..100].to_vec(), TpcnStatus::ModelTooShort),
+        (
+            {
+                let mut v = model.clone();
+                v[0] ^= 1;
+                v
+            },
+            TpcnStatus::ModelBadMagic,
+        ),
+        (
+            {
+                let mut v = model.clone();
+                v[8] = 9;
+                v
+            },
+            TpcnStatus::ModelVersion,
+        ),
+        (model[..model.len() - 64].to_vec(), TpcnStatus::ModelLength),
+        (
+            {
+                let mut v = model.clone();
+                let n = v.len();
+                v[n - 100] ^= 0x10;
+                v
+            },
+            TpcnStatus::ModelChecksum,
+        ),
+        (blob_for(&config(80)), TpcnStatus::CapacityWidth),
+    ];
+    for (bytes, want) in &cases {
+        let mut e = ptr::NonNull::dangling().as_ptr();
+        let got = unsafe { tpcn_engine_init(m, ml, bytes.as_ptr().cast(), bytes.len(), &mut e) };
+        assert_eq!(got, *want);
+        assert!(e.is_null());
+        let mut info = TpcnErrorInfo::new(TpcnStatus::Ok);
+        assert_eq!(unsafe { tpcn_model_check(bytes.as_ptr().cast(), bytes.len(), &mut info) }, *want);
+        assert_eq!(info.status, *want);
+        let rust = match Model::from_bytes(bytes) {
+            Err(err) => std::format!("{err}"),
+            Ok(model) => std::format!("{}", CheckEngine::new().check(&model).unwrap_err()),
+        };
+        assert_eq!(message(&info), rust);
+    }
+    let mut info = TpcnErrorInfo::new(TpcnStatus::Ok);
+    assert_eq!(
+        unsafe { tpcn_model_check(cases[3].0.as_ptr().cast(), cases[3].0.len(), &mut info) },
+        TpcnStatus::ModelLength
+    );
+    assert_eq!((info.limit, info.value), (model.len() as i64, model.len() as i64 - 64));
+    let wide = &cases[5].0;
+    unsafe { tpcn_model_check(wide.as_ptr().cast(), wide.len(), &mut info) };
+    assert_eq!((info.limit, info.value), (DEFAULT_WIDTH as i64, 80));
+    assert_eq!(unsafe { tpcn_model_check(b, bl, ptr::null_mut()) }, TpcnStatus::Ok);
+    assert_eq!(unsafe { tpcn_model_check(ptr::null(), 0, ptr::null_mut()) }, TpcnStatus::NullPointer);
+    assert!(mem.0.iter().all(|c| c.0 == [0xA5; 16]));
+}
+
+#[test]
+#[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
+fn handles_are_checked_before_use() {
+    let model = blob();
+    let mut mem = Mem::new();
+    let raw = mem.ptr().cast::<TpcnEngine>();
+    let mut n = 0usize;
+    // memory that was never initialised, a NULL and a misaligned handle
+    assert_eq!(unsafe { tpcn_predict(raw) }, TpcnStatus::NotInitialized);
+    assert_eq!(unsafe { tpcn_scene_clear(ptr::null_mut()) }, TpcnStatus::NullPointer);
+    let odd = unsafe { raw.cast::<u8>().add(4) }.cast::<TpcnEngine>();
+    assert_eq!(unsafe { tpcn_result_count(odd, &mut n) }, TpcnStatus::Misaligned);
+    let e = init(&mut mem, &model);
+    // out-parameters
+    assert_eq!(unsafe { tpcn_result_count(e, ptr::null_mut()) }, TpcnStatus::NoResult);
+    assert_eq!(unsafe { tpcn_engine_last_error(e, ptr::null_mut()) }, TpcnStatus::NullPointer);
+    assert_eq!(unsafe { tpcn_scene_set(e, ptr::null()) }, TpcnStatus::NullPointer);
+    // release: the handle is rejected afterwards, twice too
+    assert_eq!(unsafe { tpcn_engine_deinit(e) }, TpcnStatus::Ok);
+    assert_eq!(unsafe { tpcn_engine_deinit(e) }, TpcnStatus::NotInitialized);
+    assert_eq!(unsafe { tpcn_scene_count(e, &mut n, &mut n) }, TpcnStatus::NotInitialized);
+}
+
+/// Every scene fault through `tpcn_scene_add` gives the status and details of the Rust `Scene::add` on the same
+/// input, and leaves the scene as the Rust scene is left.
+#[test]
+#[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
+fn scene_add_validates_as_the_rust_api() {
+    let model = blob();
+    let mut mem = Mem::new();
+    let e = init(&mut mem, &model);
+    let mut rust = SCENE.lock().unwrap();
+    rust.clear();
+    let n = f64::NAN;
+    let lane = |len: usize, bad: Option<(usize, (f64, i32))>| -> Vec<(f64, f64, i32)> {
+        (0..len)
+            .map(|k| match bad {
+                Some((at, (x, f))) if at == k => (x, 0.0, f),
+                _ => (k as f64 * 0.01, 1.0, 0),
+            })
+            .collect()
+    };
+    let steps: Vec<Inst> = vec![
+        (0, 7, vec![(0.0, 0.0, 18), (1.0, 0.0, 19)]),
+        (1, 1, vec![]),
+        (1, 1, vec![(0.0, 0.0, 3), (n, 0.0, 4)]),
+        (1, 1, vec![(0.0, f64::INFINITY, 3)]),
+        (1, 1, vec![(0.0, 0.0, 0), (0.0, 0.0, 20)]),
+        (1, 1, vec![(0.0, 0.0, -1)]),
+        (2, 1, vec![(0.0, 0.0, 0), (0.0, 0.0, 1)]),
+        (1, 1, vec![(0.0, 0.0, 3), (0.0, 0.0, 5), (0.0, 0.0, 4)]),
+        (1, 1, vec![(0.0, 0.0, 3), (0.0, 0.0, 3)]),
+        (0, 8, vec![(0.0, 0.0, 19)]),
+        (2, 9, lane(5000, None)),
+        // past the scene's room: the first faulty point wins, even beyond the capacity, else TooManyPoints
+        (2, 10, lane(9000, Some((8500, (n, 0))))),
+        (2, 10, lane(9000, Some((8193, (0.0, 1))))),
+        (2, 10, lane(9000, Some((8192, (f64::INFINITY, 0))))),
+        (2, 10, lane(9000, Some((3000, (n, 0))))),
+        (2, 10, lane(9000, None)),
+        (2, 10, lane(3191, None)),
+        (2, 10, lane(3190, None)),
+        (1, 11, vec![(0.0, 0.0, 0)]),
+    ];
+    for (i, (k, track, pts)) in steps.iter().enumerate() {
+        let got = add(e, *k, *track, pts);
+        let points: Vec<Point> = pts.iter().map(|p| Point::new(p.0, p.1, p.2)).collect();
+        let want = rust.add(kind(*k), *track, &points);
+        match want {
+            Ok(_) => assert_eq!(got, TpcnStatus::Ok, "step {i}"),
+            Err(err) => {
+                let info = last_error(e);
+                let w = scene_info(&err);
+                assert_eq!((got, info.status), (w.status, w.status), "step {i}: {err:?}");
+                assert_eq!(
+                    (info.instance, info.point, info.frame, info.limit, info.value),
+                    (w.instance, w.point, w.frame, w.limit, w.value),
+                    "step {i}"
+                );
+                assert_eq!(message(&info), std::format!("scene: {err}"), "step {i}");
+            }
+        }
+        let (mut ni, mut np) = (0, 0);
+        unsafe { tpcn_scene_count(e, &mut ni, &mut np) };
+        assert_eq!((ni, np), (rust.instance_count(), rust.point_count()), "step {i}");
+    }
+    // the scene was filled to 8192 points by the last lanes: the final agent did not fit
+    assert_eq!(rust.point_count(), 2 + 5000 + 3190);
+    // an unknown kind, NULL arrays, misaligned arrays
+    let x = [0.0f64; 4];
+    let f = [0i32; 4];
+    let s = |k, xp: *const f64, fp: *const i32, n| unsafe { tpcn_scene_add(e, k, 1, xp, xp, fp, n, ptr::null_mut()) };
+    assert_eq!(s(3, x.as_ptr(), f.as_ptr(), 1), TpcnStatus::InvalidKind);
+    assert_eq!(last_error(e).value, 3);
+    assert_eq!(s(1, ptr::null(), f.as_ptr(), 1), TpcnStatus::NullPointer);
+    let xo = unsafe { x.as_ptr().cast::<u8>().add(1) }.cast::<f64>();
+    assert_eq!(s(1, xo, f.as_ptr(), 1), TpcnStatus::Misaligned);
+    assert_eq!(s(1, ptr::null(), ptr::null(), 0), TpcnStatus::SceneEmptyInstance);
+    assert_eq!(s(1, x.as_ptr(), f.as_ptr(), usize::MAX), TpcnStatus::LengthMismatch);
+}
+
+/// kinds, tracks, lengths, x, y, frames
+type Arrays = (Vec<u8>, Vec<i64>, Vec<u32>, Vec<f64>, Vec<f64>, Vec<i32>);
+
+fn arrays(insts: &[Inst]) -> Arrays {
+    let mut a = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    for (k, t, pts) in insts {
+        a.0.push(*k as u8);
+        a.1.push(*t);
+        a.2.push(pts.len() as u32);
+        for p in pts {
+            a.3.push(p.0);
+            a.4.push(p.1);
+            a.5.push(p.2);
+        }
+    }
+    a
+}
+
+fn set(e: *mut TpcnEngine, a: &Arrays) -> TpcnStatus {
+    let s = TpcnSceneArrays {
+        n_instances: a.0.len(),
+        kinds: a.0.as_ptr(),
+        tracks: a.1.as_ptr(),
+        lengths: a.2.as_ptr(),
+        n_points: a.3.len(),
+        x: a.3.as_ptr(),
+        y: a.4.as_ptr(),
+        frames: a.5.as_ptr(),
+    };
+    unsafe { tpcn_scene_set(e, &s) }
+}
+
+/// Predictions through the C ABI (both ways of giving the scene, views and copies) are the Rust API's, bit
+/// for bit; one engine is reused over many scenes; errors leave no result.
+#[test]
+#[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
+fn predict_matches_the_rust_api_over_many_scenes() {
+    let model_bytes = blob();
+    let model = Model::from_bytes(&model_bytes).unwrap();
+    let mut mem = Mem::new();
+    let e = init(&mut mem, &model_bytes);
+    let mut rust_engine = ENGINE.lock().unwrap();
+    let mut rust = SCENE.lock().unwrap();
+    let mut n = 0usize;
+    assert_eq!(unsafe { tpcn_result_count(e, &mut n) }, TpcnStatus::NoResult);
+    for seed in 0..6u64 {
+        let insts = scene(seed);
+        rust.clear();
+        for (k, t, p) in &insts {
+            let pts: Vec<Point> = p.iter().map(|q| Point::new(q.0, q.1, q.2)).collect();
+            rust.add(kind(*k), *t, &pts).unwrap();
+        }
+        let want = rust_engine.predict(&model, &*rust).unwrap();
+        if seed % 2 == 0 {
+            assert_eq!(unsafe { tpcn_scene_clear(e) }, TpcnStatus::Ok);
+            for (k, t, p) in &insts {
+                assert_eq!(add(e, *k, *t, p), TpcnStatus::Ok);
+            }
+        } else {
+            assert_eq!(set(e, &arrays(&insts)), TpcnStatus::Ok);
+        }
+        assert_eq!(unsafe { tpcn_predict(e) }, TpcnStatus::Ok);
+        assert_eq!(unsafe { tpcn_result_count(e, &mut n) }, TpcnStatus::Ok);
+        assert_eq!(n, want.agents.len());
+        assert_eq!(n, 3, "target and two agents");
+        let mut c = TpcnCounters::default();
+        assert_eq!(unsafe { tpcn_result_counters(e, &mut c) }, TpcnStatus::Ok);
+        assert_eq!(c, TpcnCounters::from(&want.counters));
+        assert!(c.points_used > 0 && c.voxels[0] > 0);
+        for (i, a) in want.agents.iter().enumerate() {
+            let mut v =
+                TpcnAgentView { track: 0, instance: 0, modes: 0, horizon: 0, world: ptr::null(), disp: ptr::null() };
+            assert_eq!(unsafe { tpcn_result_agent(e, i, &mut v) }, TpcnStatus::Ok);
+            assert_eq!((v.track, v.instance, v.modes as usize, v.horizon as usize), (a.track, a.instance, a.modes, 30));
+            let world = unsafe { core::slice::from_raw_parts(v.world, a.modes * 60) };
+            let disp = unsafe { core::slice::from_raw_parts(v.disp, a.modes) };
+            let want_world: Vec<u64> = a.world().iter().flatten().flatten().map(|x| x.to_bits()).collect();
+            assert_eq!(world.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want_world);
+            assert_eq!(
+                disp.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                a.disp().iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            );
+            assert!(disp.windows(2).all(|w| w[0] <= w[1]), "sorted");
+            let mut fc = core::mem::MaybeUninit::<TpcnForecast>::uninit();
+            assert_eq!(unsafe { tpcn_result_copy(e, i, fc.as_mut_ptr()) }, TpcnStatus::Ok);
+            let fc = unsafe { fc.assume_init() };
+            assert_eq!((fc.track, fc.instance, fc.modes as usize), (a.track, a.instance, a.modes));
+            assert_eq!(
+                fc.world[..a.modes].iter().flatten().flatten().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                want_world
+            );
+            assert!(fc.world[a.modes..].iter().flatten().flatten().all(|x| *x == 0.0));
+        }
+        assert_eq!(want.agents[0].track, 7, "the target first");
+        let mut v = core::mem::MaybeUninit::<TpcnAgentView>::uninit();
+        assert_eq!(unsafe { tpcn_result_agent(e, n, v.as_mut_ptr()) }, TpcnStatus::IndexOutOfRange);
+        assert_eq!((last_error(e).limit, last_error(e).value), (n as i64, n as i64));
+    }
+    // a failed prediction leaves no result
+    assert_eq!(unsafe { tpcn_scene_clear(e) }, TpcnStatus::Ok);
+    assert_eq!(add(e, 1, 1, &[(0.0, 0.0, 19)]), TpcnStatus::Ok);
+    assert_eq!(unsafe { tpcn_predict(e) }, TpcnStatus::SceneNoTarget);
+    assert_eq!(last_error(e).status, TpcnStatus::SceneNoTarget);
+    assert_eq!(unsafe { tpcn_result_count(e, &mut n) }, TpcnStatus::NoResult);
+}
+
+#[test]
+#[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
+fn scene_set_validates_lengths_and_kinds() {
+    let model = blob();
+    let mut mem = Mem::new();
+    let e = init(&mut mem, &model);
+    let mut a = arrays(&scene(1));
+    a.2[1] += 1;
+    assert_eq!(set(e, &a), TpcnStatus::LengthMismatch);
+    let info = last_error(e);
+    assert_eq!((info.limit, info.value), (a.3.len() as i64, a.3.len() as i64 + 1));
+    a.2[1] -= 1;
+    a.0[2] = 7;
+    assert_eq!(set(e, &a), TpcnStatus::InvalidKind);
+    assert_eq!((last_error(e).instance, last_error(e).value), (2, 7));
+    a.0[2] = 1;
+    // a fault of instance 3 (a lane point with frame 1): named, and the scene is left empty
+    let lane_start = (a.2[0] + a.2[1] + a.2[2]) as usize;
+    a.5[lane_start + 4] = 1;
+    assert_eq!(set(e, &a), TpcnStatus::SceneFrameOutOfRange);
+    let info = last_error(e);
+    assert_eq!((info.instance, info.point, info.frame), (3, 4, 1));
+    let (mut ni, mut np) = (9, 9);
+    unsafe { tpcn_scene_count(e, &mut ni, &mut np) };
+    assert_eq!((ni, np), (0, 0));
+    a.5[lane_start + 4] = 0;
+    assert_eq!(set(e, &a), TpcnStatus::Ok);
+    unsafe { tpcn_scene_count(e, &mut ni, &mut np) };
+    assert_eq!((ni, np), (5, a.3.len()));
+}

@@ -1,0 +1,209 @@
+//! The types of the header (`include/tpcn.h`): kinds, error details, the scene arrays, counters and forecasts.
+
+use core::ffi::c_char;
+use core::fmt::{self, Write as _};
+
+use super::{TpcnStatus, TPCN_HORIZON, TPCN_MAX_MODES};
+use crate::output::Counters;
+use crate::Kind;
+
+/// Kind of a scene instance (the values of the `kind` arguments).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TpcnKind {
+    /// The agent to forecast: exactly one per scene, observed at frame 19.
+    Target = 0,
+    /// Any other moving participant (forecast too).
+    Agent = 1,
+    /// A lane centerline: every point has frame 0.
+    Lane = 2,
+}
+
+pub(super) fn kind_of(v: u32) -> Option<Kind> {
+    match v {
+        0 => Some(Kind::Target),
+        1 => Some(Kind::Agent),
+        2 => Some(Kind::Lane),
+        _ => None,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Structs of the header
+// ---------------------------------------------------------------------------------------------------------------
+
+/// Details of the last failed call on an engine (`tpcn_engine_last_error`) or of a blob check
+/// (`tpcn_model_check`). Fields that do not apply to the status are -1.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct TpcnErrorInfo {
+    /// The status the call returned.
+    pub status: TpcnStatus,
+    /// Scene errors: the instance index (order of addition).
+    pub instance: i64,
+    /// Scene errors: the point index within the instance.
+    pub point: i64,
+    /// `SCENE_FRAME_OUT_OF_RANGE`: the frame.
+    pub frame: i64,
+    /// Model tensor errors: the tensor id (docs/FORMAT.md).
+    pub tensor: i64,
+    /// A limit: capacity (capacity, too many instances/points), length in the header (`MODEL_LENGTH`), header size
+    /// (`MODEL_TOO_SHORT`), supported version (`MODEL_VERSION`), stored CRC (`MODEL_CHECKSUM`).
+    pub limit: i64,
+    /// A value: needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
+    /// dtype code (`MODEL_TENSOR_DTYPE`), offset of the byte (`MODEL_PADDING`).
+    pub value: i64,
+    /// The Rust API's message, NUL-terminated, ASCII (e.g. "scene: instance 3 point 7: frame 25 out of range").
+    pub message: [c_char; 160],
+}
+
+impl TpcnErrorInfo {
+    pub(super) fn new(status: TpcnStatus) -> TpcnErrorInfo {
+        let mut info = TpcnErrorInfo {
+            status,
+            instance: -1,
+            point: -1,
+            frame: -1,
+            tensor: -1,
+            limit: -1,
+            value: -1,
+            message: [0; 160],
+        };
+        let text = status.message();
+        let _ = write!(MessageBuf::new(&mut info.message), "{}", text.trim_end_matches('\0'));
+        info
+    }
+
+    pub(super) fn with_message(mut self, args: fmt::Arguments<'_>) -> TpcnErrorInfo {
+        self.message = [0; 160];
+        let _ = MessageBuf::new(&mut self.message).write_fmt(args);
+        self
+    }
+}
+
+/// Writes into a fixed C string, truncating, always NUL-terminated.
+struct MessageBuf<'a> {
+    buf: &'a mut [c_char; 160],
+    len: usize,
+}
+
+impl<'a> MessageBuf<'a> {
+    fn new(buf: &'a mut [c_char; 160]) -> MessageBuf<'a> {
+        MessageBuf { buf, len: 0 }
+    }
+}
+
+impl fmt::Write for MessageBuf<'_> {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        for b in s.bytes() {
+            // keep the last byte for the NUL; non-ASCII bytes become '?' so the text stays valid in any C locale
+            if self.len + 1 >= self.buf.len() {
+                return Ok(());
+            }
+            let c = if b.is_ascii() { b } else { b'?' };
+            if let Some(slot) = self.buf.get_mut(self.len) {
+                *slot = c as c_char;
+            }
+            self.len += 1;
+        }
+        Ok(())
+    }
+}
+
+/// A whole scene as flat arrays (struct of arrays), for `tpcn_scene_set`: instance `i` has kind `kinds[i]`, track
+/// id `tracks[i]` and the next `lengths[i]` points of `x`, `y`, `frames` (instances are concatenated in order).
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct TpcnSceneArrays {
+    /// Number of instances (entries of `kinds`, `tracks`, `lengths`).
+    pub n_instances: usize,
+    /// `TPCN_KIND_*` of each instance.
+    pub kinds: *const u8,
+    /// Track id of each instance.
+    pub tracks: *const i64,
+    /// Points of each instance; they must sum to `n_points`.
+    pub lengths: *const u32,
+    /// Number of points (entries of `x`, `y`, `frames`).
+    pub n_points: usize,
+    /// World x of each point, m.
+    pub x: *const f64,
+    /// World y of each point, m.
+    pub y: *const f64,
+    /// Frame of each point: 0..=19 for agents (strictly increasing within an instance), 0 for lanes.
+    pub frames: *const i32,
+}
+
+/// Counters of the last prediction.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TpcnCounters {
+    /// Points that entered the network.
+    pub points_used: u64,
+    /// Points removed by the crop.
+    pub points_cropped: u64,
+    /// Instances that survived the crop.
+    pub instances: u64,
+    /// Forecast agents (target included).
+    pub agents: u64,
+    /// Distinct voxels per block.
+    pub voxels: [u64; 4],
+    /// Ball-query neighbours kept, summed over points, per block.
+    pub neighbours: [u64; 4],
+}
+
+impl From<&Counters> for TpcnCounters {
+    fn from(c: &Counters) -> Self {
+        let w = |v: usize| v as u64;
+        TpcnCounters {
+            points_used: w(c.points_used),
+            points_cropped: w(c.points_cropped),
+            instances: w(c.instances),
+            agents: w(c.agents),
+            voxels: c.voxels.map(w),
+            neighbours: c.neighbours.map(w),
+        }
+    }
+}
+
+/// A zero-copy view of one forecast agent, valid until the next `tpcn_predict`, `tpcn_engine_deinit` or
+/// `tpcn_engine_init` on the same engine memory.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct TpcnAgentView {
+    /// Track id, as given to the scene.
+    pub track: i64,
+    /// Index of the instance in the scene (order of addition).
+    pub instance: u32,
+    /// Number of modes K (1..=TPCN_MAX_MODES).
+    pub modes: u32,
+    /// Points per trajectory T (TPCN_HORIZON).
+    pub horizon: u32,
+    /// Trajectories in world coordinates, `modes * horizon * 2` doubles: mode `k`, step `t` is
+    /// `world[(k * horizon + t) * 2]` (x) and `[... + 1]` (y). Modes are sorted by `disp`, best first.
+    pub world: *const f64,
+    /// Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
+    /// and the true one; may be slightly negative), `modes` floats, ascending: best mode first.
+    pub disp: *const f32,
+}
+
+/// A copied forecast agent (`tpcn_result_copy`): owns its values, valid forever.
+#[repr(C)]
+#[derive(Clone, Copy, Debug)]
+pub struct TpcnForecast {
+    /// Track id, as given to the scene.
+    pub track: i64,
+    /// Index of the instance in the scene (order of addition).
+    pub instance: u32,
+    /// Number of modes K; entries past K are 0.
+    pub modes: u32,
+    /// Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
+    /// and the true one; may be slightly negative), ascending: best mode first.
+    pub disp: [f32; TPCN_MAX_MODES],
+    /// Trajectories in world coordinates, `[mode][t][x, y]`, modes sorted by `disp`.
+    pub world: [[[f64; 2]; TPCN_HORIZON]; TPCN_MAX_MODES],
+}
+
+/// An engine (opaque): lives in the memory given to `tpcn_engine_init`.
+pub struct TpcnEngine {
+    _opaque: [u8; 0],
+}
