@@ -1,5 +1,5 @@
 //! The field map of the blob (docs/FORMAT.md): the byte range of every field, the only place an offset of the
-//! format is written. The reader ([`super::Blob`], [`super::Model::from_bytes`]), both writers and
+//! format is written. The reader ([`super::View`], [`super::Model::from_bytes`]), both writers and
 //! `tpcn-tools inspect` all address the bytes through these ranges.
 //!
 //! Every field is a little-endian `u32`, `i32` or `f32` of 4 bytes unless its range says otherwise; an array

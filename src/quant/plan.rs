@@ -1,5 +1,5 @@
 //! How the int8 writer quantizes each weight: the activation scales a calibration chose ([`ActScales`]) and, per
-//! weight, the input and output scales, residual rescale and geometry columns it is quantized for ([`plan`]).
+//! weight, the input and output scales, residual rescale and geometry columns it is quantized for (`plan`).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::blob::naming::Slot;
