@@ -573,8 +573,8 @@ mod tests {
         assert!(e.contains("does not start with TPCNBLOB"), "{e}");
     }
 
-    /// A float blob written by the core's writer, decoded here independently: the config, the tensor count and
-    /// shapes agree with what was written; one flipped data byte is a checksum mismatch with both CRCs.
+    /// A float blob written by the core's writer, read back through the lenient view: the config, the tensor count
+    /// and shapes agree with what was written; one flipped data byte is a checksum mismatch with both CRCs.
     #[test]
     fn decodes_a_written_blob_and_flags_a_flipped_byte() {
         struct Zeros;
