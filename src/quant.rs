@@ -9,6 +9,7 @@
 
 pub mod engine;
 pub(crate) mod net;
+pub mod plan;
 
 use crate::kernels::Layer;
 
