@@ -20,6 +20,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -33,11 +34,17 @@ import train as TR  # noqa: E402
 
 
 @torch.no_grad()
-def head_rows(body: M.TPCN, ds: D.Dataset, batch: int = 16) -> dict:
-    """Every supervised agent of ``ds`` (all 30 future frames): pooled feature, history, frame, local ground truth."""
+def head_rows(body: M.TPCN, ds: D.Dataset, batch: int = 16, noise: float = 0.0, seed: int = 0) -> dict:
+    """Every supervised agent of ``ds`` (all 30 future frames): pooled feature, history, frame, local ground truth.
+    With ``noise`` > 0 every observed coordinate is first moved by Gaussian noise of that std (m; the target's t = 19
+    point too, so the frame moves with it), so that the head learns which changes of its inputs are noise."""
+    rng = np.random.default_rng(seed)
     cols = {"g": [], "hist": [], "rot": [], "gt": [], "is_target": [], "slots": [], "valid": []}
     for a in range(0, len(ds), batch):
-        samples = [D.make_sample(ds.scene(i)) for i in range(a, min(a + batch, len(ds)))]
+        scenes = [ds.scene(i) for i in range(a, min(a + batch, len(ds)))]
+        if noise > 0:
+            scenes = [replace(sc, xy=sc.xy + rng.normal(0.0, noise, size=sc.xy.shape)) for sc in scenes]
+        samples = [D.make_sample(sc) for sc in scenes]
         x = M.collate([s.inp for s in samples])
         f = x["features"]
         for blk, geo in zip(body.blocks, body.geometry(x)):
@@ -77,6 +84,9 @@ def main(argv=None):
     p.add_argument("--top1-weight", type=float, default=0.5)
     p.add_argument("--score-weight", type=float, default=1.0)
     p.add_argument("--cache", help="file for the head rows of --data (computed once, then read back)")
+    p.add_argument("--noisy-copies", type=int, default=0,
+                   help="also train on this many copies of --data with Gaussian position noise (--noise-std)")
+    p.add_argument("--noise-std", type=float, default=0.05, help="std of the copies' position noise, m")
     p.add_argument("--no-pooled", action="store_true", help="zero the pooled feature (history only: an ablation)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--threads", type=int, default=1)
@@ -103,6 +113,15 @@ def main(argv=None):
         rows = head_rows(body, D.Dataset(a.data))
         if a.cache:
             torch.save(rows, a.cache)
+    for c in range(a.noisy_copies):
+        path = f"{a.cache}.noise{a.noise_std}.{c}" if a.cache else None
+        if path and os.path.exists(path):
+            more = torch.load(path)
+        else:
+            more = head_rows(body, D.Dataset(a.data), noise=a.noise_std, seed=c + 1)
+            if path:
+                torch.save(more, path)
+        rows = {k: torch.cat([rows[k], more[k]]) for k in rows}
     if a.no_pooled:
         rows["g"] = torch.zeros_like(rows["g"])
     n = len(rows["g"])

@@ -34,6 +34,19 @@ pub struct Args {
     /// With `--plot-dir`: how many scenes of each group (best, median, worst).
     #[arg(long, default_value_t = 3, requires = "plot_dir", value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub plot_n: u64,
+    /// Also measure stability: move every observed input coordinate by uniform noise of +-MM millimetres and report
+    /// how far the target's forecast moves (docs/EVAL.md, "Stability").
+    #[arg(long, value_name = "MM")]
+    pub jitter: Option<f64>,
+    /// With `--jitter`: perturbed forecasts per scene.
+    #[arg(long, default_value_t = 8, requires = "jitter", value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub draws: u64,
+    /// With `--jitter`: measure on the first N scenes only (0: all).
+    #[arg(long, default_value_t = 0, requires = "jitter")]
+    pub jitter_scenes: usize,
+    /// With `--jitter`: seed of the noise.
+    #[arg(long, default_value_t = 0, requires = "jitter")]
+    pub seed: u64,
 }
 
 /// The scenes to evaluate and how many files a CSV import skipped.
@@ -169,6 +182,9 @@ struct JsonOut {
     /// The pictures of `--plot-dir` (absent without it).
     #[serde(skip_serializing_if = "Option::is_none")]
     plots: Option<Vec<Plot>>,
+    /// `--jitter` (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    stability: Option<crate::jitter::Stability>,
 }
 
 /// Run the subcommand.
@@ -185,6 +201,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(dir) => Some(plots(&mut fc, &data.scenes, &ev, dir, args.plot_n as usize)?),
         None => None,
     };
+    let stability = match args.jitter {
+        Some(mm) if !(mm.is_finite() && mm >= 0.0) => anyhow::bail!("--jitter {mm}: not a finite size >= 0 mm"),
+        Some(mm) => {
+            let n = if args.jitter_scenes == 0 { data.scenes.len() } else { args.jitter_scenes.min(data.scenes.len()) };
+            let bar = crate::progress::bar(n as u64, "jitter", "scenes", args.json);
+            let r =
+                crate::jitter::measure(&mut fc, &data.scenes[..n], mm, args.draws as usize, args.seed, || bar.inc(1));
+            bar.finish_and_clear();
+            Some(r.map_err(|e| anyhow::anyhow!("{label}: {e}"))?)
+        }
+        None => None,
+    };
     let m = ev.metrics;
     if args.json {
         let out = JsonOut {
@@ -195,6 +223,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             precision: fc.precision(),
             skipped_files: data.skipped,
             plots,
+            stability,
         };
         println!("{}", serde_json::to_string(&out)?);
         return Ok(());
@@ -214,6 +243,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("{:<8} {:>10.4} {:>10.4}", "minADE", m.min_ade1, m.min_ade6);
     println!("{:<8} {:>10.4} {:>10.4}", "minFDE", m.min_fde1, m.min_fde6);
     println!("{:<8} {:>10.4} {:>10.4}", "MR", m.mr1, m.mr6);
+    if let Some(s) = &stability {
+        println!(
+            "jitter     +-{} mm, {} scenes x {} draws: top-mode endpoint moves {:.3} m mean, {:.3} m p99; mode set \
+             (Hausdorff) {:.3} m mean, {:.3} m p99; top mode changes in {:.2} % of draws",
+            s.mm,
+            s.scenes,
+            s.draws,
+            s.top_move_mean,
+            s.top_move_p99,
+            s.set_move_mean,
+            s.set_move_p99,
+            100.0 * s.top_change
+        );
+    }
     for p in plots.iter().flatten() {
         println!(
             "wrote {} ({} {}: scene {} (id {}), minFDE6 {:.3} m)",

@@ -10,6 +10,7 @@ pub mod eval;
 pub mod forecast;
 pub mod import;
 pub mod inspect;
+pub mod jitter;
 pub mod metrics;
 pub mod plot;
 pub mod predict;

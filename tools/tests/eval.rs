@@ -457,3 +457,76 @@ fn a_split_without_files_is_an_error() {
     let e = stderr(&o);
     assert_eq!(e.trim_end().lines().last(), Some(format!("error: {d}: no scene to evaluate").as_str()), "{e}");
 }
+
+#[test]
+fn jitter_zero_moves_nothing_and_cv_moves_within_its_hand_bound() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let d = data.to_str().unwrap();
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", d, "--json", "--jitter", "0", "--draws", "3"]));
+    let s = &v["stability"];
+    assert_eq!((s["scenes"].as_u64(), s["draws"].as_u64()), (Some(4), Some(3)), "{v}");
+    for k in ["top_move_mean", "top_move_p99", "set_move_mean", "set_move_p99", "top_change"] {
+        assert_eq!(num(s, k), 0.0, "{k} in {s}");
+    }
+    // CV's endpoint is p19 + 30 (p19 - p14) / 5 = 7 p19 - 6 p14 (scene 12: p19 + 30 (p19 - p6) / 13; scene 13:
+    // p19): each coordinate moves by at most 13 x 1 mm, the endpoint by at most 13 sqrt(2) mm. One mode: the set move
+    // is the top move and the top mode never changes.
+    let v = json(&run(&["eval", "--baseline", "cv", "--data", d, "--json", "--jitter", "1", "--draws", "50"]));
+    let s = &v["stability"];
+    let bound = 13.0 * 2f64.sqrt() * 1e-3;
+    assert!(num(s, "top_move_mean") > 0.0 && num(s, "top_move_p99") <= bound, "{s}");
+    assert!(num(s, "top_move_p99") > 0.5 * 1e-3, "{s}");
+    assert_eq!(num(s, "set_move_mean"), num(s, "top_move_mean"), "{s}");
+    assert_eq!(num(s, "top_change"), 0.0, "{s}");
+    // seeded: the same run gives the same numbers, another seed other numbers
+    let again = json(&run(&["eval", "--baseline", "cv", "--data", d, "--json", "--jitter", "1", "--draws", "50"]));
+    assert_eq!(again["stability"], v["stability"]);
+    let other = json(&run(&[
+        "eval",
+        "--baseline",
+        "cv",
+        "--data",
+        d,
+        "--json",
+        "--jitter",
+        "1",
+        "--draws",
+        "50",
+        "--seed",
+        "7",
+    ]));
+    assert_ne!(other["stability"], v["stability"]);
+}
+
+#[test]
+fn jitter_on_the_shipped_model_reports_finite_moves() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let model = format!("{root}/models/default.tpcn");
+    let data = format!("{root}/tests/fixtures/av1_val.tpcnd");
+    let v = json(&run(&[
+        "eval",
+        "--model",
+        &model,
+        "--data",
+        &data,
+        "--json",
+        "--jitter",
+        "1",
+        "--draws",
+        "2",
+        "--jitter-scenes",
+        "3",
+    ]));
+    let s = &v["stability"];
+    // the fixture holds 2 scenes: --jitter-scenes 3 is clamped to them
+    assert_eq!((v["scenes"].as_u64(), s["scenes"].as_u64(), s["draws"].as_u64()), (Some(2), Some(2), Some(2)), "{v}");
+    for k in ["top_move_mean", "top_move_p99", "set_move_mean", "set_move_p99"] {
+        let x = num(s, k);
+        assert!((0.0..100.0).contains(&x), "{k} in {s}");
+    }
+    let t = num(s, "top_change");
+    assert!((0.0..=1.0).contains(&t), "{s}");
+    let bad = run(&["eval", "--baseline", "cv", "--data", &data, "--jitter=-1"]);
+    assert!(!bad.status.success() && stderr(&bad).contains("--jitter -1"), "{}", stderr(&bad));
+}
