@@ -78,6 +78,32 @@ def calibration(probs: list, preds: list, gts: list, bins: int = 10) -> dict:
     return {"ece": float(ece), "top_is_best": top / len(probs), "bins": rows}
 
 
+def plot_reliability(cal: dict, path: str, title: str) -> None:
+    """Reliability diagram of :func:`calibration`: bin mean probability against the fraction of best modes, with
+    each bin's count."""
+    from plotting import pyplot
+
+    plt = pyplot()
+    b = cal["bins"]
+    fig, ax = plt.subplots(figsize=(4.2, 4.2), dpi=80)
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="perfect calibration")
+    ax.plot([x["mean_prob"] for x in b], [x["freq_best"] for x in b], "o-", color="tab:red", label=title)
+    for x in b:
+        ax.annotate(str(x["n"]), (x["mean_prob"], x["freq_best"]), fontsize=6, xytext=(3, -8),
+                    textcoords="offset points")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("predicted probability of a mode (bin mean)", fontsize=7)
+    ax.set_ylabel("fraction of those modes that were the best of the K", fontsize=7)
+    ax.set_title(f"ECE {cal['ece']:.3f} (bin counts beside the points)", fontsize=8)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def top_is_best(preds: list, gts: list) -> float:
     """Fraction of scenes whose first-ranked mode has the lowest endpoint error of the K."""
     hits = [int(np.argmin(np.linalg.norm(w[:, -1] - g[-1][None], axis=1)) == 0) for w, g in zip(preds, gts)]
@@ -177,11 +203,16 @@ def main(argv=None):
     p.add_argument("--out", help="write the JSON here too")
     p.add_argument("--plot-dir", help="write PNG plots of the first --plot-n scenes here")
     p.add_argument("--plot-n", type=int, default=4)
+    p.add_argument("--reliability-plot", help="for a model with mode scores: write its reliability diagram (PNG)")
     p.add_argument("--rank", choices=["auto", "disp", "score"], default="auto",
                    help="mode order: by the mode scores where the model has them (auto), or by disp")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
     res = run(a.weights, a.dataset, a.batch, a.device, a.limit, a.plot_dir, a.plot_n, a.rank)
+    if a.reliability_plot:
+        if "calibration" not in res:
+            raise SystemExit(f"{a.weights}: no mode scores, no reliability diagram")
+        plot_reliability(res["calibration"], a.reliability_plot, os.path.basename(str(a.weights)))
     txt = json.dumps(res, indent=1)
     print(txt)
     if a.out:
