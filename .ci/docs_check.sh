@@ -12,10 +12,18 @@ cd "$(dirname "$0")/.."
 
 fail=0
 docs=(docs/*.md README.md tools/reference/*.md)
+# text data shipped beside the docs (measurement records such as docs/img/scaling.json)
+data=(docs/img/*.json)
 
 # 1a. docs: any occurrence, code blocks included.
 if grep -nE '(/work/|/root/|/home/|/Users/)' "${docs[@]}"; then
   echo "docs_check: machine-local absolute path in the docs above; use a repository-relative path or a placeholder such as \$DATA" >&2
+  fail=1
+fi
+
+# 1a'. the docs' data files: the same rule, /tmp/ included (a recorded path is no example command).
+if grep -nE '(/work/|/root/|/home/|/Users/|/tmp/)' "${data[@]}"; then
+  echo "docs_check: machine-local absolute path in a data file under docs/ above; record placeholders (\$DATA)" >&2
   fail=1
 fi
 
