@@ -694,13 +694,18 @@ class TPCN(nn.Module):
         slots = frame_slots(f, x, self.cfg["history"]) if self.head.frames else None
         traj, disp, score = self.head(gm[x["agent_instance"]], x.get("history"), slots)
         if self.head.history:
-            c, s = x["head_rot"][:, None, None, 0], x["head_rot"][:, None, None, 1]
-            tx, ty = traj[..., 0], traj[..., 1]
-            traj = torch.stack([c * tx - s * ty, s * tx + c * ty], -1)
+            traj = agent_to_local(traj, x["head_rot"])
         out = {"traj": traj, "disp": disp, "score": score}
         if return_blocks:
             out["blocks"] = blocks
         return out
+
+
+def agent_to_local(traj: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
+    """Agent-frame trajectories [A, K, T, 2] -> the local frame: ``(c*tx - s*ty, s*tx + c*ty)`` with each agent's
+    ``rot`` [A, 2] = (c, s) (``head_history``)."""
+    c, s = rot[:, None, None, 0], rot[:, None, None, 1]
+    return torch.stack([c * traj[..., 0] - s * traj[..., 1], s * traj[..., 0] + c * traj[..., 1]], -1)
 
 
 def frame_slots(f: torch.Tensor, x: dict, history: int):

@@ -62,12 +62,6 @@ def head_rows(body: M.TPCN, ds: D.Dataset, batch: int = 16, noise: float = 0.0, 
     return {k: torch.from_numpy(np.concatenate(v)) for k, v in cols.items()}
 
 
-def to_local(traj: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
-    """Agent-frame trajectories [A, K, T, 2] -> the scene frame, as ``TPCN.run`` does."""
-    c, s = rot[:, None, None, 0], rot[:, None, None, 1]
-    return torch.stack([c * traj[..., 0] - s * traj[..., 1], s * traj[..., 0] + c * traj[..., 1]], -1)
-
-
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--body", required=True, help="trained pooled-head model whose blocks are kept (.safetensors/.pt)")
@@ -140,7 +134,7 @@ def main(argv=None):
             i = perm[b : b + a.batch]
             slots = (rows["slots"][i].float(), rows["valid"][i]) if a.frames else None
             traj, disp, score = net.head(rows["g"][i], rows["hist"][i], slots)
-            loss, _, _ = TR.loss_fn(to_local(traj, rows["rot"][i]), disp, rows["gt"][i],
+            loss, _, _ = TR.loss_fn(M.agent_to_local(traj, rows["rot"][i]), disp, rows["gt"][i],
                                     torch.ones(len(i), dtype=torch.bool), rows["is_target"][i], a.target_weight,
                                     top1_weight=a.top1_weight, score=score, score_weight=a.score_weight)
             opt.zero_grad(set_to_none=True)
