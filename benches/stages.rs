@@ -127,7 +127,7 @@ fn main() {
                     b.iter(|| {
                         table.clear();
                         for (o, q) in slot.iter_mut().zip(p) {
-                            *o = table.insert(tpcn::spatial::voxel_of(*q, s).0).expect("voxel table");
+                            *o = table.insert(tpcn::voxel_hash::voxel_of(*q, s).0).expect("voxel table");
                         }
                         let nv = table.len();
                         tpcn::scatter::scatter_mean(&feat[..n], &slot[..n], 8, nv, &mut vmean, &mut count);

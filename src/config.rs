@@ -12,6 +12,8 @@ pub const MAX_MODES: usize = 6;
 pub const HORIZON: usize = 30;
 /// Observed frames; a config must say exactly this. Frame `HISTORY - 1` is "now".
 pub const HISTORY: usize = 20;
+/// Values of the head's history input (`head_history`, MODEL.md 3.4): 3 per observed frame.
+pub const HISTORY_INPUTS: usize = 3 * HISTORY;
 /// The frame of "now" (`t = 19`).
 pub const NOW: u8 = 19;
 /// Input features per point (MODEL.md section 2.7).
@@ -26,7 +28,7 @@ pub const MAX_INTERVAL: u32 = 1024;
 /// The values stored with the weights (MODEL.md section 5).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Config {
-    /// Config schema version (1).
+    /// Config schema version: 1 (no head switches: both `false`) or 2.
     pub version: u32,
     /// Input features (8).
     pub in_features: usize,
@@ -56,6 +58,10 @@ pub struct Config {
     pub history: usize,
     /// Half side of the crop square, m.
     pub crop: f32,
+    /// `head_history`: the head also reads each agent's ordered history in its own frame (MODEL.md 3.4).
+    pub head_history: bool,
+    /// `mode_scores`: a `head.score` layer gives each mode's probability (MODEL.md 3.4).
+    pub mode_scores: bool,
 }
 
 impl Default for Config {
@@ -79,6 +85,8 @@ impl Default for Config {
             horizon: HORIZON,
             history: HISTORY,
             crop: 48.0,
+            head_history: false,
+            mode_scores: false,
         }
     }
 }
@@ -111,8 +119,12 @@ impl Config {
     /// Checks every value against MODEL.md and the limits shared by every build (widths against an engine's
     /// capacities are checked by the engine).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.version != 1 {
-            return Err(bad("version", "must be 1"));
+        match self.version {
+            1 if self.head_history || self.mode_scores => {
+                return Err(bad("version", "1 has no head switches (head_history, mode_scores): must be 2"))
+            }
+            1 | 2 => {}
+            _ => return Err(bad("version", "must be 1 or 2")),
         }
         if self.in_features != IN_FEATURES {
             return Err(bad("in_features", "must be 8"));
@@ -163,6 +175,11 @@ impl Config {
             }
         }
         Ok(())
+    }
+
+    /// Inputs of the head's first layer: `C`, plus `3 * history` with `head_history` (MODEL.md 3.4).
+    pub fn head_input(&self) -> usize {
+        self.width + if self.head_history { HISTORY_INPUTS } else { 0 }
     }
 
     /// Widest per-point or per-voxel row the network stores: max(8, C, Cb, 2Cm).

@@ -32,7 +32,7 @@ pub const DEFAULT_NSAMPLE: usize = 32;
 /// Default row width capacity: max(8, C, Cb, 2Cm) of the model.
 pub const DEFAULT_WIDTH: usize = 64;
 /// Default head width capacity.
-pub const DEFAULT_HEAD: usize = 128;
+pub const DEFAULT_HEAD: usize = 512;
 
 /// The forecasting engine, all memory inside, capacities fixed at compile time:
 /// `P` points after the crop, `I` instances, `V` voxels per block, `A` forecast agents, `NS` max nsample,
@@ -158,8 +158,8 @@ fn pipeline<
             *k = kept;
         }
     }
-    let (pos, _, _) = geo.points();
-    let agents = Agents { pos, inst: geo.instances(&counts), frame: &frame, out };
+    let (pos, _, kt) = geo.points();
+    let agents = Agents { pos, kt, inst: geo.instances(&counts), frame: &frame, out };
     counters.agents = t.head(kernel, model, agents, obs)?;
     Ok((counters, frame))
 }

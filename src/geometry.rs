@@ -12,7 +12,7 @@ use crate::config::{Config, IN_FEATURES};
 use crate::error::{Error, Resource};
 use crate::preprocess::{self, Counts, Frame, Instance, Points};
 use crate::scene::Scene;
-use crate::spatial::{voxel_of, CONV_OFFSETS};
+use crate::voxel_hash::{voxel_of, CONV_OFFSETS};
 use crate::voxel_hash::{CellTable, TableFull};
 
 /// The geometry buffers of an engine: `P` points, `I` instances, `V` voxels per block.

@@ -1,8 +1,9 @@
-//! MODEL.md 3.4: per forecast agent the mean of `F_4`, the MLP, mode ranking, anchors and world coordinates.
+//! MODEL.md 3.4: per forecast agent the mean of `F_4`, its own frame and history (`head_history`), the MLP, the
+//! mode probabilities (`mode_scores`), mode ranking, anchors and world coordinates.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::blob::Model;
-use crate::config::{HORIZON, MAX_MODES};
+use crate::config::{Config, HISTORY_INPUTS, HORIZON, MAX_MODES};
 use crate::error::{Error, Resource};
 use crate::kernels::{linear, Kernel, Layer};
 use crate::observer::{Observer, Tap};
@@ -40,11 +41,78 @@ pub fn agents(inst: &[Instance]) -> impl Iterator<Item = (usize, &Instance)> {
     target.chain(inst.iter().enumerate().filter(|i| i.1.kind == Kind::Agent))
 }
 
-/// Where the head's results go: the points' local positions (for the anchors), the surviving instances, the
-/// scene's frame and the forecast slots.
+/// Scale of the history input, m (MODEL.md 3.4).
+pub const HISTORY_SCALE: f32 = 10.0;
+/// An agent's heading comes from the first earlier point at least this far from its anchor, m (MODEL.md 3.4).
+pub const HEADING_MIN: f32 = 0.5;
+
+/// One forecast agent's own frame and history input (MODEL.md 3.4, `head_history`): the rotation `(c, s)` of its
+/// heading in the scene's local frame and the `3 * history` values `x_h`, `[f][3]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AgentFrame {
+    /// `(c, s)`: the agent's heading in the local frame (`(1, 0)` when no point is far enough).
+    pub rot: [f32; 2],
+    /// `x_h`: per observed frame `f`, the point's offset from the anchor in the agent's frame / [`HISTORY_SCALE`]
+    /// and 1; `(0, 0, 0)` for a frame without a point.
+    pub hist: [f32; HISTORY_INPUTS],
+}
+
+impl AgentFrame {
+    /// The frame of an instance from its surviving points `pos` (local positions, canonical order; the last is
+    /// the anchor) and their frames `kt` (MODEL.md 3.4; f32, the reference's order of operations).
+    pub fn of(pos: &[[f32; 2]], kt: &[u8]) -> AgentFrame {
+        let a = pos.last().copied().unwrap_or([0.0; 2]);
+        let mut rot = [1.0f32, 0.0];
+        for q in pos.iter().rev().skip(1) {
+            let h = [a[0] - q[0], a[1] - q[1]];
+            let n = libm::sqrtf(h[0] * h[0] + h[1] * h[1]);
+            if n >= HEADING_MIN {
+                rot = [h[0] / n, h[1] / n];
+                break;
+            }
+        }
+        let [c, s] = rot;
+        let mut hist = [0.0; HISTORY_INPUTS];
+        for (p, &f) in pos.iter().zip(kt) {
+            let d = [p[0] - a[0], p[1] - a[1]];
+            let at = 3 * f as usize;
+            if let Some([x, y, v]) = hist.get_mut(at..at + 3) {
+                *x = (c * d[0] + s * d[1]) / HISTORY_SCALE;
+                *y = (-s * d[0] + c * d[1]) / HISTORY_SCALE;
+                *v = 1.0;
+            }
+        }
+        AgentFrame { rot, hist }
+    }
+
+    /// An offset `t` in the agent's frame, in the local frame: `(c*tx - s*ty, s*tx + c*ty)`.
+    #[inline]
+    pub fn to_local(&self, t: [f32; 2]) -> [f32; 2] {
+        let [c, s] = self.rot;
+        [c * t[0] - s * t[1], s * t[0] + c * t[1]]
+    }
+}
+
+/// The mode probabilities: `softmax(score)` over the first `k` (MODEL.md 3.4), max-subtracted.
+pub fn softmax(score: &[f32], prob: &mut [f32]) {
+    let m = score.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0f32;
+    for (p, &z) in prob.iter_mut().zip(score) {
+        *p = libm::expf(z - m);
+        sum += *p;
+    }
+    for p in prob.iter_mut().take(score.len()) {
+        *p /= sum;
+    }
+}
+
+/// Where the head's results go: the points' local positions and frames (for the anchors and the agents' own
+/// frames), the surviving instances, the scene's frame and the forecast slots.
 pub struct Agents<'a, 'o> {
     /// Local position of each point.
     pub pos: &'a [[f32; 2]],
+    /// Key frame of each point.
+    pub kt: &'a [u8],
     /// Surviving instances.
     pub inst: &'a [Instance],
     /// The scene's local frame.
@@ -64,43 +132,68 @@ impl Agents<'_, '_> {
     }
 }
 
-/// The head's raw outputs for one agent: `disp` and the trajectories in head mode order, `k` modes used.
+/// What [`finish`] reads besides the head's outputs.
+struct View<'a> {
+    pos: &'a [[f32; 2]],
+    frame: &'a Frame,
+    scores: bool,
+}
+
+/// The head's raw outputs for one agent: `disp`, the score logits and the trajectories in head mode order, `k`
+/// modes used.
 pub(crate) struct Modes {
     /// Modes used.
     pub k: usize,
     /// Expected endpoint error of each mode.
     pub disp: [f32; MAX_MODES],
-    /// Trajectory offsets of each mode.
+    /// Score logit of each mode (`mode_scores`; otherwise unused).
+    pub score: [f32; MAX_MODES],
+    /// Trajectory offsets of each mode (the agent's frame with `head_history`, else the local frame).
     pub raw: [[[f32; 2]; HORIZON]; MAX_MODES],
 }
 
 impl Modes {
     /// `k` modes, all zeros.
     pub fn new(k: usize) -> Self {
-        Modes { k: k.min(MAX_MODES), disp: [0.0; MAX_MODES], raw: [[[0.0; 2]; HORIZON]; MAX_MODES] }
+        Modes {
+            k: k.min(MAX_MODES),
+            disp: [0.0; MAX_MODES],
+            score: [0.0; MAX_MODES],
+            raw: [[[0.0; 2]; HORIZON]; MAX_MODES],
+        }
     }
 }
 
-/// Fills one agent's forecast from the head's raw outputs: ranks the modes, anchors them at the instance's last
-/// point and converts them to world coordinates. `q` is the instance's index among the surviving ones.
-fn finish(fc: &mut AgentForecast, q: usize, ins: &Instance, m: &Modes, pos: &[[f32; 2]], frame: &Frame) {
+/// Fills one agent's forecast from the head's raw outputs: the probabilities (`mode_scores`), ranks the modes,
+/// rotates them out of the agent's frame (`af`, `head_history`), anchors them at the instance's last point and
+/// converts them to world coordinates. `q` is the instance's index among the surviving ones.
+fn finish(fc: &mut AgentForecast, q: usize, ins: &Instance, m: &Modes, af: Option<&AgentFrame>, ag: &View<'_>) {
     let k = m.k;
     let mut order = [0u8; MAX_MODES];
     rank_modes(m.disp.get(..k).unwrap_or(&[]), &mut order);
-    let anchor = pos.get(ins.range().end.wrapping_sub(1)).copied().unwrap_or([0.0; 2]);
+    let mut prob = [0.0f32; MAX_MODES];
+    if ag.scores {
+        softmax(m.score.get(..k).unwrap_or(&[]), &mut prob);
+    }
+    let anchor = ag.pos.get(ins.range().end.wrapping_sub(1)).copied().unwrap_or([0.0; 2]);
     fc.track = ins.track;
     fc.instance = ins.source;
     fc.index = q as u32;
     fc.anchor = anchor;
     fc.modes = k;
     fc.order = order;
+    fc.prob = [0.0; MAX_MODES];
     for (r, &o) in order.iter().enumerate().take(k) {
         let src = m.raw.get(o as usize).copied().unwrap_or([[0.0; 2]; HORIZON]);
-        if let (Some(d), Some(loc), Some(wor)) = (fc.disp.get_mut(r), fc.local.get_mut(r), fc.world.get_mut(r)) {
+        if let (Some(d), Some(p), Some(loc), Some(wor)) =
+            (fc.disp.get_mut(r), fc.prob.get_mut(r), fc.local.get_mut(r), fc.world.get_mut(r))
+        {
             *d = m.disp.get(o as usize).copied().unwrap_or(0.0);
+            *p = prob.get(o as usize).copied().unwrap_or(0.0);
             for ((l, w), s) in loc.iter_mut().zip(wor.iter_mut()).zip(src.iter()) {
-                *l = [anchor[0] + s[0], anchor[1] + s[1]];
-                *w = frame.to_world(*l);
+                let off = af.map_or(*s, |af| af.to_local(*s));
+                *l = [anchor[0] + off[0], anchor[1] + off[1]];
+                *w = ag.frame.to_world(*l);
             }
         }
     }
@@ -116,19 +209,26 @@ pub(crate) fn traj_mode<'a>(traj: &Layer<'a>, m: usize) -> Layer<'a> {
     }
 }
 
-/// For each forecast agent (`a`-th, instance `ins`) runs `mlp(a, ins, modes)`, which fills the head's raw outputs
-/// (`modes.k` modes of the model's `modes`), then ranks and anchors them into the agent's slot; returns the number
-/// of forecast agents.
+/// For each forecast agent (`a`-th, instance `ins`) computes its own frame (`head_history`) and runs
+/// `mlp(a, ins, x_h, modes)` (`x_h` the history input, empty without `head_history`), which fills the head's raw
+/// outputs (`modes.k` modes of the model's `modes`), then ranks and anchors them into the agent's slot; returns
+/// the number of forecast agents.
 pub(crate) fn each_agent(
     ag: Agents<'_, '_>,
-    modes: usize,
-    mut mlp: impl FnMut(usize, &Instance, &mut Modes),
+    cfg: &Config,
+    mut mlp: impl FnMut(usize, &Instance, &[f32], &mut Modes),
 ) -> Result<usize, Error> {
     let count = ag.count()?;
-    for (a, ((q, ins), fc)) in agents(ag.inst).zip(ag.out.iter_mut()).enumerate() {
-        let mut m = Modes::new(modes);
-        mlp(a, ins, &mut m);
-        finish(fc, q, ins, &m, ag.pos, ag.frame);
+    let Agents { pos, kt, inst, frame, out } = ag;
+    let view = View { pos, frame, scores: cfg.mode_scores };
+    for (a, ((q, ins), fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
+        let af = cfg.head_history.then(|| {
+            let r = ins.range();
+            AgentFrame::of(pos.get(r.clone()).unwrap_or(&[]), kt.get(r).unwrap_or(&[]))
+        });
+        let mut m = Modes::new(cfg.modes);
+        mlp(a, ins, af.as_ref().map_or(&[][..], |f| &f.hist[..]), &mut m);
+        finish(fc, q, ins, &m, af.as_ref(), &view);
     }
     Ok(count)
 }
@@ -148,12 +248,15 @@ pub(crate) fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     let (c, h) = (cfg.width, cfg.head);
     let [g, _, _, _] = tmp;
     let [h1, h2] = hid;
-    each_agent(ag, cfg.modes, |a, ins, modes| {
+    each_agent(ag, cfg, |a, ins, hist, modes| {
         let g = g.get_mut(..c).unwrap_or(&mut []);
         run_mean(feat.get(ins.range()).unwrap_or(&[]), 0, c, g);
         obs.row(Tap::HeadMean, a, g);
+        if !hist.is_empty() {
+            obs.row(Tap::HeadHistory, a, hist);
+        }
         let h1 = h1.get_mut(..h).unwrap_or(&mut []);
-        linear(kernel, &hw.fc1, &[g], h1, true);
+        linear(kernel, &hw.fc1, &[g, hist], h1, true);
         obs.row(Tap::HeadHidden1, a, h1);
         let h2 = h2.get_mut(..h).unwrap_or(&mut []);
         linear(kernel, &hw.fc2, &[h1], h2, true);
@@ -162,6 +265,11 @@ pub(crate) fn run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         let dm = modes.disp.get_mut(..k).unwrap_or(&mut []);
         linear(kernel, &hw.disp, &[h2], dm, false);
         obs.row(Tap::HeadDisp, a, dm);
+        if cfg.mode_scores {
+            let sc = modes.score.get_mut(..k).unwrap_or(&mut []);
+            linear(kernel, &hw.score, &[h2], sc, false);
+            obs.row(Tap::HeadScore, a, sc);
+        }
         for (m, r) in modes.raw.iter_mut().enumerate().take(k) {
             let flat = r.as_flattened_mut();
             linear(kernel, &traj_mode(&hw.traj, m), &[h2], flat, false);

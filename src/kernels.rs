@@ -7,6 +7,8 @@
 //! the build enables.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
+use crate::quant::record::Quant;
+
 /// Element type of a stored tensor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DType {
@@ -144,87 +146,6 @@ impl<'a> Vector<'a> {
     pub fn iter(&self) -> impl Iterator<Item = f32> + 'a {
         let d = self.dtype;
         self.bytes.chunks_exact(d.size()).map(move |c| d.decode(c))
-    }
-}
-
-/// Bytes of the tensor-level header of an int8 weight's quantization record (docs/FORMAT.md).
-pub const QUANT_HEAD: usize = 16;
-/// Bytes per output channel of an int8 weight's quantization record.
-pub const QUANT_CHANNEL: usize = 20;
-
-/// Requantization parameters of one output channel of an int8 layer (docs/QUANTIZATION.md).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub struct Channel {
-    /// Fixed-point multiplier (`[2^30, 2^31)`, or 0).
-    pub mult: i32,
-    /// Shift: `> 0` left, `< 0` right (`-31..=31`).
-    pub shift: i32,
-    /// Geometry weights in accumulator units (the layer's two geometry columns; 0 for layers without any).
-    pub geo: [i32; 2],
-}
-
-/// The quantization record of an int8 weight: the input and output activation scales, an auxiliary multiplier
-/// (the residual rescale of `voxel.up`) and per output channel the weight scale, multiplier, shift and geometry
-/// weights. Read in place from the blob (validated by [`crate::Model::from_bytes`]).
-#[derive(Clone, Copy, Debug)]
-pub struct Quant<'a> {
-    head: &'a [u8],
-    ch: &'a [u8],
-}
-
-#[inline]
-fn le_i32(b: &[u8], off: usize) -> i32 {
-    b.get(off..).and_then(|b| b.first_chunk::<4>()).map_or(0, |c| i32::from_le_bytes(*c))
-}
-
-impl<'a> Quant<'a> {
-    /// No record (float layers).
-    pub const EMPTY: Quant<'static> = Quant { head: &[], ch: &[] };
-
-    /// A record over `bytes` for `channels` output channels, or `None` unless the length matches.
-    pub fn new(bytes: &'a [u8], channels: usize) -> Option<Self> {
-        let n = channels.checked_mul(QUANT_CHANNEL)?.checked_add(QUANT_HEAD)?;
-        if bytes.len() != n {
-            return None;
-        }
-        let (head, ch) = bytes.split_at_checked(QUANT_HEAD)?;
-        Some(Quant { head, ch })
-    }
-    /// Output channels described.
-    pub fn channels(&self) -> usize {
-        self.ch.len() / QUANT_CHANNEL
-    }
-    /// Scale of the layer's input activation (real = scale * int8).
-    pub fn s_in(&self) -> f32 {
-        f32::from_bits(le_i32(self.head, 0) as u32)
-    }
-    /// Scale of the layer's output activation (0 for the head's output layers, whose int32 results are
-    /// dequantized).
-    pub fn s_out(&self) -> f32 {
-        f32::from_bits(le_i32(self.head, 4) as u32)
-    }
-    /// The auxiliary multiplier and shift (`voxel.up`: `V1` scale over `V2` scale; otherwise 0).
-    pub fn aux(&self) -> (i32, i32) {
-        (le_i32(self.head, 8), le_i32(self.head, 12))
-    }
-    /// Weight scale of output channel `c` (0 if out of range).
-    #[inline]
-    pub fn w_scale(&self, c: usize) -> f32 {
-        f32::from_bits(le_i32(self.ch, c * QUANT_CHANNEL) as u32)
-    }
-    /// Requantization parameters of output channel `c` (zeros if out of range).
-    #[inline]
-    pub fn channel(&self, c: usize) -> Channel {
-        let o = c * QUANT_CHANNEL;
-        Channel {
-            mult: le_i32(self.ch, o + 4),
-            shift: le_i32(self.ch, o + 8),
-            geo: [le_i32(self.ch, o + 12), le_i32(self.ch, o + 16)],
-        }
-    }
-    /// Channels `start .. start + n` (same header; empty channels if out of range).
-    pub fn slice(&self, start: usize, n: usize) -> Quant<'a> {
-        Quant { head: self.head, ch: self.ch.get(start * QUANT_CHANNEL..(start + n) * QUANT_CHANNEL).unwrap_or(&[]) }
     }
 }
 

@@ -31,14 +31,19 @@ pub enum Tap {
     Temporal(u8),
     /// Head input `g` (per forecast agent, width C).
     HeadMean,
+    /// Head history input `x_h` (per forecast agent, width `3 * history`; `head_history` only).
+    HeadHistory,
     /// Head `h1` (per forecast agent, width H).
     HeadHidden1,
     /// Head `h2` (per forecast agent, width H).
     HeadHidden2,
     /// Head `disp` before sorting (per forecast agent, width K).
     HeadDisp,
-    /// Head `traj` of one mode before sorting (row `agent * K + k`, width 2T).
+    /// Head `traj` of one mode before sorting (row `agent * K + k`, width 2T; the agent's frame with
+    /// `head_history`).
     HeadTraj,
+    /// Head `score` logits before sorting (per forecast agent, width K; `mode_scores` only).
+    HeadScore,
 }
 
 /// Receives activations; row `index` of activation `tap` has the values `values`.

@@ -4,7 +4,8 @@
 use crate::config::{Config, BLOCKS, HORIZON, MAX_MODES};
 use crate::preprocess::Frame;
 
-/// The forecast of one agent. Modes are sorted by `disp` ascending (stable: ties keep the lower mode index).
+/// The forecast of one agent. Modes are sorted by `disp` ascending (stable: ties keep the lower mode index), each
+/// with its probability.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AgentForecast {
     /// Track id.
@@ -22,6 +23,10 @@ pub struct AgentForecast {
     /// section 3). A raw regression output: it may be slightly negative; how well it predicts the real error is
     /// measured in docs/ACCURACY.md.
     pub disp: [f32; MAX_MODES],
+    /// Each mode's **probability** (sorted like `disp`): the softmax of the head's `score` logits, the
+    /// probability that this mode is the best of the K (MODEL.md 3.4); the K sum to 1. All 0 for a model without
+    /// `mode_scores` ([`crate::Config::mode_scores`]). Calibration: docs/ACCURACY.md.
+    pub prob: [f32; MAX_MODES],
     /// Mode index in the head's output of each sorted entry.
     pub order: [u8; MAX_MODES],
     /// Trajectories in the scene's local frame (f32: anchor + offset), `[mode][t][xy]`.
@@ -39,6 +44,7 @@ impl AgentForecast {
         anchor: [0.0; 2],
         modes: 0,
         disp: [0.0; MAX_MODES],
+        prob: [0.0; MAX_MODES],
         order: [0; MAX_MODES],
         local: [[[0.0; 2]; HORIZON]; MAX_MODES],
         world: [[[0.0; 2]; HORIZON]; MAX_MODES],
@@ -47,6 +53,10 @@ impl AgentForecast {
     /// The used modes' expected endpoint errors in metres, ascending (see [`AgentForecast::disp`]).
     pub fn disp(&self) -> &[f32] {
         self.disp.get(..self.modes).unwrap_or(&[])
+    }
+    /// The used modes' probabilities, in the order of [`AgentForecast::disp`] (all 0 without `mode_scores`).
+    pub fn prob(&self) -> &[f32] {
+        self.prob.get(..self.modes).unwrap_or(&[])
     }
     /// The used world trajectories.
     pub fn world(&self) -> &[[[f64; 2]; HORIZON]] {

@@ -10,6 +10,12 @@
 pub mod engine;
 pub(crate) mod net;
 pub mod plan;
+pub mod record;
+mod write;
+
+pub use plan::{input_feature_scale, ActScales, BlockScales};
+pub use record::{Channel, Quant};
+pub use write::{encoded_len_int8, write_int8, BAD_SCALES, MAX_CHANNELS};
 
 use crate::kernels::Layer;
 

@@ -36,17 +36,6 @@ fn head_mut<const W: usize>(r: &mut [f32; W], n: usize) -> &mut [f32] {
     r.get_mut(..n).unwrap_or(&mut [])
 }
 
-/// The voxel of a position and its in-voxel offset embedding `e` (MODEL.md 3.2).
-#[inline]
-pub fn voxel_of(p: [f32; 2], s: f32) -> ([i32; 2], [f32; 2]) {
-    let q = [p[0] / s, p[1] / s];
-    let fl = [libm::floorf(q[0]), libm::floorf(q[1])];
-    ([fl[0] as i32, fl[1] as i32], [2.0 * (q[0] - fl[0]) - 1.0, 2.0 * (q[1] - fl[1]) - 1.0])
-}
-
-/// Offsets `o_k = (dx, dy)` of the submanifold conv, `k = (dy + 1) * 3 + (dx + 1)`.
-pub const CONV_OFFSETS: [[i32; 2]; 9] = [[-1, -1], [0, -1], [1, -1], [-1, 0], [0, 0], [1, 0], [-1, 1], [0, 1], [1, 1]];
-
 /// Runs the spatial module (f32) of block `geo.b` on its plan; returns the number of kept neighbours.
 pub(crate) fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
     kernel: &K,
@@ -157,34 +146,4 @@ pub(crate) fn run<K: Kernel, O: Observer, const P: usize, const V: usize, const 
         obs.row(Tap::Spatial(bt), i, s);
     }
     kept
-}
-
-#[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn voxel_floor_for_negatives() {
-        // x / s = -0.5 -> voxel -1, offset 2 * 0.5 - 1 = 0; y / s = 1.5 -> voxel 1, offset 0
-        assert_eq!(voxel_of([-0.1, 0.3], 0.2), ([-1, 1], [0.0, 0.0]));
-        // exactly on a boundary: -1 -> voxel -1 offset -1; 0 -> voxel 0 offset -1 (offsets are in [-1, 1))
-        assert_eq!(voxel_of([-0.25, 0.0], 0.25), ([-1, 0], [-1.0, -1.0]));
-        // -0.01 / 0.2 = -0.05 -> voxel -1, offset 2 * 0.95 - 1 = 0.9 (f32)
-        let (v, e) = voxel_of([-0.01, 47.99], 0.2);
-        assert_eq!(v, [-1, 239]);
-        let q = -0.01f32 / 0.2;
-        assert_eq!(e[0], 2.0 * (q - (-1.0)) - 1.0);
-        assert!((e[0] - 0.9).abs() < 1e-6 && (e[1] - 0.9).abs() < 1e-3);
-    }
-
-    #[test]
-    fn conv_offset_order() {
-        for (k, o) in CONV_OFFSETS.iter().enumerate() {
-            assert_eq!(k as i32, (o[1] + 1) * 3 + (o[0] + 1), "k = {k}");
-        }
-        assert_eq!(CONV_OFFSETS[4], [0, 0]);
-        assert_eq!(CONV_OFFSETS[1], [0, -1]);
-        assert_eq!(CONV_OFFSETS[3], [-1, 0]);
-    }
 }

@@ -84,8 +84,9 @@ pub fn run<K: Kernel, O: Observer, const W: usize>(
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
 mod tests {
     use super::*;
-    use crate::kernels::{DType, Layer, Matrix, Portable, Quant, Vector};
+    use crate::kernels::{DType, Layer, Matrix, Portable, Vector};
     use crate::observer::NoObserver;
+    use crate::quant::Quant;
     use crate::scene::Kind;
 
     fn le(v: &[f32]) -> std::vec::Vec<u8> {

@@ -4,7 +4,8 @@
 use std::fs;
 use std::path::Path;
 
-use tpcn::blob::{self, ActScales, BlockScales, Precision, TensorSource};
+use tpcn::blob::{self, Precision, TensorSource};
+use tpcn::quant::{ActScales, BlockScales};
 use tpcn::{Config, TensorId};
 use tpcn_tools::dataset::{self, Kind};
 
@@ -79,8 +80,8 @@ fn main() {
     let mut bs = BlockScales { proj: v, down: v, conv: v, vout: v, pv: v, spatial: v, out: v, ..Default::default() };
     bs.mil.iter_mut().take(cfg.n_intervals).for_each(|m| *m = v);
     let act = ActScales { input: v, blocks: [bs; 4], h1: v, h2: v };
-    let mut b8 = vec![0u8; blob::encoded_len_int8(&cfg)];
-    let n = blob::write_int8(&cfg, &Tiny(cfg), &act, &mut b8).unwrap();
+    let mut b8 = vec![0u8; tpcn::quant::encoded_len_int8(&cfg)];
+    let n = tpcn::quant::write_int8(&cfg, &Tiny(cfg), &act, &mut b8).unwrap();
     tpcn::Model::from_bytes(&b8[..n]).expect("the tiny int8 seed model is valid");
     let mut mode8 = vec![0u8];
     mode8.extend(&b8[..n]);

@@ -70,10 +70,14 @@ pub mod config {
     pub const N_INTERVALS: Field = 112..116;
     /// `intervals`, 8 x u32 (the first L used).
     pub const INTERVALS: Field = 116..148;
+    /// `head_history`, 0 or 1.
+    pub const HEAD_HISTORY: Field = 148..152;
+    /// `mode_scores`, 0 or 1.
+    pub const MODE_SCORES: Field = 152..156;
 }
 
 /// Reserved header bytes (0).
-pub const RESERVED: Field = 148..160;
+pub const RESERVED: Field = 156..160;
 /// Bytes of the fixed header; the tensor table starts here.
 pub const HEADER_LEN: usize = RESERVED.end;
 
@@ -125,7 +129,7 @@ pub mod dtype {
 }
 
 /// The quantization record of an int8 weight (offsets from the record's start; read by
-/// [`crate::kernels::Quant`]).
+/// [`crate::quant::Quant`]).
 pub mod record {
     use super::Field;
 
@@ -158,9 +162,8 @@ pub mod record {
 }
 
 const _: () = {
-    assert!(record::HEAD_LEN == crate::kernels::QUANT_HEAD);
-    assert!(record::CHANNEL_LEN == crate::kernels::QUANT_CHANNEL);
-    assert!(config::INTERVALS.end == RESERVED.start);
+    assert!(config::INTERVALS.end == config::HEAD_HISTORY.start);
+    assert!(config::MODE_SCORES.end == RESERVED.start);
     assert!(config::RADII.end - config::RADII.start == 4 * crate::config::BLOCKS);
     assert!(config::INTERVALS.end - config::INTERVALS.start == 4 * crate::config::MAX_INTERVALS);
 };
@@ -214,6 +217,8 @@ mod tests {
                 c::VOXEL_SIZES,
                 c::N_INTERVALS,
                 c::INTERVALS,
+                c::HEAD_HISTORY,
+                c::MODE_SCORES,
                 RESERVED,
             ],
             HEADER_LEN,

@@ -5,36 +5,33 @@
 //!   `tpcn-tools inspect` uses to show even a broken blob, [`View::new_checked`] checks the header
 //!   (length, magic, version, checksum) first;
 //! - `read`: [`Model::from_bytes`], which validates everything once, then reads the weights in place;
-//! - `write`, `write_int8`: [`write()`] (f32 and f16) and [`write_int8`], the allocation-free writers of
-//!   `tpcn-tools convert`;
+//! - `write`: [`write()`] (f32 and f16), the allocation-free float writer of `tpcn-tools convert`;
 //! - `naming`: tensor ids, their names and shapes.
 //!
-//! The int8 writer's per-layer scales are planned in [`crate::quant::plan`].
+//! The int8 writer, [`crate::quant::write_int8`], lives with the rest of the quantization in [`crate::quant`]; it
+//! emits through the same field map and [`View`].
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 pub mod field;
 pub(crate) mod naming;
 mod read;
-mod view;
-mod write;
-mod write_int8;
+pub(crate) mod view;
+pub(crate) mod write;
 
-pub use crate::quant::plan::{input_feature_scale, ActScales, BlockScales};
 pub use naming::{Shape, TensorId};
 pub use read::{BlockWeights, HeadWeights, Model, ModelError, TensorFault};
 pub use view::{Entry, View};
 pub use write::{encoded_len, write, Precision, TensorSource, WriteError};
-pub use write_int8::{encoded_len_int8, write_int8, BAD_SCALES, MAX_CHANNELS};
 
 use crate::kernels::DType;
 
 /// First 8 bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"TPCNBLOB";
-/// The format version this build reads and writes. Version 2 (this one): an int8 model's ReLU activations are
-/// unsigned 8-bit (`0..=255`, docs/QUANTIZATION.md), so its activation scales mean something else than in
-/// version 1 (signed, `0..=127`); float blobs are laid out as in version 1. Version 1 blobs are refused
-/// (`ModelError::Version`): reconvert them from their safetensors.
-pub const FORMAT_VERSION: u32 = 2;
+/// The format version this build reads and writes. Version 3 (this one) records the head switches
+/// `head_history` and `mode_scores` in the header (docs/FORMAT.md) and may hold `head.score`; version 2 had
+/// neither, version 1 had signed int8 activations. Older blobs are refused (`ModelError::Version`, naming what
+/// changed): reconvert them from their safetensors.
+pub const FORMAT_VERSION: u32 = 3;
 /// Bytes of the fixed header (magic .. config); the tensor table starts here.
 pub const HEADER_LEN: usize = field::HEADER_LEN;
 /// Bytes per tensor table entry.
@@ -50,16 +47,16 @@ pub const CRC_START: usize = field::CRC.end;
 
 const _: () = assert!(MAGIC.len() == field::MAGIC.end - field::MAGIC.start);
 
-const fn align_up(v: usize) -> usize {
+pub(crate) const fn align_up(v: usize) -> usize {
     v.div_ceil(ALIGN) * ALIGN
 }
 
 /// The data section's offset for `count` tensors: the table's end, aligned.
-const fn data_offset(count: usize) -> usize {
+pub(crate) const fn data_offset(count: usize) -> usize {
     align_up(HEADER_LEN + count * ENTRY_LEN)
 }
 
-fn tensor_bytes(d: DType, numel: usize) -> usize {
+pub(crate) fn tensor_bytes(d: DType, numel: usize) -> usize {
     numel * d.size()
 }
 

@@ -7,10 +7,10 @@ use crate::config::{Config, BLOCKS};
 /// Per-block tensor slots (id = block * 32 + slot); MIL interval `j` uses slots `16 + 2j` (weight), `17 + 2j` (bias).
 const BLOCK_LAYERS: [&str; 8] =
     ["point", "voxel.proj", "voxel.down", "voxel.conv", "voxel.up", "voxel.to_point", "fuse", "temporal.out"];
-const HEAD_LAYERS: [&str; 4] = ["fc1", "fc2", "traj", "disp"];
+const HEAD_LAYERS: [&str; 5] = ["fc1", "fc2", "traj", "disp", "score"];
 const HEAD_BASE: u16 = 128;
 /// One more than the largest tensor id.
-pub(crate) const ID_LIMIT: usize = HEAD_BASE as usize + 8;
+pub(crate) const ID_LIMIT: usize = HEAD_BASE as usize + 2 * HEAD_LAYERS.len();
 
 /// Identifies one tensor of MODEL.md section 6; [`fmt::Display`] writes its name there.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -41,7 +41,7 @@ impl TensorId {
             }
         } else {
             let s = v - HEAD_BASE as usize;
-            (s < 8).then_some((Slot::Head(s / 2), s % 2 == 1))
+            (s < 2 * HEAD_LAYERS.len()).then_some((Slot::Head(s / 2), s % 2 == 1))
         }
     }
 
@@ -80,10 +80,12 @@ impl TensorId {
                 (cm, if j == 0 { c } else { 2 * cm })
             }
             Slot::Head(l) => match l {
-                0 => (h, c),
+                0 => (h, cfg.head_input()),
                 1 => (h, h),
                 2 => (cfg.modes * cfg.horizon * 2, h),
-                _ => (cfg.modes, h),
+                3 => (cfg.modes, h),
+                4 if cfg.mode_scores => (cfg.modes, h),
+                _ => return None,
             },
         };
         Some(if bias { Shape::new(&[out]) } else { Shape::new(&[out, inp]) })

@@ -6,7 +6,8 @@ use super::field::{self, dtype};
 use super::naming::{Shape, Slot, ID_LIMIT};
 use super::{tensor_bytes, View, ALIGN, ENTRY_LEN, FORMAT_VERSION, HEADER_LEN, MAX_TENSORS};
 use crate::config::{Config, ConfigError, BLOCKS, MAX_INTERVALS};
-use crate::kernels::{DType, Layer, Matrix, Quant, Vector};
+use crate::kernels::{DType, Layer, Matrix, Vector};
+use crate::quant::Quant;
 use crate::TensorId;
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -100,6 +101,12 @@ impl fmt::Display for ModelError {
                 "blob format version 1 (int8 activations signed), this build reads {FORMAT_VERSION} (unsigned ReLU \
                  activations): reconvert the model from its safetensors with this build's tpcn-tools convert"
             ),
+            ModelError::Version { found: 2 } => write!(
+                f,
+                "blob format version 2 (no head switches in the header), this build reads {FORMAT_VERSION} \
+                 (head_history, mode_scores): reconvert the model from its safetensors with this build's tpcn-tools \
+                 convert"
+            ),
             ModelError::Version { found } => {
                 write!(f, "blob format version {found}, this build reads {FORMAT_VERSION}")
             }
@@ -147,7 +154,7 @@ pub struct BlockWeights<'a> {
 /// Weights of the head.
 #[derive(Clone, Copy, Debug)]
 pub struct HeadWeights<'a> {
-    /// `[H, C]`.
+    /// `[H, C_h]` (`C_h` = [`Config::head_input`]).
     pub fc1: Layer<'a>,
     /// `[H, H]`.
     pub fc2: Layer<'a>,
@@ -155,6 +162,8 @@ pub struct HeadWeights<'a> {
     pub traj: Layer<'a>,
     /// `[K, H]`.
     pub disp: Layer<'a>,
+    /// `[K, H]` with `mode_scores`; empty otherwise.
+    pub score: Layer<'a>,
 }
 
 impl BlockWeights<'_> {
@@ -205,6 +214,11 @@ impl<'a> Model<'a> {
         if blob.n_blocks() != BLOCKS as u32 {
             return Err(ModelError::Config(ConfigError { key: "radii", reason: "the model must have 4 blocks" }));
         }
+        for (key, f) in [("head_history", field::config::HEAD_HISTORY), ("mode_scores", field::config::MODE_SCORES)] {
+            if blob.u32(f).is_some_and(|v| v > 1) {
+                return Err(ModelError::Config(ConfigError { key, reason: "must be 0 or 1" }));
+            }
+        }
         config.validate().map_err(ModelError::Config)?;
 
         let total = bytes.len();
@@ -216,7 +230,13 @@ impl<'a> Model<'a> {
             config,
             int8: false,
             blocks: [EMPTY_BLOCK; BLOCKS],
-            head: HeadWeights { fc1: Layer::EMPTY, fc2: Layer::EMPTY, traj: Layer::EMPTY, disp: Layer::EMPTY },
+            head: HeadWeights {
+                fc1: Layer::EMPTY,
+                fc2: Layer::EMPTY,
+                traj: Layer::EMPTY,
+                disp: Layer::EMPTY,
+                score: Layer::EMPTY,
+            },
         };
         let mut seen = [false; ID_LIMIT];
         // int8-ness of the first tensor: every other must agree (int8 weights with int32 biases, or floats)
@@ -264,7 +284,7 @@ impl<'a> Model<'a> {
                     .get(q_off..q_off + q_len)
                     .and_then(|b| Quant::new(b, channels))
                     .ok_or(err(TensorFault::Reserved))?;
-                if !quant_record_ok(&q) {
+                if !q.is_usable() {
                     return Err(err(TensorFault::Reserved));
                 }
                 q
@@ -331,7 +351,8 @@ impl<'a> Model<'a> {
                 0 => &mut self.head.fc1,
                 1 => &mut self.head.fc2,
                 2 => &mut self.head.traj,
-                _ => &mut self.head.disp,
+                3 => &mut self.head.disp,
+                _ => &mut self.head.score,
             },
         };
         if bias {
@@ -391,21 +412,4 @@ fn first_nonzero_padding(blob: &View<&[u8]>, count: usize, data: usize) -> Optio
         }
     }
     None
-}
-
-/// Values of an int8 record the engine can use: positive finite scales (output scale 0 allowed: dequantized
-/// outputs), multipliers in `0..2^31`, shifts in `-31..=31`.
-fn quant_record_ok(q: &Quant<'_>) -> bool {
-    let pos = |v: f32| v.is_finite() && v > 0.0;
-    let (am, ash) = q.aux();
-    let s_out = q.s_out();
-    pos(q.s_in())
-        && s_out.is_finite()
-        && s_out >= 0.0
-        && am >= 0
-        && (-31..=31).contains(&ash)
-        && (0..q.channels()).all(|c| {
-            let ch = q.channel(c);
-            pos(q.w_scale(c)) && ch.mult >= 0 && (-31..=31).contains(&ch.shift)
-        })
 }

@@ -130,6 +130,8 @@ impl<T: AsRef<[u8]>> View<T> {
             horizon: u(cf::HORIZON)?,
             history: u(cf::HISTORY)?,
             crop: self.f32(cf::CROP)?,
+            head_history: self.u32(cf::HEAD_HISTORY)? != 0,
+            mode_scores: self.u32(cf::MODE_SCORES)? != 0,
         };
         for (k, r) in c.radii.iter_mut().enumerate() {
             *r = self.f32(item(cf::RADII, k))?;
@@ -189,7 +191,7 @@ impl Entry<'_> {
 }
 
 /// What one table entry records (the writers' side of [`Entry`]).
-pub(super) struct EntryRepr {
+pub(crate) struct EntryRepr {
     pub id: TensorId,
     pub dtype: u8,
     pub rank: usize,
@@ -202,12 +204,12 @@ pub(super) struct EntryRepr {
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
     /// All the bytes, for writing.
-    pub(super) fn bytes_mut(&mut self) -> &mut [u8] {
+    pub(crate) fn bytes_mut(&mut self) -> &mut [u8] {
         self.buf.as_mut()
     }
 
     /// Writes `v` at `f` (nothing if `f` lies past the bytes or `v` does not fit it).
-    pub(super) fn put(&mut self, f: Field, v: &[u8]) {
+    pub(crate) fn put(&mut self, f: Field, v: &[u8]) {
         if let Some(d) = self.buf.as_mut().get_mut(f) {
             if d.len() == v.len() {
                 d.copy_from_slice(v);
@@ -216,7 +218,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
     }
 
     /// Writes `v` little-endian at the 4-byte field `f`.
-    pub(super) fn put_u32(&mut self, f: Field, v: u32) {
+    pub(crate) fn put_u32(&mut self, f: Field, v: u32) {
         self.put(f, &v.to_le_bytes());
     }
 
@@ -226,7 +228,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
 
     /// Zeroes the bytes and writes the fixed header and config for `count` tensors and `total` bytes (the table
     /// and the data follow).
-    pub(super) fn emit_header(&mut self, cfg: &Config, count: usize, total: usize) {
+    pub(crate) fn emit_header(&mut self, cfg: &Config, count: usize, total: usize) {
         self.buf.as_mut().fill(0);
         self.put(field::MAGIC, &MAGIC);
         self.put_u32(field::VERSION, FORMAT_VERSION);
@@ -250,6 +252,8 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
             self.put(item(cf::RADII, k), &cfg.radii.get(k).copied().unwrap_or(0.0).to_le_bytes());
             self.put(item(cf::VOXEL_SIZES, k), &cfg.voxel_sizes.get(k).copied().unwrap_or(0.0).to_le_bytes());
         }
+        self.put_u32(cf::HEAD_HISTORY, cfg.head_history as u32);
+        self.put_u32(cf::MODE_SCORES, cfg.mode_scores as u32);
         self.put_usize(cf::N_INTERVALS, cfg.n_intervals);
         for (k, t) in cfg.intervals.iter().enumerate() {
             self.put_u32(item(cf::INTERVALS, k), *t);
@@ -257,7 +261,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
     }
 
     /// Writes table entry `e` (the table at [`HEADER_LEN`], as [`View::emit_header`] records).
-    pub(super) fn emit_entry(&mut self, e: usize, r: &EntryRepr) {
+    pub(crate) fn emit_entry(&mut self, e: usize, r: &EntryRepr) {
         let at = |f: Field| field::at(HEADER_LEN + e * entry::SIZE, f);
         let byte = |o: usize| at(o..o + 1);
         self.put(at(entry::ID), &r.id.0.to_le_bytes());
@@ -275,7 +279,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
     }
 
     /// Computes and stores the checksum: the last step of a writer.
-    pub(super) fn emit_crc(&mut self) {
+    pub(crate) fn emit_crc(&mut self) {
         let crc = self.crc_computed();
         self.put_u32(field::CRC, crc);
     }

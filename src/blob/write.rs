@@ -130,7 +130,7 @@ pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &m
 }
 
 /// The values of `id` from `src`, checked for their number.
-pub(super) fn source_tensor<'s>(
+pub(crate) fn source_tensor<'s>(
     src: &'s dyn TensorSource,
     id: TensorId,
     shape: &Shape,

@@ -50,9 +50,9 @@ use types::kind_of;
 
 /// Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 /// layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-pub const TPCN_ABI_VERSION: u32 = 2;
+pub const TPCN_ABI_VERSION: u32 = 3;
 /// The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
-pub const TPCN_BLOB_FORMAT_VERSION: u32 = 2;
+pub const TPCN_BLOB_FORMAT_VERSION: u32 = 3;
 /// The most modes (K) a forecast has.
 pub const TPCN_MAX_MODES: usize = 6;
 /// Future points per trajectory (T, 10 Hz, 3 s).
@@ -69,10 +69,10 @@ pub const TPCN_MAX_AGENTS: usize = 256;
 pub const TPCN_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_ENGINE_SIZE: usize = 16_270_304;
+pub const TPCN_ENGINE_SIZE: usize = 16_279_616;
 /// Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_ENGINE_SIZE: usize = 16_266_896;
+pub const TPCN_ENGINE_SIZE: usize = 16_276_176;
 
 const _: () = {
     assert!(TPCN_BLOB_FORMAT_VERSION == blob::FORMAT_VERSION);

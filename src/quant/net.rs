@@ -16,13 +16,14 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::ball_query::Neighbours;
-use crate::blob::{input_feature_scale, BlockWeights, Model};
-use crate::config::{Config, HORIZON, IN_FEATURES, MAX_MODES};
+use crate::blob::{BlockWeights, Model};
+use crate::config::{Config, HORIZON, IN_FEATURES};
 use crate::error::Error;
 use crate::geometry::Block;
 use crate::head::{each_agent, traj_mode, Agents};
 use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
 use crate::observer::{Observer, Tap};
+use crate::quant::input_feature_scale;
 use crate::quant::{div_round, quantize, quantize_geo, relu_u8, sat_i8, Multiplier, Requant};
 use crate::scatter::for_each_run;
 
@@ -121,7 +122,7 @@ fn tap_as<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[u8]
 }
 
 /// Quantizes the input features `f` of one point (MODEL.md 2.7) into `row` at the input scales of `model`
-/// (`blob::input_feature_scale`): signed int8, stored as bytes.
+/// (`quant::input_feature_scale`): signed int8, stored as bytes.
 #[inline]
 pub(crate) fn quantize_input(model: &Model<'_>, f: &[f32; IN_FEATURES], row: &mut [u8]) {
     let s_in0 = model.blocks[0].point.q.s_in();
@@ -703,8 +704,9 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
     }
 }
 
-/// The head (int8) on `F_4` in `feat`; the trajectories and displacements are dequantized from their int32
-/// accumulators.
+/// The head (int8) on `F_4` in `feat`; the trajectories, displacements and scores are dequantized from their
+/// int32 accumulators. With `head_history` the history input `x_h` enters `fc1` unquantized (f32): its columns of
+/// the int8 weight multiply it and the sum is rounded into the accumulator's units ([`history_into`]).
 pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     kernel: &K,
     model: &Model<'_>,
@@ -721,7 +723,7 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
     let mut h1 = [0u8; H];
     let mut h2 = [0u8; H];
     let (r1, r2) = (Requant::<H>::of(&hw.fc1), Requant::<H>::of(&hw.fc2));
-    each_agent(ag, cfg.modes, |a, ins, modes| {
+    each_agent(ag, cfg, |a, ins, hist, modes| {
         let rows = feat.get(ins.range()).unwrap_or(&[]);
         let s = sum.get_mut(..c).unwrap_or(&mut []);
         s.fill(0);
@@ -734,8 +736,12 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
             *d = relu_u8(div_round(x, rows.len() as u32));
         }
         tap::<O, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
+        if !hist.is_empty() {
+            obs.row(Tap::HeadHistory, a, hist);
+        }
         let ac = acc.get_mut(..h).unwrap_or(&mut []);
         affine(kernel, &hw.fc1, &[head(&gm, c)], ac);
+        history_into(&hw.fc1, c, hist, ac);
         r1.relu_out(ac, h1.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
         affine(kernel, &hw.fc2, &[h1.get(..h).unwrap_or(&[])], ac);
@@ -743,25 +749,48 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         tap::<O, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
         let x = h2.get(..h).unwrap_or(&[]);
         let k = modes.k;
-        let mut da = [0i32; MAX_MODES];
-        let da = da.get_mut(..k).unwrap_or(&mut []);
-        affine(kernel, &hw.disp, &[x], da);
-        let s_h2 = hw.disp.q.s_in();
-        for (o, (d, &v)) in modes.disp.iter_mut().zip(da.iter()).enumerate() {
-            *d = v as f32 * (hw.disp.q.w_scale(o) * s_h2);
-        }
+        dequantized(kernel, &hw.disp, x, modes.disp.get_mut(..k).unwrap_or(&mut []));
         obs.row(Tap::HeadDisp, a, modes.disp.get(..k).unwrap_or(&[]));
+        if cfg.mode_scores {
+            dequantized(kernel, &hw.score, x, modes.score.get_mut(..k).unwrap_or(&mut []));
+            obs.row(Tap::HeadScore, a, modes.score.get(..k).unwrap_or(&[]));
+        }
         for (m, r) in modes.raw.iter_mut().enumerate().take(k) {
-            let layer = traj_mode(&hw.traj, m);
-            let mut ta = [0i32; HORIZON * 2];
-            affine(kernel, &layer, &[x], &mut ta);
             let flat = r.as_flattened_mut();
-            for (o, (d, &v)) in flat.iter_mut().zip(ta.iter()).enumerate() {
-                *d = v as f32 * (layer.q.w_scale(o) * s_h2);
-            }
+            dequantized(kernel, &traj_mode(&hw.traj, m), x, flat);
             obs.row(Tap::HeadTraj, a * k + m, flat);
         }
     })
+}
+
+/// `out = W x + b` of an output layer (`out.len()` <= 2T rows) on the `u8` row `x`, dequantized to f32: the int32
+/// accumulator times the row's weight scale times the input scale.
+fn dequantized<K: Kernel>(kernel: &K, l: &Layer<'_>, x: &[u8], out: &mut [f32]) {
+    let mut a = [0i32; HORIZON * 2];
+    let a = a.get_mut(..out.len()).unwrap_or(&mut []);
+    affine(kernel, l, &[x], a);
+    let s_in = l.q.s_in();
+    for (o, (d, &v)) in out.iter_mut().zip(a.iter()).enumerate() {
+        *d = v as f32 * (l.q.w_scale(o) * s_in);
+    }
+}
+
+/// Adds the history input's part of `fc1` (columns `c..c + x_h.len()` of its int8 weight) to the accumulators:
+/// per output `o`, `t = sum_j w[o][c + j] * x_h[j]` (f32, `j` ascending), then `acc[o] += round(t / s_in)` (ties
+/// away from zero, saturated), `s_in` the pooled input's scale. Nothing without `head_history` (`x_h` empty).
+fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
+    if x_h.is_empty() {
+        return;
+    }
+    let s_in = l.q.s_in();
+    for (o, a) in acc.iter_mut().enumerate() {
+        let w = l.weight.row_i8(o).get(c..).unwrap_or(&[]);
+        let mut t = 0.0f32;
+        for (&wq, &x) in w.iter().zip(x_h) {
+            t += (wq as i8) as f32 * x;
+        }
+        *a = a.saturating_add(libm::roundf(t / s_in) as i32);
+    }
 }
 
 #[cfg(test)]

@@ -1,9 +1,11 @@
-"""Checkpoint (train.py ``.pt``) -> safetensors with exactly the MODEL.md section 6 tensor names, f32.
+"""Checkpoint (train.py or train_head.py ``.pt``) -> safetensors with exactly the MODEL.md section 6 tensor names, f32.
 
-Metadata: ``tpcn.config`` = JSON of the MODEL.md section 5 keys (in that order), ``tpcn.source`` = free text (the
-checkpoint's training step and file name).
+Metadata: ``tpcn.config`` = JSON of the MODEL.md section 5 keys (in that order; :func:`config_json`),
+``tpcn.source`` = free text (the training script, the checkpoint's file name and its step or epoch).
+A config with ``head_frames`` (a reference-only experiment) is refused.
 
-    python tools/reference/export.py /work/runs/synth/last.pt models/synthetic.safetensors
+    python tools/reference/export.py $RUNS/synth/last.pt models/synthetic.safetensors
+    python tools/reference/export.py $RUNS/head8/last.pt models/av1-history.safetensors
 """
 
 from __future__ import annotations
@@ -51,15 +53,34 @@ def expected_shapes(cfg: dict) -> dict:
     return out
 
 
+HEAD_FRAMES_REFUSED = "head_frames is a reference-only experiment; the core does not run it"
+
+
+def check_exportable(cfg: dict) -> None:
+    """Raise ValueError if ``cfg`` is not a MODEL.md config the core runs (``head_frames`` > 0)."""
+    M.check_config(cfg)
+    if M.head_option(cfg, "head_frames"):
+        raise ValueError(f"{HEAD_FRAMES_REFUSED} (config head_frames {cfg['head_frames']})")
+
+
 def config_json(cfg: dict) -> str:
-    """Compact JSON of the section 5 keys in table order, then the head options that are on (model.HEAD_OPTIONS:
-    issue 19's head, which `tpcn-tools convert` does not accept yet)."""
-    keys = M.CONFIG_KEYS + [k for k in M.HEAD_OPTIONS if M.head_option(cfg, k)]
-    return json.dumps({k: cfg[k] for k in keys}, separators=(",", ":"))
+    """Compact JSON of the MODEL.md section 5 keys in table order. ``version`` 2 with ``head_history`` and
+    ``mode_scores`` after ``crop`` where either is on; with both off exactly the version-1 JSON (no head keys), so a
+    pooled-head model exports byte-identically whatever its in-memory version. Refuses ``head_frames``."""
+    check_exportable(cfg)
+    v2 = any(M.head_option(cfg, k) for k in M.V2_KEYS)
+    out = {k: cfg[k] for k in M.CONFIG_KEYS}
+    out["version"] = 2 if v2 else 1
+    if v2:
+        for k in M.V2_KEYS:
+            out[k] = M.head_option(cfg, k)
+    return json.dumps(out, separators=(",", ":"))
 
 
 def export(model: M.TPCN, path: str, source: str = "") -> None:
-    """Write ``model`` to ``path``; raises ValueError if a tensor name or shape is off the MODEL.md table."""
+    """Write ``model`` to ``path``; raises ValueError if a tensor name or shape is off the MODEL.md table or the
+    config is not exportable (:func:`check_exportable`)."""
+    check_exportable(model.cfg)
     sd = model.state_dict()
     want = expected_shapes(model.cfg)
     if set(sd) != set(want):
@@ -76,6 +97,23 @@ def export(model: M.TPCN, path: str, source: str = "") -> None:
     sfile.write(path, tensors, meta)
 
 
+def source_note(ck: dict, checkpoint: str) -> str:
+    """``tpcn.source``: the training script, the checkpoint's file name and its step (train.py) or, for a
+    train_head.py checkpoint (its ``args`` name a ``body``), the body, the head arguments and the epochs."""
+    name = os.path.basename(checkpoint)
+    st, args = ck.get("state", {}), ck.get("args") or {}
+    if "body" in args:  # train_head.py: a new head on a frozen body; file names only, never machine paths
+        opts = " ".join(f"--{k.replace('_', '-')} {args[k]}" for k in ("head", "epochs", "top1_weight", "target_weight",
+                                                                      "score_weight", "frames", "noisy_copies", "seed")
+                        if k in args)
+        body = str(args["body"])
+        body = os.path.basename(body) if os.path.isabs(body) else body
+        data = os.path.basename(str(args.get("data", "")))
+        return (f"tools/reference/train_head.py checkpoint {name} (body {body}, data {data}, {opts}), "
+                f"epoch {st.get('epoch')}")
+    return f"tools/reference/train.py checkpoint {name}, step {st.get('step')}"
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint")
@@ -85,11 +123,14 @@ def main(argv=None):
     if ck.get("ablate"):
         raise SystemExit(f"{a.checkpoint}: an ablation run ({','.join(ck['ablate'])}) is not the MODEL.md network; "
                          "evaluate it with evaluate.py on the checkpoint instead")
-    model = M.TPCN(ck["config"])
+    cfg = M.upgrade_config(ck["config"])
+    try:
+        check_exportable(cfg)
+    except ValueError as e:
+        raise SystemExit(f"{a.checkpoint}: {e}")
+    model = M.TPCN(cfg)
     model.load_state_dict(ck["model"], strict=True)
-    st = ck.get("state", {})
-    src = f"tools/reference/train.py checkpoint {os.path.basename(a.checkpoint)}, step {st.get('step')}"
-    export(model, a.out, src)
+    export(model, a.out, source_note(ck, a.checkpoint))
     print(f"wrote {a.out}: {sum(v.numel() for v in model.state_dict().values())} parameters, config {config_json(model.cfg)}")
 
 

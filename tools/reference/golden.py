@@ -2,11 +2,12 @@
 
 For every model ``models/<model>.safetensors`` and every fixture scene (``tests/fixtures/synth_small.tpcnd``,
 ``tests/fixtures/av1_val.tpcnd``, ``tests/fixtures/av2_*.tpcnd``; at most ``--per-fixture`` scenes each) it stores
-the preprocessed input, the output of every block and the ranked predictions. The layout is documented in
+the preprocessed input, the output of every block and the ranked predictions (and, for the history head of issue 19,
+each agent's frame, its history input and the mode probabilities). The layout is documented in
 ``tests/golden/README.md`` (written by this script). Deterministic: one CPU thread, f32, no randomness; running it
 twice gives identical bytes.
 
-    /work/venv/bin/python tools/reference/golden.py
+    python tools/reference/golden.py
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ import torch
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import data as D  # noqa: E402
+import export as E  # noqa: E402
 import model as M  # noqa: E402
 import sfile  # noqa: E402
 
 ROOT = os.path.normpath(os.path.join(HERE, "..", ".."))
-MODELS = ["synthetic", "av1-agents"]
+MODELS = ["synthetic", "av1-agents", "av1-history"]
 MAX_FULL_ROWS = 512  # scenes with more points store block outputs for a subset of rows
 SUBSET_ROWS = 256
 
@@ -49,8 +51,9 @@ def rows_for(n: int) -> np.ndarray:
 def scene_tensors(model: M.TPCN, scene: D.Scene, n: int) -> dict:
     inp = M.preprocess(scene, model.cfg["crop"])
     x = M.collate([inp])
-    traj, disp, blocks = model(x, return_blocks=True)
-    d, loc, world, _ = M.postprocess(traj.numpy(), disp.numpy(), inp)
+    out = model.run(x, return_blocks=True)
+    traj, disp, blocks = out["traj"], out["disp"], out["blocks"]
+    d, loc, world, order = M.postprocess(traj.numpy(), disp.numpy(), inp)  # ranked by disp, also with mode scores
     rows = rows_for(len(inp.positions))
     p = f"s{n}."
     t = {
@@ -68,6 +71,13 @@ def scene_tensors(model: M.TPCN, scene: D.Scene, n: int) -> dict:
         p + "traj_local": loc.astype(np.float32),
         p + "traj_world": world.astype(np.float64),
     }
+    if M.head_option(model.cfg, "head_history"):
+        t[p + "head_rot"] = inp.head_rot.astype(np.float32)
+        t[p + "history"] = np.ascontiguousarray(inp.history.reshape(len(inp.agent_instance), -1)).astype(np.float32)
+    if out["score"] is not None:
+        sc = out["score"].numpy().astype(np.float32)
+        e = np.exp(sc - sc.max(1, keepdims=True))
+        t[p + "prob"] = np.take_along_axis(e / e.sum(1, keepdims=True), order, 1).astype(np.float32)
     for b, (s, f) in enumerate(blocks):
         t[p + f"block{b}.spatial"] = np.ascontiguousarray(s.numpy()[rows]).astype(np.float32)
         t[p + f"block{b}.temporal"] = np.ascontiguousarray(f.numpy()[rows]).astype(np.float32)
@@ -95,7 +105,7 @@ def write_golden(name: str, fixtures: list[str], per_fixture: int, out_dir: str)
         "version": "1",
         "weights": weights,
         "scenes": json.dumps(scenes),
-        "config": json.dumps({k: model.cfg[k] for k in M.CONFIG_KEYS}, separators=(",", ":")),
+        "config": E.config_json(model.cfg),
     }
     out = os.path.join(out_dir, f"{name}.safetensors")
     sfile.write(out, tensors, meta)
@@ -105,8 +115,10 @@ def write_golden(name: str, fixtures: list[str], per_fixture: int, out_dir: str)
 README = """# Golden files for the Rust parity tests
 
 Written by `tools/reference/golden.py` from the committed weights `models/<model>.safetensors` and the committed
-fixtures; the PyTorch reference (`tools/reference/model.py`) computes every value. Regenerate everything (both
-files, deterministic, identical bytes on a rerun; needs the reference venv, see `tools/reference/requirements.txt`):
+fixtures; the PyTorch reference (`tools/reference/model.py`) computes every value. Regenerate everything (all
+files, deterministic, identical bytes on a rerun with the same torch build and CPU; another CPU or build can move the
+last bits of some values, within the tolerances below; needs the reference venv, see
+`tools/reference/requirements.txt`):
 
 ```sh
 python tools/reference/golden.py
@@ -118,8 +130,9 @@ python tools/reference/golden.py
 |---|---|---|
 | `synthetic.safetensors` | `models/synthetic.safetensors` | trained on synthetic scenes (agents + map) |
 | `av1-agents.safetensors` | `models/av1-agents.safetensors` | trained on 2,500 AV1 sequences (agents only) |
+| `av1-history.safetensors` | `models/av1-history.safetensors` | issue 19's history head (config version 2, `head_history` 1, `mode_scores` 1, `head` 512) on the frozen blocks of `av1-agents` |
 
-Both files hold the same scenes: the first {per_fixture} scenes (fewer if the file has fewer) of each of
+All files hold the same scenes: the first {per_fixture} scenes (fewer if the file has fewer) of each of
 {fixtures}, in this order, numbered n = 0, 1, ... (missing fixture files are skipped; the metadata lists what is
 there).
 
@@ -130,7 +143,8 @@ Metadata:
 - `format` = `tpcn-golden`, `version` = `1`
 - `weights`: repo path of the weights the values come from (`models/<model>.safetensors`)
 - `scenes`: JSON list, entry n = `{{"fixture": <repo path of a .tpcnd>, "index": <scene index in it>}}`
-- `config`: the weights' `tpcn.config` (copy, for convenience)
+- `config`: the weights' `tpcn.config` (copy, for convenience; version 2 with `head_history` and `mode_scores` for
+  `av1-history`)
 
 Tensors of scene n (all little-endian, shapes as stated; `N` points after the crop, `A` forecast agents,
 `K` modes, `T` = 30, `C` block width, `M` stored rows):
@@ -152,6 +166,24 @@ Tensors of scene n (all little-endian, shapes as stated; `N` points after the cr
 | `s{{n}}.disp` | F32 | [A, K] | disp sorted ascending (stable) (3.4) |
 | `s{{n}}.traj_local` | F32 | [A, K, T, 2] | anchor + traj, modes in the order of `disp`, local frame |
 | `s{{n}}.traj_world` | F64 | [A, K, T, 2] | the same in world coordinates, f64 (3.4 "Back to world") |
+
+Models with `head_history` 1 (`av1-history`) also store, per scene (`H` = `history` = 20):
+
+| name | dtype | shape | meaning |
+|---|---|---|---|
+| `s{{n}}.head_rot` | F32 | [A, 2] | each forecast agent's own frame (c, s), from its surviving points (`model.agent_frames`) |
+| `s{{n}}.history` | F32 | [A, 3H] | the head's history input, slot-major: entries `3f .. 3f+2` are frame f's (x, y) offset from the anchor in the agent's frame / 10 and the valid flag 1; (0, 0, 0) where the agent has no surviving point at frame f |
+
+With `head_history` the head's trajectory is in the agent's frame; `traj_local` is it rotated to the local frame,
+`(c*tx - s*ty, s*tx + c*ty)` with `head_rot`, plus the anchor.
+
+Models with `mode_scores` 1 (`av1-history`) also store:
+
+| name | dtype | shape | meaning |
+|---|---|---|---|
+| `s{{n}}.prob` | F32 | [A, K] | softmax over the K modes of `head.score`'s logits (`exp(z - max z) / sum`), in the order of `disp` (entry k belongs to `traj_local[:, k]`) |
+
+The modes of every file, `av1-history` included, are ranked by `disp` ascending (stable), not by the scores.
 
 Tolerances (MODEL.md): f32 values within 1e-4 relative or 1e-3 m; integer tensors and the sorted mode order exactly
 (where two `disp` values are closer than the tolerance the order may legitimately differ).

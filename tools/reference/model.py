@@ -47,8 +47,10 @@ DEFAULT_CONFIG = {
 }
 CONFIG_KEYS = list(DEFAULT_CONFIG)
 
-# Head options beyond MODEL.md's version-1 config: issue 19's candidate head, reference only for now (the Rust core
-# does not run it and export refuses it). A config without them, or with them at 0, is exactly the MODEL.md network.
+# Head options beyond the plain pooled head (issue 19's history head). ``head_history`` and ``mode_scores`` are part of
+# MODEL.md's config schema version 2 (both keys present, 0 or 1 each; version 1 has neither and means both 0);
+# ``head_frames`` is a reference-only experiment (the Rust core does not run it, export refuses it). A config without
+# them, or with them at 0, is exactly the pooled-head network.
 # ``head_history`` 1: each forecast agent's head also reads its own ordered history (one slot per observed frame:
 # position relative to its anchor in the agent's own heading frame, / HIST_SCALE, and a valid flag) and predicts its
 # trajectory in that frame (see :func:`agent_frames`). ``mode_scores`` 1: a ``head.score`` layer gives one logit per
@@ -56,34 +58,69 @@ CONFIG_KEYS = list(DEFAULT_CONFIG)
 # ``head_frames`` Cf > 0: the head also reads the agent's block-4 features frame by frame: ``ReLU(head.frame(F_4[i]))``
 # (width Cf) of the agent's point at each observed frame, in one slot per frame (zeros where it has none).
 HEAD_OPTIONS = {"head_history": 0, "mode_scores": 0, "head_frames": 0}
+V2_KEYS = ("head_history", "mode_scores")  # the config version 2 keys, in MODEL.md section 5 order (after ``crop``)
 HIST_SCALE = 10.0
 
 
 def make_config(**overrides) -> dict:
-    """A full MODEL.md section 5 config: the defaults with ``overrides`` applied (unknown keys are an error)."""
+    """A full MODEL.md section 5 config: the defaults with ``overrides`` applied (unknown keys are an error).
+
+    ``version`` follows from the head options unless given: 2 (with both :data:`V2_KEYS`, after ``crop``) where
+    ``head_history`` or ``mode_scores`` is on, else 1 (without them). ``head_frames`` is added only where it is on."""
     cfg = json.loads(json.dumps(DEFAULT_CONFIG))
+    heads = {}
     for k, v in overrides.items():
         if k in HEAD_OPTIONS:
-            if v:
-                cfg[k] = int(v)
+            heads[k] = int(v)
             continue
         if k not in cfg:
             raise KeyError(f"unknown config key {k!r}")
         cfg[k] = v
+    if "version" not in overrides:
+        cfg["version"] = 2 if any(heads.get(k, 0) for k in V2_KEYS) else 1
+    for k in V2_KEYS:
+        if cfg["version"] == 2 or heads.get(k, 0):  # on in a version-1 config: left for check_config to refuse
+            cfg[k] = heads.get(k, 0)
+    if heads.get("head_frames", 0):
+        cfg["head_frames"] = heads["head_frames"]
     check_config(cfg)
     return cfg
 
 
+def upgrade_config(cfg: dict) -> dict:
+    """A copy of ``cfg`` in the current schema: checkpoints written before config version 2 carry the head options
+    in a version-1 config (only the keys that were on); those become version 2 with both :data:`V2_KEYS`. Any other
+    config is returned unchanged (copied). For ``.pt`` checkpoints only; exported files must already conform."""
+    cfg = json.loads(json.dumps(cfg))
+    if cfg.get("version") == 1 and any(k in cfg for k in V2_KEYS):
+        out = {k: cfg[k] for k in CONFIG_KEYS if k in cfg}
+        out["version"] = 2
+        for k in V2_KEYS:
+            out[k] = cfg.get(k, 0)
+        out.update({k: v for k, v in cfg.items() if k not in out})
+        cfg = out
+    return cfg
+
+
 def check_config(cfg: dict) -> None:
-    """Raise ValueError naming the key if ``cfg`` is not a usable MODEL.md config."""
+    """Raise ValueError naming the key if ``cfg`` is not a usable MODEL.md config (version 1: no head keys; version
+    2: both ``head_history`` and ``mode_scores``, 0 or 1; ``head_frames``, reference only, may be in either)."""
     missing = [k for k in CONFIG_KEYS if k not in cfg]
     if missing:
         raise ValueError(f"config lacks keys {missing}")
     extra = [k for k in cfg if k not in CONFIG_KEYS and k not in HEAD_OPTIONS]
     if extra:
         raise ValueError(f"config has unknown keys {extra}")
-    if cfg["version"] != 1:
-        raise ValueError(f"config version {cfg['version']} is not 1")
+    if cfg["version"] == 1:
+        present = [k for k in V2_KEYS if k in cfg]
+        if present:
+            raise ValueError(f"config version 1 cannot have {present} (config version 2 keys)")
+    elif cfg["version"] == 2:
+        absent = [k for k in V2_KEYS if k not in cfg]
+        if absent:
+            raise ValueError(f"config version 2 lacks keys {absent}")
+    else:
+        raise ValueError(f"config version {cfg['version']} is not 1 or 2")
     if cfg["in_features"] != 8:
         raise ValueError("config in_features must be 8")
     if len(cfg["radii"]) != 4 or len(cfg["voxel_sizes"]) != 4:
@@ -95,8 +132,9 @@ def check_config(cfg: dict) -> None:
         raise ValueError("config intervals must be positive integers")
     if any(r <= 0 for r in cfg["radii"]) or any(s <= 0 for s in cfg["voxel_sizes"]) or cfg["crop"] <= 0:
         raise ValueError("config radii, voxel_sizes and crop must be positive")
-    for k in ("head_history", "mode_scores"):
-        if cfg.get(k, 0) not in (0, 1):
+    for k in V2_KEYS:
+        v = cfg.get(k, 0)
+        if not isinstance(v, int) or v not in (0, 1):
             raise ValueError(f"config {k} must be 0 or 1")
     if not isinstance(cfg.get("head_frames", 0), int) or cfg.get("head_frames", 0) < 0:
         raise ValueError("config head_frames must be a non-negative integer")
@@ -762,11 +800,12 @@ def load_weights(path: str, device="cpu") -> TPCN:
         if "tpcn.config" not in meta:
             raise ValueError(f"{path}: metadata lacks tpcn.config")
         cfg = json.loads(meta["tpcn.config"])
+        check_config(cfg)  # as written: no upgrade of an exported config
         model = TPCN(cfg)
         sd = load_file(path)
         model.load_state_dict(sd, strict=True)
     else:
         ck = torch.load(path, map_location="cpu", weights_only=False)
-        model = TPCN(ck["config"], ablate=ck.get("ablate", ()))
+        model = TPCN(upgrade_config(ck["config"]), ablate=ck.get("ablate", ()))
         model.load_state_dict(ck["model"], strict=True)
     return model.to(device).eval()

@@ -1,6 +1,6 @@
 """Tests of model.py / data.py / export.py against hand-computed values and a second, literal implementation.
 
-Run: ``/work/venv/bin/python tools/reference/test_model.py`` (needs torch; plain asserts, pytest not required).
+Run: ``python tools/reference/test_model.py`` (needs torch; plain asserts, pytest not required).
 The second implementation (:func:`literal_forward`) follows docs/MODEL.md point by point with Python loops,
 dictionaries and numpy f32 arithmetic; it shares no code with model.py's batched torch version.
 """
@@ -744,18 +744,17 @@ def test_history_head_frames_and_scores():
 
 
 def test_history_head_export_round_trip_and_frame_slots():
-    """The head options survive export -> load_weights (names, shapes, config); frame slots hold each agent's own
-    block-4 feature at its frame and nothing at frames it lacks."""
+    """The head options survive export -> load_weights (names, shapes, config version 2); frame slots hold each
+    agent's own block-4 feature at its frame and nothing at frames it lacks; export refuses ``head_frames``."""
     rng = np.random.default_rng(3)
     inp = M.preprocess(random_scene(rng, n_agents=4, n_lanes=3))
     cfg = M.make_config(width=8, bottleneck=4, temporal=4, head=16, head_history=1, mode_scores=1, head_frames=3)
     torch.manual_seed(1)
-    net = M.TPCN(cfg).eval()
+    fnet = M.TPCN(cfg).eval()
     x = M.collate([inp])
     with torch.no_grad():
-        want = net.run(x)
         f = x["features"]
-        for blk, g in zip(net.blocks, net.geometry(x)):
+        for blk, g in zip(fnet.blocks, fnet.geometry(x)):
             _, f = blk(f, x, g)
         slots, valid = M.frame_slots(f, x, 20)
     for a, ins in enumerate(x["agent_instance"].tolist()):
@@ -766,15 +765,134 @@ def test_history_head_export_round_trip_and_frame_slots():
                 assert valid[a, t] == 1 and torch.equal(slots[a, t], f[frames[t]])
             else:
                 assert valid[a, t] == 0 and not slots[a, t].any()
+    net = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16, head_history=1, mode_scores=1)).eval()
+    with torch.no_grad():
+        want = net.run(x)
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "h.safetensors")
+        try:
+            E.export(fnet, path)
+            raise AssertionError("export accepted head_frames")
+        except ValueError as e:
+            assert "head_frames is a reference-only experiment; the core does not run it" in str(e)
+        assert not os.path.exists(path)
         E.export(net, path)
         back = M.load_weights(path)
-        assert back.cfg == net.cfg
+        assert back.cfg == net.cfg and back.cfg["version"] == 2
         with torch.no_grad():
             got = back.run(x)
     for k in ("traj", "disp", "score"):
         assert torch.equal(got[k], want[k]), k
+
+
+def test_config_versions_and_head_keys():
+    """Config schema version 1 has no head keys; version 2 (``head_history`` / ``mode_scores``, 0 or 1) needs both;
+    export writes version 2 exactly where a head option is on, else the version-1 JSON byte for byte."""
+    import json
+
+    def refused(cfg, words):
+        try:
+            M.check_config(cfg)
+        except ValueError as e:
+            assert words in str(e), str(e)
+            return
+        raise AssertionError(f"accepted {cfg}")
+
+    v1 = M.make_config()
+    assert v1["version"] == 1 and not any(k in v1 for k in M.HEAD_OPTIONS)
+    assert M.make_config(head_history=0, mode_scores=0) == v1
+    v2 = M.make_config(head_history=1)
+    assert v2["version"] == 2 and v2["head_history"] == 1 and v2["mode_scores"] == 0
+    assert list(v2) == M.CONFIG_KEYS + ["head_history", "mode_scores"]  # section 5 order: after crop
+    assert M.make_config(mode_scores=1)["head_history"] == 0
+    # version 2 with both off is a valid config (the same network as version 1)
+    both0 = dict(v1, version=2, head_history=0, mode_scores=0)
+    M.check_config(both0)
+    # version 1 cannot carry the keys (on or off); version 2 needs both; values 0 or 1; versions 1 and 2 only
+    refused(dict(v1, head_history=1), "version 1")
+    refused(dict(v1, mode_scores=0), "version 1")
+    refused(dict(v1, version=2, head_history=1), "lacks keys ['mode_scores']")
+    refused(dict(v1, version=2), "lacks keys ['head_history', 'mode_scores']")
+    refused(dict(v2, mode_scores=2), "mode_scores must be 0 or 1")
+    refused(dict(v2, version=3), "version 3")
+    try:
+        M.make_config(version=1, head_history=1)
+        raise AssertionError("make_config accepted version 1 with head_history")
+    except ValueError:
+        pass
+    # legacy checkpoints (version 1 with only the keys that were on) are upgraded; exported files are not
+    old = dict(v1, head_history=1, mode_scores=1)
+    up = M.upgrade_config(old)
+    assert up == M.make_config(head_history=1, mode_scores=1) and list(up) == list(v2)
+    assert M.upgrade_config(v1) == v1 and M.upgrade_config(v2) == v2
+    assert M.upgrade_config(dict(v1, mode_scores=1)) == M.make_config(mode_scores=1)
+    # export's JSON: exactly the old version-1 text without head options (whatever the in-memory version) ...
+    old_json = json.dumps({k: v1[k] for k in M.CONFIG_KEYS}, separators=(",", ":"))
+    assert E.config_json(v1) == old_json and E.config_json(both0) == old_json
+    # ... and version 2 with both keys after crop where one is on
+    j = E.config_json(M.make_config(mode_scores=1))
+    assert j == old_json.replace('"version":1', '"version":2')[:-1] + ',"head_history":0,"mode_scores":1}'
+    assert json.loads(j) == M.make_config(mode_scores=1)
+    # head_frames: reference only, a valid in-memory config but never exported
+    hf = M.make_config(head_history=1, mode_scores=1, head_frames=4)
+    M.check_config(hf)
+    for fn in (E.config_json, E.check_exportable):
+        try:
+            fn(hf)
+            raise AssertionError("head_frames accepted")
+        except ValueError as e:
+            assert "head_frames is a reference-only experiment; the core does not run it" in str(e)
+    # a version-1 exported file that carries head keys is refused by load_weights (no upgrade of exported configs)
+    import sfile
+
+    net = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16, mode_scores=1))
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "bad.safetensors")
+        tensors = {k: v.detach().numpy() for k, v in net.state_dict().items()}
+        sfile.write(path, tensors, {"tpcn.config": json.dumps(dict(M.upgrade_config(net.cfg), version=1))})
+        try:
+            M.load_weights(path)
+            raise AssertionError("load_weights accepted a version-1 config with head keys")
+        except ValueError as e:
+            assert "version 1" in str(e)
+
+
+def test_export_cli_on_a_train_head_checkpoint():
+    """export.py's command line on a train_head.py-style checkpoint (legacy version-1 config with the head options):
+    version-2 ``tpcn.config``, a train_head source note without machine paths, the checkpoint's outputs; a
+    ``head_frames`` checkpoint is refused with the reference-only message."""
+    import json
+
+    from safetensors import safe_open
+
+    old = dict(M.make_config(width=8, bottleneck=4, temporal=4, head=16), head_history=1, mode_scores=1)
+    net = M.TPCN(M.upgrade_config(old)).eval()
+    args = {"body": "models/b.safetensors", "data": "/somewhere/train.tpcnd", "head": 16, "epochs": 2, "seed": 1}
+    x = M.collate([M.preprocess(random_scene(np.random.default_rng(8), n_agents=3, n_lanes=2))])
+    with tempfile.TemporaryDirectory() as d:
+        ck, out = os.path.join(d, "last.pt"), os.path.join(d, "h.safetensors")
+        torch.save({"model": net.state_dict(), "config": old, "ablate": [], "state": {"step": 0, "epoch": 2},
+                    "args": args}, ck)
+        E.main([ck, out])
+        with safe_open(out, "np") as f:
+            meta = f.metadata()
+        assert json.loads(meta["tpcn.config"]) == M.upgrade_config(old)
+        src = meta["tpcn.source"]
+        assert src.startswith("tools/reference/train_head.py checkpoint last.pt (body models/b.safetensors")
+        assert "/somewhere" not in src and d not in src and "epoch 2" in src
+        back = M.load_weights(out)
+        with torch.no_grad():
+            for k in ("traj", "disp", "score"):
+                assert torch.equal(back.run(x)[k], net.run(x)[k]), k
+        fcfg = dict(old, head_frames=2)
+        torch.save({"model": M.TPCN(M.upgrade_config(fcfg)).state_dict(), "config": fcfg, "ablate": [],
+                    "state": {}, "args": args}, ck)
+        try:
+            E.main([ck, os.path.join(d, "f.safetensors")])
+            raise AssertionError("export accepted head_frames")
+        except SystemExit as e:
+            assert "head_frames is a reference-only experiment; the core does not run it" in str(e)
+        assert not os.path.exists(os.path.join(d, "f.safetensors"))
 
 
 def inp_one(inp):

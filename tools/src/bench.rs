@@ -195,11 +195,11 @@ type CoreScene = Vec<(tpcn::Kind, i64, Vec<tpcn::Point>)>;
 pub fn conv_pairs(positions: &[[f32; 2]], cfg: &tpcn::Config) -> [usize; BLOCKS] {
     let mut out = [0; BLOCKS];
     for (o, &s) in out.iter_mut().zip(&cfg.voxel_sizes) {
-        let keys: HashSet<[i32; 2]> = positions.iter().map(|&p| tpcn::spatial::voxel_of(p, s).0).collect();
+        let keys: HashSet<[i32; 2]> = positions.iter().map(|&p| tpcn::voxel_hash::voxel_of(p, s).0).collect();
         *o = keys
             .iter()
             .map(|k| {
-                tpcn::spatial::CONV_OFFSETS
+                tpcn::voxel_hash::CONV_OFFSETS
                     .iter()
                     .filter(|d| keys.contains(&[k[0].wrapping_add(d[0]), k[1].wrapping_add(d[1])]))
                     .count()

@@ -2,15 +2,16 @@
 //!
 //! Runs the core's f32 path over calibration scenes with an [`Observer`] on every activation, builds a histogram
 //! of `|x|` per scale group (the activations that share one scale), chooses each scale by one of three rules
-//! ([`Method`]), writes the int8 blob with [`tpcn::blob::write_int8`], and measures each candidate blob against the
+//! ([`Method`]), writes the int8 blob with [`tpcn::quant::write_int8`], and measures each candidate blob against the
 //! f32 model on held-out scenes of the same (train) split. `auto` keeps the candidate with the smallest error.
 
 use std::collections::BTreeMap;
 use std::sync::Mutex;
 
 use anyhow::{anyhow, Result};
-use tpcn::blob::{ActScales, TensorSource};
+use tpcn::blob::TensorSource;
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
+use tpcn::quant::ActScales;
 use tpcn::{Config, Model, Observer, Tap};
 
 use crate::dataset::Scene;
@@ -90,7 +91,13 @@ impl Group {
             Tap::Temporal(b) => Group::Out(b),
             Tap::HeadHidden1 => Group::H1,
             Tap::HeadHidden2 => Group::H2,
-            Tap::VoxelMean(_) | Tap::Pool(_) | Tap::HeadMean | Tap::HeadDisp | Tap::HeadTraj => return None,
+            Tap::VoxelMean(_)
+            | Tap::Pool(_)
+            | Tap::HeadMean
+            | Tap::HeadHistory
+            | Tap::HeadDisp
+            | Tap::HeadTraj
+            | Tap::HeadScore => return None,
         })
     }
 }
@@ -227,8 +234,8 @@ fn act_scales(cfg: &Config, hist: &BTreeMap<Group, Hist>, m: Method) -> ActScale
 
 /// Int8 blob bytes for `cfg`, `tensors` and `scales`, read back by the core before they are returned.
 pub fn int8_blob(cfg: &Config, tensors: &dyn TensorSource, scales: &ActScales) -> Result<Vec<u8>> {
-    let mut buf = vec![0u8; tpcn::blob::encoded_len_int8(cfg)];
-    let n = tpcn::blob::write_int8(cfg, tensors, scales, &mut buf).map_err(|e| anyhow!("{e}"))?;
+    let mut buf = vec![0u8; tpcn::quant::encoded_len_int8(cfg)];
+    let n = tpcn::quant::write_int8(cfg, tensors, scales, &mut buf).map_err(|e| anyhow!("{e}"))?;
     buf.truncate(n);
     Model::from_bytes(&buf).map_err(|e| anyhow!("the written int8 blob does not read back: {e}"))?;
     Ok(buf)
@@ -384,7 +391,7 @@ pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Res
             let e = self.1.entry(format!("{tap:?}")).or_default();
             for (k, &x) in values.iter().enumerate() {
                 let (q, u) = if g == Group::Input {
-                    let s = tpcn::blob::input_feature_scale(k, s);
+                    let s = tpcn::quant::input_feature_scale(k, s);
                     let q = (x / s).round().clamp(-128.0, 127.0) * s;
                     (q, q)
                 } else {

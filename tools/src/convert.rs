@@ -109,6 +109,12 @@ pub struct ConfigJson {
     pub history: usize,
     /// Crop half side.
     pub crop: f64,
+    /// `head_history` (0 or 1; schema version 2 only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub head_history: Option<u32>,
+    /// `mode_scores` (0 or 1; schema version 2 only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode_scores: Option<u32>,
 }
 
 impl ConfigJson {
@@ -124,6 +130,15 @@ impl ConfigJson {
         }
         let mut intervals = [0u32; MAX_INTERVALS];
         intervals[..self.intervals.len()].copy_from_slice(&self.intervals);
+        let switch = |key: &str, v: Option<u32>| -> Result<bool> {
+            match (self.version, v) {
+                (1, None) => Ok(false),
+                (1, Some(_)) => bail!("config `{key}` needs `version` 2 (version 1 has no head switches)"),
+                (_, None) => bail!("config `{key}` missing (version {} requires it)", self.version),
+                (_, Some(v @ (0 | 1))) => Ok(v == 1),
+                (_, Some(v)) => bail!("config `{key}` is {v}, must be 0 or 1"),
+            }
+        };
         let c = Config {
             version: self.version,
             in_features: self.in_features,
@@ -140,6 +155,8 @@ impl ConfigJson {
             horizon: self.horizon,
             history: self.history,
             crop: self.crop as f32,
+            head_history: switch("head_history", self.head_history)?,
+            mode_scores: switch("mode_scores", self.mode_scores)?,
         };
         c.validate().map_err(|e| anyhow!("{e}"))?;
         Ok(c)
@@ -162,6 +179,8 @@ impl ConfigJson {
             horizon: c.horizon,
             history: c.history,
             crop: c.crop as f64,
+            head_history: (c.version >= 2).then_some(c.head_history as u32),
+            mode_scores: (c.version >= 2).then_some(c.mode_scores as u32),
         }
     }
 }

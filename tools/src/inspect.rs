@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use tpcn::blob::field::record;
 use tpcn::blob::{field, View, HEADER_LEN, MAX_TENSORS};
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
-use tpcn::kernels::Quant;
+use tpcn::quant::Quant;
 use tpcn::{Config, Counters, TensorId};
 
 /// Arguments of `tpcn-tools inspect`.
@@ -50,6 +50,10 @@ pub struct RawConfig {
     pub history: u32,
     /// `crop`, m.
     pub crop: f32,
+    /// `head_history` (the stored word).
+    pub head_history: u32,
+    /// `mode_scores` (the stored word).
+    pub mode_scores: u32,
     /// Number of blocks (4).
     pub blocks: u32,
     /// `radii`, m.
@@ -83,6 +87,8 @@ impl RawConfig {
             horizon: self.horizon as usize,
             history: self.history as usize,
             crop: self.crop,
+            head_history: self.head_history != 0,
+            mode_scores: self.mode_scores != 0,
         }
     }
 }
@@ -276,6 +282,8 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> anyhow::Result<Report> {
         horizon: word(stored.horizon),
         history: word(stored.history),
         crop: stored.crop,
+        head_history: blob.u32(field::config::HEAD_HISTORY).unwrap_or(0),
+        mode_scores: blob.u32(field::config::MODE_SCORES).unwrap_or(0),
         blocks: blob.n_blocks(),
         radii: stored.radii,
         voxel_sizes: stored.voxel_sizes,

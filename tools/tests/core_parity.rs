@@ -2,7 +2,8 @@
 //! `tools/reference/golden.py`, layout in `tests/golden/README.md`) is replayed through `tpcn-tools convert` and
 //! `tpcn::Engine`, and every stored value is compared: preprocessing exactly (positions, instance indices, key
 //! frames, origin, rotation, crop count, forecast agents, anchors), features, every block's spatial and temporal
-//! output, `disp`, local and world trajectories within MODEL.md's tolerance (1e-4 relative, or 1e-3 m). The same
+//! output, the head's history input (`head_history`), `disp`, the mode probabilities (`mode_scores`), local and
+//! world trajectories within MODEL.md's tolerance (1e-4 relative, or 1e-3 m). The same
 //! with f16 weights is measured and bounded. Run with `--nocapture` for the per-block error table.
 
 use std::collections::{BTreeMap, HashMap};
@@ -52,7 +53,7 @@ impl Golden<'_> {
 struct Collect(HashMap<Tap, BTreeMap<usize, Vec<f32>>>);
 impl Observer for Collect {
     fn row(&mut self, tap: Tap, index: usize, values: &[f32]) {
-        if matches!(tap, Tap::Input | Tap::Spatial(_) | Tap::Temporal(_)) {
+        if matches!(tap, Tap::Input | Tap::Spatial(_) | Tap::Temporal(_) | Tap::HeadHistory) {
             self.0.entry(tap).or_default().insert(index, values.to_vec());
         }
     }
@@ -173,6 +174,22 @@ fn replay(golden_path: &Path, precision: Precision) -> Option<(Report, Vec<Strin
                 }
             }
         }
+        let gprob = g.0.tensor(&format!("s{n}.prob")).is_ok().then(|| g.f32(&format!("s{n}.prob")).1);
+        let ghist = g.0.tensor(&format!("s{n}.history")).is_ok().then(|| g.f32(&format!("s{n}.history")));
+        let hist_rows = obs.0.get(&Tap::HeadHistory);
+        match (&ghist, hist_rows) {
+            (Some((gsh, gv)), Some(rows)) => {
+                assert_eq!(gsh[0], agents.len(), "{ctx}: history rows");
+                let e = rep.entry("head history input".into()).or_default();
+                for (a, w) in gv.chunks_exact(gsh[1]).enumerate() {
+                    for (x, y) in rows[&a].iter().zip(w) {
+                        e.add(*x as f64, *y as f64);
+                    }
+                }
+            }
+            (None, None) => {}
+            (gh, _) => panic!("{ctx}: golden history {} but the core's {}", gh.is_some(), hist_rows.is_some()),
+        }
         let (_, gdisp) = g.f32(&format!("s{n}.disp"));
         let (_, gloc) = g.f32(&format!("s{n}.traj_local"));
         let gwor = g.f64(&format!("s{n}.traj_world"));
@@ -180,6 +197,15 @@ fn replay(golden_path: &Path, precision: Precision) -> Option<(Report, Vec<Strin
             let e = rep.entry("disp".into()).or_default();
             for m in 0..k {
                 e.add(fc.disp[m] as f64, gdisp[a * k + m] as f64);
+            }
+            match &gprob {
+                Some(gp) => {
+                    let e = rep.entry("prob".into()).or_default();
+                    for m in 0..k {
+                        e.add(fc.prob[m] as f64, gp[a * k + m] as f64);
+                    }
+                }
+                None => assert!(fc.prob().iter().all(|&p| p == 0.0), "{ctx}: probabilities without mode_scores"),
             }
             for m in 0..k {
                 let base = (a * k + m) * t * 2;

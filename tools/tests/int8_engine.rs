@@ -9,7 +9,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use tpcn::blob::{self, ActScales, BlockScales, ModelError, TensorFault};
+use tpcn::blob::{self, ModelError, TensorFault};
+use tpcn::quant::{self, ActScales, BlockScales};
 use tpcn::{Config, Engine, Int8Engine, Kind, Model, Point, Scene, TensorId};
 use tpcn_tools::convert::{random_weights, read_weights, to_blob};
 use tpcn_tools::dataset;
@@ -230,8 +231,8 @@ fn scales(cfg: &Config, v: f32) -> ActScales {
 
 fn int8(cfg: &Config, seed: u64) -> Vec<u8> {
     let t = random_weights(cfg, seed);
-    let mut buf = vec![0u8; blob::encoded_len_int8(cfg)];
-    let n = blob::write_int8(cfg, &t, &scales(cfg, 0.05), &mut buf).unwrap();
+    let mut buf = vec![0u8; quant::encoded_len_int8(cfg)];
+    let n = quant::write_int8(cfg, &t, &scales(cfg, 0.05), &mut buf).unwrap();
     assert_eq!(n, buf.len());
     buf
 }
@@ -371,12 +372,12 @@ fn int8_blob_faults() {
     );
     // bad activation scales are refused by the writer
     let t = random_weights(&cfg, 5);
-    let mut buf = vec![0u8; blob::encoded_len_int8(&cfg)];
+    let mut buf = vec![0u8; quant::encoded_len_int8(&cfg)];
     let mut s = scales(&cfg, 0.05);
     s.blocks[1].mil[2] = f32::NAN;
-    assert_eq!(blob::write_int8(&cfg, &t, &s, &mut buf), Err(blob::BAD_SCALES));
+    assert_eq!(quant::write_int8(&cfg, &t, &s, &mut buf), Err(quant::BAD_SCALES));
     s.blocks[1].mil[2] = 0.0;
-    assert_eq!(blob::write_int8(&cfg, &t, &s, &mut buf), Err(blob::BAD_SCALES));
+    assert_eq!(quant::write_int8(&cfg, &t, &s, &mut buf), Err(quant::BAD_SCALES));
 }
 
 /// The point layer's feature-part cache (`Parts` in src/quant/net.rs, docs/PERFORMANCE.md "Scaling"): an engine

@@ -139,12 +139,11 @@ fn sites(cfg: &Config) -> Vec<Site> {
         push(vec![Tap::Temporal(bt)], vec![blk(b, "temporal.out")], readers, false);
     }
     push(vec![Tap::HeadHidden1], vec!["head.fc1".into()], vec![rd("head.fc2.weight".into(), 0)], false);
-    push(
-        vec![Tap::HeadHidden2],
-        vec!["head.fc2".into()],
-        vec![rd("head.traj.weight".into(), 0), rd("head.disp.weight".into(), 0)],
-        false,
-    );
+    let mut h2_readers = vec![rd("head.traj.weight".into(), 0), rd("head.disp.weight".into(), 0)];
+    if cfg.mode_scores {
+        h2_readers.push(rd("head.score.weight".into(), 0));
+    }
+    push(vec![Tap::HeadHidden2], vec!["head.fc2".into()], h2_readers, false);
     out
 }
 
@@ -292,7 +291,7 @@ impl Observer for Rows {
 
 /// Taps without a ReLU (every row counts); the others count the rows where the f32 value is positive.
 fn linear_tap(t: Tap) -> bool {
-    matches!(t, Tap::HeadTraj | Tap::HeadDisp)
+    matches!(t, Tap::HeadTraj | Tap::HeadDisp | Tap::HeadScore)
 }
 
 /// The bias that corrects tap `t`'s mean error and how a tap channel maps to it (`HeadTraj` rows are per mode).
@@ -311,7 +310,8 @@ fn bias_of(t: Tap) -> Option<String> {
         Tap::HeadHidden2 => "head.fc2.bias".into(),
         Tap::HeadTraj => "head.traj.bias".into(),
         Tap::HeadDisp => "head.disp.bias".into(),
-        Tap::Input | Tap::VoxelMean(_) | Tap::Pool(_) | Tap::HeadMean => return None,
+        Tap::HeadScore => "head.score.bias".into(),
+        Tap::Input | Tap::VoxelMean(_) | Tap::Pool(_) | Tap::HeadMean | Tap::HeadHistory => return None,
     })
 }
 
@@ -387,7 +387,7 @@ pub fn correction_order(cfg: &Config) -> Vec<Vec<Tap>> {
     }
     out.push(vec![Tap::HeadHidden1]);
     out.push(vec![Tap::HeadHidden2]);
-    out.push(vec![Tap::HeadTraj, Tap::HeadDisp]);
+    out.push(vec![Tap::HeadTraj, Tap::HeadDisp, Tap::HeadScore]);
     out
 }
 

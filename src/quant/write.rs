@@ -1,15 +1,15 @@
 //! The int8 writer ([`write_int8`]): int8 weights with their quantization records, int32 biases
-//! (docs/QUANTIZATION.md). The per-layer scales come from [`crate::quant::plan`].
+//! (docs/QUANTIZATION.md), in the wire format of [`crate::blob`]. The per-layer scales come from [`super::plan`].
 
-use super::field::{self, record, record::channel};
-use super::naming::Shape;
-use super::view::{EntryRepr, View};
-use super::write::{source_tensor, TensorSource, WriteError};
-use super::{align_up, data_offset, tensor_bytes};
+use super::plan::{act_scales_ok, input_feature_scale, plan, ActScales};
+use super::{quantize_multiplier, GEO_ONE};
+use crate::blob::field::{self, record, record::channel};
+use crate::blob::naming::Shape;
+use crate::blob::view::{EntryRepr, View};
+use crate::blob::write::{source_tensor, TensorSource, WriteError};
+use crate::blob::{align_up, data_offset, tensor_bytes};
 use crate::config::{Config, ConfigError};
 use crate::kernels::DType;
-use crate::quant::plan::{act_scales_ok, input_feature_scale, plan, ActScales};
-use crate::quant::{quantize_multiplier, GEO_ONE};
 use crate::TensorId;
 
 fn int8_dtype(id: TensorId) -> DType {
