@@ -21,10 +21,10 @@
 
 // Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 // layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-#define TPCN_ABI_VERSION 2
+#define TPCN_ABI_VERSION 3
 
 // The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
-#define TPCN_BLOB_FORMAT_VERSION 2
+#define TPCN_BLOB_FORMAT_VERSION 3
 
 // The most modes (K) a forecast has.
 #define TPCN_MAX_MODES 6
@@ -49,12 +49,12 @@
 
 #if defined(TPCN_POINTER_64)
 // Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16270304
+#define TPCN_ENGINE_SIZE 16279616
 #endif
 
 #if defined(TPCN_POINTER_32)
 // Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16266896
+#define TPCN_ENGINE_SIZE 16276176
 #endif
 
 // What a function of the C ABI returns: `TPCN_STATUS_OK` (0) or why it failed. One value per error of the Rust
@@ -265,6 +265,10 @@ typedef struct tpcn_agent_view {
     // Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
     // and the true one; may be slightly negative), `modes` floats, ascending: best mode first.
     const float *disp;
+    // Probability of each mode (that it is the best of the `modes`: the softmax of the model's score logits),
+    // `modes` floats in the order of `disp` (not sorted by probability; they sum to 1 up to rounding). Never
+    // NULL: all 0 when the model has no mode scores (`tpcn_engine_has_probabilities`).
+    const float *prob;
 } tpcn_agent_view;
 
 // A copied forecast agent (`tpcn_result_copy`): owns its values, valid forever.
@@ -278,6 +282,9 @@ typedef struct tpcn_forecast {
     // Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
     // and the true one; may be slightly negative), ascending: best mode first.
     float disp[TPCN_MAX_MODES];
+    // Probability of each mode, in the order of `disp` (as `tpcn_agent_view.prob`): sum 1 over the first
+    // `modes` up to rounding; all 0 when the model has no mode scores (`tpcn_engine_has_probabilities`).
+    float prob[TPCN_MAX_MODES];
     // Trajectories in world coordinates, `[mode][t][x, y]`, modes sorted by `disp`.
     double world[TPCN_MAX_MODES][TPCN_HORIZON][2];
 } tpcn_forecast;
@@ -340,6 +347,14 @@ tpcn_status tpcn_engine_deinit(struct tpcn_engine *engine);
 // # Safety
 // `engine`: see `tpcn_engine_init`; `info` must be writable.
 tpcn_status tpcn_engine_last_error(struct tpcn_engine *engine, struct tpcn_error_info *info);
+
+// Whether the engine's model gives mode probabilities: `*has` = 1 if it has mode scores (then each forecast's
+// `prob` holds the softmax of the score logits, summing to 1), 0 if not (then every `prob` is all 0). A property
+// of the model: known from `tpcn_engine_init` on, no prediction needed.
+//
+// # Safety
+// `engine`: see `tpcn_engine_init`; `has` writable.
+tpcn_status tpcn_engine_has_probabilities(struct tpcn_engine *engine, uint32_t *has);
 
 // Removes every instance from the engine's scene (the last prediction stays readable).
 //

@@ -281,6 +281,26 @@ pub unsafe extern "C" fn tpcn_engine_last_error(engine: *mut TpcnEngine, info: *
     }
 }
 
+/// Whether the engine's model gives mode probabilities: `*has` = 1 if it has mode scores (then each forecast's
+/// `prob` holds the softmax of the score logits, summing to 1), 0 if not (then every `prob` is all 0). A property
+/// of the model: known from `tpcn_engine_init` on, no prediction needed.
+///
+/// # Safety
+/// `engine`: see `tpcn_engine_init`; `has` writable.
+#[no_mangle]
+pub unsafe extern "C" fn tpcn_engine_has_probabilities(engine: *mut TpcnEngine, has: *mut u32) -> TpcnStatus {
+    let f = |s: &mut State| {
+        // SAFETY: `model` is written by `tpcn_engine_init` before `magic`, and a `State` is only reached through
+        // `state()`, which checked `magic`.
+        let model = unsafe { s.model.assume_init_ref() };
+        let v = u32::from(model.config().mode_scores);
+        // SAFETY: writable (caller's contract).
+        unsafe { put(has, v) }.map_err(plain)
+    };
+    // SAFETY: forwarded contract.
+    unsafe { with_state(engine, f) }
+}
+
 // ---------------------------------------------------------------------------------------------------------------
 // Scene
 // ---------------------------------------------------------------------------------------------------------------
@@ -501,6 +521,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
             horizon: HORIZON as u32,
             world: a.world.as_ptr().cast::<f64>(),
             disp: a.disp.as_ptr(),
+            prob: a.prob.as_ptr(),
         };
         // SAFETY: writable (caller's contract).
         unsafe { put(view, v) }.map_err(plain)
@@ -522,9 +543,13 @@ pub unsafe extern "C" fn tpcn_result_copy(engine: *mut TpcnEngine, index: usize,
             instance: a.instance,
             modes: a.modes as u32,
             disp: [0.0; TPCN_MAX_MODES],
+            prob: [0.0; TPCN_MAX_MODES],
             world: [[[0.0; 2]; TPCN_HORIZON]; TPCN_MAX_MODES],
         };
         for (d, v) in fc.disp.iter_mut().zip(a.disp()) {
+            *d = *v;
+        }
+        for (d, v) in fc.prob.iter_mut().zip(a.prob()) {
             *d = *v;
         }
         for (d, v) in fc.world.iter_mut().zip(a.world()) {

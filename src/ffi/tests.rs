@@ -269,6 +269,9 @@ fn handles_are_checked_before_use() {
     assert_eq!(unsafe { tpcn_engine_deinit(e) }, TpcnStatus::Ok);
     assert_eq!(unsafe { tpcn_engine_deinit(e) }, TpcnStatus::NotInitialized);
     assert_eq!(unsafe { tpcn_scene_count(e, &mut n, &mut n) }, TpcnStatus::NotInitialized);
+    let mut has = 0u32;
+    assert_eq!(unsafe { tpcn_engine_has_probabilities(e, &mut has) }, TpcnStatus::NotInitialized);
+    assert_eq!(unsafe { tpcn_engine_has_probabilities(raw, &mut has) }, TpcnStatus::NotInitialized);
 }
 
 /// Every scene fault through `tpcn_scene_add` gives the status and details of the Rust `Scene::add` on the same
@@ -382,14 +385,33 @@ fn set(e: *mut TpcnEngine, a: &Arrays) -> TpcnStatus {
 }
 
 /// Predictions through the C ABI (both ways of giving the scene, views and copies) are the Rust API's, bit
-/// for bit; one engine is reused over many scenes; errors leave no result.
+/// for bit; one engine is reused over many scenes; errors leave no result. A model without mode scores: every
+/// probability is 0.
 #[test]
 #[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
 fn predict_matches_the_rust_api_over_many_scenes() {
-    let model_bytes = blob();
+    predict_matches_the_rust_api(&config(16));
+}
+
+/// As above, for a model with mode scores (and the head's history input): the probabilities are the Rust API's
+/// bit for bit, positive, and sum to 1.
+#[test]
+#[cfg_attr(miri, ignore)] // places the 16 MB engine: over 150 s each under Miri (docs/RELIABILITY.md)
+fn predict_matches_the_rust_api_with_mode_probabilities() {
+    let cfg = Config { version: 2, mode_scores: true, head_history: true, ..config(16) };
+    predict_matches_the_rust_api(&cfg);
+}
+
+fn predict_matches_the_rust_api(cfg: &Config) {
+    let model_bytes = blob_for(cfg);
     let model = Model::from_bytes(&model_bytes).unwrap();
+    assert_eq!(model.config().mode_scores, cfg.mode_scores);
     let mut mem = Mem::new();
     let e = init(&mut mem, &model_bytes);
+    let mut has = 7u32;
+    assert_eq!(unsafe { tpcn_engine_has_probabilities(e, &mut has) }, TpcnStatus::Ok);
+    assert_eq!(has, u32::from(cfg.mode_scores));
+    assert_eq!(unsafe { tpcn_engine_has_probabilities(e, ptr::null_mut()) }, TpcnStatus::NullPointer);
     let mut rust_engine = ENGINE.lock().unwrap();
     let mut rust = SCENE.lock().unwrap();
     let mut n = 0usize;
@@ -419,8 +441,15 @@ fn predict_matches_the_rust_api_over_many_scenes() {
         assert_eq!(c, TpcnCounters::from(&want.counters));
         assert!(c.points_used > 0 && c.voxels[0] > 0);
         for (i, a) in want.agents.iter().enumerate() {
-            let mut v =
-                TpcnAgentView { track: 0, instance: 0, modes: 0, horizon: 0, world: ptr::null(), disp: ptr::null() };
+            let mut v = TpcnAgentView {
+                track: 0,
+                instance: 0,
+                modes: 0,
+                horizon: 0,
+                world: ptr::null(),
+                disp: ptr::null(),
+                prob: ptr::null(),
+            };
             assert_eq!(unsafe { tpcn_result_agent(e, i, &mut v) }, TpcnStatus::Ok);
             assert_eq!((v.track, v.instance, v.modes as usize, v.horizon as usize), (a.track, a.instance, a.modes, 30));
             let world = unsafe { core::slice::from_raw_parts(v.world, a.modes * 60) };
@@ -432,6 +461,17 @@ fn predict_matches_the_rust_api_over_many_scenes() {
                 a.disp().iter().map(|x| x.to_bits()).collect::<Vec<_>>()
             );
             assert!(disp.windows(2).all(|w| w[0] <= w[1]), "sorted");
+            assert!(!v.prob.is_null());
+            let prob = unsafe { core::slice::from_raw_parts(v.prob, a.modes) };
+            let bits = |p: &[f32]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(prob), bits(a.prob()));
+            if cfg.mode_scores {
+                let sum: f32 = prob.iter().sum();
+                assert!(prob.iter().all(|p| *p > 0.0 && *p <= 1.0), "{prob:?}");
+                assert!((sum - 1.0).abs() < 1e-5, "probabilities sum to {sum}");
+            } else {
+                assert!(prob.iter().all(|p| p.to_bits() == 0), "no mode scores: all 0, {prob:?}");
+            }
             let mut fc = core::mem::MaybeUninit::<TpcnForecast>::uninit();
             assert_eq!(unsafe { tpcn_result_copy(e, i, fc.as_mut_ptr()) }, TpcnStatus::Ok);
             let fc = unsafe { fc.assume_init() };
@@ -441,6 +481,9 @@ fn predict_matches_the_rust_api_over_many_scenes() {
                 want_world
             );
             assert!(fc.world[a.modes..].iter().flatten().flatten().all(|x| *x == 0.0));
+            assert_eq!(bits(&fc.disp[..a.modes]), bits(a.disp()));
+            assert_eq!(bits(&fc.prob[..a.modes]), bits(a.prob()));
+            assert!(fc.disp[a.modes..].iter().chain(&fc.prob[a.modes..]).all(|x| x.to_bits() == 0));
         }
         assert_eq!(want.agents[0].track, 7, "the target first");
         let mut v = core::mem::MaybeUninit::<TpcnAgentView>::uninit();

@@ -184,6 +184,10 @@ pub struct TpcnAgentView {
     /// Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
     /// and the true one; may be slightly negative), `modes` floats, ascending: best mode first.
     pub disp: *const f32,
+    /// Probability of each mode (that it is the best of the `modes`: the softmax of the model's score logits),
+    /// `modes` floats in the order of `disp` (not sorted by probability; they sum to 1 up to rounding). Never
+    /// NULL: all 0 when the model has no mode scores (`tpcn_engine_has_probabilities`).
+    pub prob: *const f32,
 }
 
 /// A copied forecast agent (`tpcn_result_copy`): owns its values, valid forever.
@@ -199,6 +203,9 @@ pub struct TpcnForecast {
     /// Expected endpoint error of each mode in metres (the predicted distance between the mode's endpoint at 3 s
     /// and the true one; may be slightly negative), ascending: best mode first.
     pub disp: [f32; TPCN_MAX_MODES],
+    /// Probability of each mode, in the order of `disp` (as `tpcn_agent_view.prob`): sum 1 over the first
+    /// `modes` up to rounding; all 0 when the model has no mode scores (`tpcn_engine_has_probabilities`).
+    pub prob: [f32; TPCN_MAX_MODES],
     /// Trajectories in world coordinates, `[mode][t][x, y]`, modes sorted by `disp`.
     pub world: [[[f64; 2]; TPCN_HORIZON]; TPCN_MAX_MODES],
 }
