@@ -143,6 +143,9 @@ class agent {
     std::size_t horizon() const noexcept { return v_.horizon; }
     /// Predicted displacement per mode, ascending (mode 0 is the best).
     span<const float> disp() const noexcept { return {v_.disp, v_.modes}; }
+    /// Probability per mode, in the order of disp() (sum 1; all 0 if the model has no mode scores:
+    /// engine::has_probabilities()).
+    span<const float> prob() const noexcept { return {v_.prob, v_.modes}; }
     /// Every trajectory, `modes() * horizon() * 2` doubles, `[mode][t][x, y]`.
     span<const double> world() const noexcept { return {v_.world, std::size_t{v_.modes} * v_.horizon * 2}; }
     /// Mode `k`'s trajectory, `horizon() * 2` doubles `[t][x, y]`.
@@ -250,6 +253,13 @@ class engine {
         if ((s = tpcn_result_count(h_, &n)) != TPCN_STATUS_OK) return s;
         if ((s = tpcn_result_counters(h_, &c)) != TPCN_STATUS_OK) return s;
         return prediction(h_, n, c);
+    }
+    /// Whether the model gives mode probabilities (agent::prob() sums to 1) or not (all 0).
+    result<bool> has_probabilities() const noexcept {
+        std::uint32_t has = 0;
+        tpcn_status s = tpcn_engine_has_probabilities(h_, &has);
+        if (s != TPCN_STATUS_OK) return s;
+        return has != 0;
     }
     /// Details of the last failed call (status TPCN_STATUS_NULL_POINTER if there is no engine).
     tpcn_error_info last_error() const noexcept {

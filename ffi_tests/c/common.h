@@ -196,13 +196,16 @@ static inline void print_counters(FILE *out, int64_t id, size_t n, const tpcn_co
             c->voxels[3], c->neighbours[0], c->neighbours[1], c->neighbours[2], c->neighbours[3]);
 }
 
-/* One agent line: track, instance, K, the K displacements and K*T*2 world coordinates as IEEE bits. */
+/* One agent line: track, instance, K, the K displacements, the K probabilities and K*T*2 world coordinates as
+ * IEEE bits. */
 static inline void print_agent(FILE *out, int64_t track, uint32_t instance, uint32_t modes, const float *disp,
-                               const double *world) {
+                               const float *prob, const double *world) {
     uint32_t k;
     size_t i;
     fprintf(out, "agent %" PRId64 " %u %u disp", track, (unsigned)instance, (unsigned)modes);
     for (k = 0; k < modes; k++) fprintf(out, " %08" PRIx32, float_bits(disp[k]));
+    fprintf(out, " prob");
+    for (k = 0; k < modes; k++) fprintf(out, " %08" PRIx32, float_bits(prob[k]));
     fprintf(out, " world");
     for (i = 0; i < (size_t)modes * TPCN_HORIZON * 2; i++) fprintf(out, " %016" PRIx64, double_bits(world[i]));
     fprintf(out, "\n");

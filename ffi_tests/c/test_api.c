@@ -4,15 +4,17 @@
  * usage: test_api MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt
  *
  * MODEL.tpcn is the shipped int8 model models/default.tpcn (any valid blob works). CAPACITY_DIR holds width.tpcn,
- * nsample.tpcn and head.tpcn: models that exceed one engine capacity each; and f32.tpcn, a valid float model for
- * the one fault an int8 blob cannot have (a NaN weight).
+ * nsample.tpcn and head.tpcn: models that exceed one engine capacity each; f32.tpcn, a valid float model for
+ * the one fault an int8 blob cannot have (a NaN weight); and scores.tpcn, a valid float model with mode scores
+ * (probabilities that sum to 1, whether MODEL.tpcn has them or not).
  *
  * - engine A: static storage, model read from MODEL.tpcn, scenes given with tpcn_scene_set (even scenes) or
  *   tpcn_scene_add (odd scenes), results printed from the zero-copy views to OUT_VIEWS;
  *   then all scenes again in reverse order (OUT_VIEWS has both passes);
  * - engine B: aligned_alloc storage, the model embedded at compile time (model_blob.h), results printed from
  *   tpcn_result_copy to OUT_COPIES, in a second thread while A runs (independent engines, no shared state);
- * - every status the API can return is provoked and checked.
+ * - every status the API can return is provoked and checked;
+ * - prints "probabilities N" (tpcn_engine_has_probabilities of MODEL.tpcn) to stdout.
  * The Rust test (ffi_tests/tests/c_api.rs) compares both outputs with the Rust API's, bit for bit.
  */
 #include <math.h>
@@ -164,13 +166,13 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             CHECK(info.tensor >= 0 && strstr(info.message, "blob tensor") != NULL);
         }
     }
-    /* a reserved header byte (148..160) or padding byte set, checksum right */
+    /* a reserved header byte (156..160) or padding byte set, checksum right */
     memcpy(bad, model, len);
-    bad[150] = 0x5A;
+    bad[157] = 0x5A;
     fix_crc(bad, len);
     CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_PADDING);
     CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_PADDING);
-    CHECK(info.value == 150 && strstr(info.message, "padding") != NULL);
+    CHECK(info.value == 157 && strstr(info.message, "padding") != NULL);
     /* a NaN weight of a float model */
     {
         char path[4096];
@@ -196,7 +198,7 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
         static const char *names[3] = {"width.tpcn", "nsample.tpcn", "head.tpcn"};
         static const tpcn_status want[3] = {TPCN_STATUS_CAPACITY_WIDTH, TPCN_STATUS_CAPACITY_NSAMPLE,
                                             TPCN_STATUS_CAPACITY_HEAD_WIDTH};
-        static const int64_t limit[3] = {64, 32, 128}, value[3] = {80, 40, 200};
+        static const int64_t limit[3] = {64, 32, 512}, value[3] = {80, 40, 600};
         int k;
         for (k = 0; k < 3; k++) {
             char path[4096];
@@ -350,6 +352,7 @@ static void test_handles(const unsigned char *model, size_t len) {
     tpcn_engine *e = NULL;
     tpcn_counters c;
     size_t n;
+    uint32_t has = 0;
     CHECK(mem != NULL);
     if (!mem) return;
     memset(mem, 0, TPCN_ENGINE_SIZE);
@@ -357,6 +360,8 @@ static void test_handles(const unsigned char *model, size_t len) {
     CHECK_STATUS(tpcn_predict((tpcn_engine *)mem), TPCN_STATUS_NOT_INITIALIZED);
     CHECK_STATUS(tpcn_scene_clear(NULL), TPCN_STATUS_NULL_POINTER);
     CHECK_STATUS(tpcn_result_count((tpcn_engine *)(mem + 4), &n), TPCN_STATUS_MISALIGNED);
+    CHECK_STATUS(tpcn_engine_has_probabilities((tpcn_engine *)mem, &has), TPCN_STATUS_NOT_INITIALIZED);
+    CHECK_STATUS(tpcn_engine_has_probabilities(NULL, &has), TPCN_STATUS_NULL_POINTER);
     CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, model, len, &e), TPCN_STATUS_OK);
     CHECK((void *)e == (void *)mem);
     CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_NO_RESULT);
@@ -364,6 +369,60 @@ static void test_handles(const unsigned char *model, size_t len) {
     CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
     CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_NOT_INITIALIZED);
     CHECK_STATUS(tpcn_scene_count(e, &n, &n), TPCN_STATUS_NOT_INITIALIZED);
+    CHECK_STATUS(tpcn_engine_has_probabilities(e, &has), TPCN_STATUS_NOT_INITIALIZED);
+    free(mem);
+}
+
+/* The probabilities of one agent: K values in (0, 1] summing to 1 if the model has mode scores, else all 0. */
+static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
+    uint32_t k;
+    double sum = 0.0;
+    int in_range = 1, zero = 1;
+    CHECK(prob != NULL);
+    if (!prob) return;
+    for (k = 0; k < modes; k++) {
+        sum += prob[k];
+        in_range = in_range && prob[k] > 0.0f && prob[k] <= 1.0f;
+        zero = zero && float_bits(prob[k]) == 0;
+    }
+    if (has)
+        CHECK(in_range && fabs(sum - 1.0) < 1e-5);
+    else
+        CHECK(zero);
+}
+
+/* scores.tpcn (a model with mode scores): tpcn_engine_has_probabilities says so, and every agent's probabilities
+ * (view and copy, the same bits) sum to 1. */
+static void test_probabilities(const char *capacity_dir, const test_scene *sc) {
+    char path[4096];
+    size_t n = 0, len = 0, i;
+    unsigned char *blob, *mem = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
+    tpcn_engine *e = NULL;
+    tpcn_scene_arrays arrays = scene_arrays(sc);
+    uint32_t has = 7;
+    static tpcn_forecast fc;
+    snprintf(path, sizeof path, "%s/scores.tpcn", capacity_dir);
+    blob = read_file(path, &len);
+    CHECK(blob != NULL && mem != NULL);
+    if (blob && mem) {
+        CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, blob, len, &e), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_engine_has_probabilities(e, NULL), TPCN_STATUS_NULL_POINTER);
+        CHECK_STATUS(tpcn_engine_has_probabilities(e, &has), TPCN_STATUS_OK);
+        CHECK(has == 1);
+        CHECK_STATUS(tpcn_scene_set(e, &arrays), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_result_count(e, &n), TPCN_STATUS_OK);
+        CHECK(n >= 1);
+        for (i = 0; i < n; i++) {
+            tpcn_agent_view v;
+            CHECK_STATUS(tpcn_result_agent(e, i, &v), TPCN_STATUS_OK);
+            CHECK_STATUS(tpcn_result_copy(e, i, &fc), TPCN_STATUS_OK);
+            check_probabilities(v.prob, v.modes, 1);
+            CHECK(v.prob != NULL && memcmp(fc.prob, v.prob, v.modes * sizeof(float)) == 0);
+        }
+        CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
+    }
+    free(blob);
     free(mem);
 }
 
@@ -372,7 +431,10 @@ static void test_handles(const unsigned char *model, size_t len) {
 static void print_result(FILE *out, tpcn_engine *e, int64_t id, int copies) {
     size_t n = 0, i;
     tpcn_counters c;
+    uint32_t has = 7, k;
     static tpcn_forecast fc;
+    CHECK_STATUS(tpcn_engine_has_probabilities(e, &has), TPCN_STATUS_OK);
+    CHECK(has == 0 || has == 1);
     CHECK_STATUS(tpcn_result_count(e, &n), TPCN_STATUS_OK);
     CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_OK);
     CHECK(c.agents == n);
@@ -383,11 +445,14 @@ static void print_result(FILE *out, tpcn_engine *e, int64_t id, int copies) {
         CHECK_STATUS(tpcn_result_copy(e, i, &fc), TPCN_STATUS_OK);
         CHECK(fc.track == v.track && fc.modes == v.modes && fc.instance == v.instance);
         CHECK(memcmp(fc.disp, v.disp, v.modes * sizeof(float)) == 0);
+        CHECK(v.prob != NULL && memcmp(fc.prob, v.prob, v.modes * sizeof(float)) == 0);
+        check_probabilities(v.prob, v.modes, has);
+        for (k = fc.modes; k < TPCN_MAX_MODES; k++) CHECK(float_bits(fc.disp[k]) == 0 && float_bits(fc.prob[k]) == 0);
         CHECK(memcmp(&fc.world[0][0][0], v.world, (size_t)v.modes * TPCN_HORIZON * 2 * sizeof(double)) == 0);
         if (copies)
-            print_agent(out, fc.track, fc.instance, fc.modes, fc.disp, &fc.world[0][0][0]);
+            print_agent(out, fc.track, fc.instance, fc.modes, fc.disp, fc.prob, &fc.world[0][0][0]);
         else
-            print_agent(out, v.track, v.instance, v.modes, v.disp, v.world);
+            print_agent(out, v.track, v.instance, v.modes, v.disp, v.prob, v.world);
     }
 }
 
@@ -421,7 +486,7 @@ static void *run_worker(void *arg) {
                 w->failures++;
                 continue;
             }
-            print_agent(w->out, fc.track, fc.instance, fc.modes, fc.disp, &fc.world[0][0][0]);
+            print_agent(w->out, fc.track, fc.instance, fc.modes, fc.disp, fc.prob, &fc.world[0][0][0]);
         }
     }
     return NULL;
@@ -458,6 +523,11 @@ int main(int argc, char **argv) {
     CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);
     CHECK_STATUS(tpcn_engine_init(mem_b, TPCN_ENGINE_SIZE, tpcn_test_model, tpcn_test_model_len, &b), TPCN_STATUS_OK);
     if (!a || !b) return 1;
+    {
+        uint32_t has = 7;
+        CHECK_STATUS(tpcn_engine_has_probabilities(a, &has), TPCN_STATUS_OK);
+        printf("probabilities %u\n", (unsigned)has);
+    }
     /* engine B in a second thread (its own memory, the embedded blob), concurrently with engine A here */
     worker.e = b;
     worker.scenes = &scenes;
@@ -483,6 +553,7 @@ int main(int argc, char **argv) {
     g_failed += worker.failures;
     /* the error tests reuse engine A after the fixture scenes; it still predicts afterwards */
     test_scene_errors(a);
+    if (scenes.n > 0) test_probabilities(argv[3], &scenes.scenes[0]);
     {
         tpcn_scene_arrays arrays = scene_arrays(&scenes.scenes[0]);
         CHECK_STATUS(tpcn_scene_set(a, &arrays), TPCN_STATUS_OK);

@@ -16,11 +16,19 @@
 static tpcn::storage g_mem;
 static tpcn::storage g_mem2;
 
-static void print(FILE *out, int64_t id, const tpcn::prediction &p) {
+static void print(FILE *out, int64_t id, const tpcn::prediction &p, bool has_prob) {
     print_counters(out, id, p.size(), &p.counters());
     for (std::size_t i = 0; i < p.size(); i++) {
         tpcn::agent a = p[i];
         CHECK(a.disp().size() == a.modes() && a.world().size() == a.modes() * TPCN_HORIZON * 2);
+        CHECK(a.prob().size() == a.modes() && a.prob().data() == a.view().prob);
+        double sum = 0.0;
+        bool in_range = true;
+        for (float q : a.prob()) {
+            sum += q;
+            in_range = in_range && (has_prob ? q > 0.0f && q <= 1.0f : q == 0.0f);
+        }
+        CHECK(in_range && (has_prob ? std::fabs(sum - 1.0) < 1e-5 : sum == 0.0));
         CHECK(a.trajectory(0).data() == a.world().data() && a.trajectory(0).size() == TPCN_HORIZON * 2);
         CHECK(a.at(0, TPCN_HORIZON - 1).x == a.world()[TPCN_HORIZON * 2 - 2]);
         float prev = -INFINITY;
@@ -28,7 +36,8 @@ static void print(FILE *out, int64_t id, const tpcn::prediction &p) {
             CHECK(d >= prev);
             prev = d;
         }
-        print_agent(out, a.track(), a.instance(), static_cast<uint32_t>(a.modes()), a.disp().data(), a.world().data());
+        print_agent(out, a.track(), a.instance(), static_cast<uint32_t>(a.modes()), a.disp().data(), a.prob().data(),
+                    a.world().data());
     }
 }
 
@@ -65,6 +74,7 @@ static void test_errors(const unsigned char *model, std::size_t len) {
         CHECK(p.ok() && p->size() == 1 && p->target().track() == 5);
         auto copy = p->copy(0);
         CHECK(copy.ok() && copy->track == 5 && copy->world[0][0][0] == p->target().at(0, 0).x);
+        CHECK(std::memcmp(copy->prob, p->target().prob().data(), p->target().modes() * sizeof(float)) == 0);
         CHECK(p->copy(1).status() == TPCN_STATUS_INDEX_OUT_OF_RANGE);
         CHECK(p->target().world()[0] == p->target().at(0, 0).x);
         // a move leaves the source empty: calls on it are errors, not crashes
@@ -73,6 +83,7 @@ static void test_errors(const unsigned char *model, std::size_t len) {
         CHECK(e.clear().status() == TPCN_STATUS_NULL_POINTER);
         CHECK(e.predict().status() == TPCN_STATUS_NULL_POINTER);
         CHECK(e.last_error().status == TPCN_STATUS_NULL_POINTER);
+        CHECK(e.has_probabilities().status() == TPCN_STATUS_NULL_POINTER);
         CHECK(moved.clear().ok());
         CHECK(moved.predict().status() == TPCN_STATUS_SCENE_NO_TARGET);
         bool threw = false;
@@ -105,6 +116,8 @@ int main(int argc, char **argv) {
     CHECK(created.ok());
     if (!created) return 1;
     tpcn::engine engine = std::move(created).value();
+    auto has_prob = engine.has_probabilities();
+    CHECK(has_prob.ok());
     for (std::size_t i = 0; i < scenes.n; i++) {
         const test_scene &sc = scenes.scenes[i];
         CHECK(engine.clear().ok());
@@ -117,7 +130,7 @@ int main(int argc, char **argv) {
         }
         auto p = engine.predict();
         CHECK(p.ok());
-        if (p) print(out, sc.id, *p);
+        if (p) print(out, sc.id, *p, has_prob.ok() && *has_prob);
     }
     std::fclose(out);
     std::free(model);

@@ -5,8 +5,9 @@
 // Reads an Argoverse 1 CSV log (TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME), replays it at 10 Hz and, at every
 // step once 2 s of history exist, builds the scene of the last 20 frames (the AGENT track is the target, every
 // other track an agent), calls the engine and prints the target's best forecast (lowest predicted displacement)
-// and the latency of the call. Frames follow the AGENT's timestamps; a row within 1 ms of one of them is snapped to
-// it, as `tpcn-tools import av1` does, so the first step's scene is the imported scene of the file.
+// with its probability (0 for a model without mode scores) and the latency of the call. Frames follow the AGENT's
+// timestamps; a row within 1 ms of one of them is snapped to it, as `tpcn-tools import av1` does, so the first
+// step's scene is the imported scene of the file.
 //
 // The engine lives in static storage and the model blob in one buffer loaded at start: the loop itself allocates
 // nothing in the wrapper or the library (this example's CSV parsing uses the standard library freely).
@@ -143,9 +144,10 @@ int main(int argc, char **argv) {
         }
         tpcn::agent target = p->target();
         tpcn::point end = target.at(0, target.horizon() - 1);
-        std::printf("step %zu t=%.3f agents=%zu target=%lld best_end=%.17g %.17g disp=%.4f latency_us=%.0f\n", now,
-                    log.stamps[now] - log.stamps[0], p->size(), static_cast<long long>(target.track()), end.x,
-                    end.y, static_cast<double>(target.disp()[0]), us);
+        std::printf("step %zu t=%.3f agents=%zu target=%lld best_end=%.17g %.17g disp=%.4f prob=%.4f "
+                    "latency_us=%.0f\n",
+                    now, log.stamps[now] - log.stamps[0], p->size(), static_cast<long long>(target.track()), end.x,
+                    end.y, static_cast<double>(target.disp()[0]), static_cast<double>(target.prob()[0]), us);
         total_us += us;
         max_us = std::max(max_us, us);
         steps++;

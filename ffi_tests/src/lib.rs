@@ -104,12 +104,22 @@ pub fn blob_of(source: &ModelSource) -> Vec<u8> {
 }
 
 /// Blobs whose models exceed one engine capacity each, by file name: `width.tpcn` (C = 80 > 64), `nsample.tpcn`
-/// (40 > 32), `head.tpcn` (H = 200 > 128): `TPCN_STATUS_CAPACITY_WIDTH`, `_NSAMPLE`, `_HEAD_WIDTH` at init; and
-/// `f32.tpcn`, the valid [`FLOAT_MODEL`].
+/// (40 > 32), `head.tpcn` (H = 600 > 512): `TPCN_STATUS_CAPACITY_WIDTH`, `_NSAMPLE`, `_HEAD_WIDTH` at init;
+/// `f32.tpcn`, the valid [`FLOAT_MODEL`]; and `scores.tpcn`, the valid [`scores_blob`] (mode probabilities
+/// whatever [`MODEL`] is).
 pub fn capacity_blobs() -> Vec<(&'static str, Vec<u8>)> {
     let mut out = over_capacity_blobs();
     out.push(("f32.tpcn", blob_of(&FLOAT_MODEL)));
+    out.push(("scores.tpcn", scores_blob()));
     out
+}
+
+/// A float model with mode scores (and the head's history input) from random weights, default sizes: its
+/// forecasts have probabilities that sum to 1.
+pub fn scores_blob() -> Vec<u8> {
+    let cfg = tpcn::Config { version: 2, mode_scores: true, head_history: true, ..tpcn::Config::default() };
+    let w = tpcn_tools::convert::random_weights(&cfg, 5);
+    tpcn_tools::convert::to_blob(&cfg, &w, Precision::F32).unwrap_or_else(|e| panic!("scores.tpcn: {e:#}"))
 }
 
 fn over_capacity_blobs() -> Vec<(&'static str, Vec<u8>)> {
@@ -117,7 +127,7 @@ fn over_capacity_blobs() -> Vec<(&'static str, Vec<u8>)> {
     let cfgs = [
         ("width.tpcn", tpcn::Config { width: 80, ..d }),
         ("nsample.tpcn", tpcn::Config { nsample: 40, ..d }),
-        ("head.tpcn", tpcn::Config { head: 200, ..d }),
+        ("head.tpcn", tpcn::Config { head: 600, ..d }),
     ];
     cfgs.iter()
         .map(|(name, cfg)| {
@@ -176,7 +186,7 @@ pub fn fixture_scenes() -> Vec<FlatScene> {
     out
 }
 
-/// The flat text dump the C programs read (`ffi_tests/c/scenes.h`): `scenes N`, then per scene `scene ID M`, per
+/// The flat text dump the C programs read (`ffi_tests/c/common.h`): `scenes N`, then per scene `scene ID M`, per
 /// instance `inst KIND TRACK N`, per point `XBITS YBITS FRAME` (IEEE bits of the doubles in hex: exact).
 pub fn scene_dump(scenes: &[FlatScene]) -> String {
     let mut s = format!("scenes {}\n", scenes.len());
@@ -192,9 +202,9 @@ pub fn scene_dump(scenes: &[FlatScene]) -> String {
     s
 }
 
-/// What the Rust API predicts for `scenes`, in the text format the C and C++ tests print (`print_result` in
-/// `ffi_tests/c/scenes.h`): per scene a `scene` line with the counters, per agent an `agent` line with every
-/// displacement and world coordinate as IEEE bits.
+/// What the Rust API predicts for `scenes`, in the text format the C and C++ tests print (`print_agent` in
+/// `ffi_tests/c/common.h`): per scene a `scene` line with the counters, per agent an `agent` line with every
+/// displacement, probability and world coordinate as IEEE bits.
 pub fn expected_output(model: &[u8], scenes: &[FlatScene]) -> String {
     expected_output_of(model, &scenes.iter().collect::<Vec<_>>())
 }
@@ -223,6 +233,7 @@ pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
             for (a, b) in small.agents.iter().zip(pred.agents) {
                 let same = a.track == b.track
                     && a.disp().iter().map(|v| v.to_bits()).eq(b.disp().iter().map(|v| v.to_bits()))
+                    && a.prob().iter().map(|v| v.to_bits()).eq(b.prob().iter().map(|v| v.to_bits()))
                     && a.world().iter().flatten().flatten().map(|v| v.to_bits()).eq(b
                         .world()
                         .iter()
@@ -254,6 +265,10 @@ pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
             let _ = write!(s, "agent {} {} {} disp", a.track, a.instance, a.modes);
             for d in a.disp() {
                 let _ = write!(s, " {:08x}", d.to_bits());
+            }
+            s.push_str(" prob");
+            for p in a.prob() {
+                let _ = write!(s, " {:08x}", p.to_bits());
             }
             s.push_str(" world");
             for v in a.world().iter().flatten().flatten() {

@@ -50,6 +50,9 @@ fn c_and_cpp_programs_match_the_rust_api() {
     );
     println!("{out}");
     assert!(out.contains(" failed") && out.trim_end().ends_with(", 0 failed"), "{out}");
+    // tpcn_engine_has_probabilities is the model's mode_scores
+    let scores = tpcn::Model::from_bytes(&model).unwrap().config().mode_scores;
+    assert!(out.lines().any(|l| l == format!("probabilities {}", u32::from(scores))), "{out}");
     // engine A predicted every scene, then every scene again in reverse order
     let reversed: Vec<&FlatScene> = scenes.iter().rev().collect();
     let want_twice = want.clone() + &expected_output_of(&model, &reversed);
@@ -135,7 +138,7 @@ fn planner_example_replays_an_av1_log() {
         static ENGINE: std::sync::Mutex<tpcn::Engine> = std::sync::Mutex::new(tpcn::Engine::new());
         let mut e = ENGINE.lock().unwrap();
         let p = e.predict(&m, &sc).unwrap();
-        (p.agents.len(), p.agents[0].track, p.agents[0].world[0][29], p.agents[0].disp[0])
+        (p.agents.len(), p.agents[0].track, p.agents[0].world[0][29], p.agents[0].disp[0], p.agents[0].prob[0])
     };
     let first = steps[0];
     assert!(first.starts_with("step 19 t=1.9"), "{first}");
@@ -145,6 +148,7 @@ fn planner_example_replays_an_av1_log() {
     assert_eq!(field(first, "agents=")[0], want.0.to_string());
     assert_eq!(field(first, "target=")[0], want.1.to_string());
     assert_eq!(field(first, "disp=")[0], format!("{:.4}", want.3));
+    assert_eq!(field(first, "prob=")[0], format!("{:.4}", want.4));
     for s in &steps {
         let us: f64 = field(s, "latency_us=")[0].parse().unwrap();
         assert!(us > 0.0 && us.is_finite(), "{s}");
