@@ -10,6 +10,10 @@ pub struct Mode {
     pub trajectory: Vec<[f64; 2]>,
     /// The model's predicted endpoint displacement error, m (`None` for a baseline, which predicts none).
     pub displacement: Option<f64>,
+    /// The model's probability of this mode (that it is the best of the K; the modes' values sum to 1): the
+    /// core's [`tpcn::AgentForecast::prob`]. `None` for a baseline and for a model without mode scores
+    /// ([`tpcn::Config::mode_scores`]), which predict none.
+    pub probability: Option<f64>,
 }
 
 /// The forecast of one agent.

@@ -29,7 +29,7 @@ pub struct Args {
     /// Draw the scene and the forecasts into this PNG file.
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Print one JSON object with every agent, mode, trajectory and displacement.
+    /// Print one JSON object with every agent, mode, trajectory, displacement and probability.
     #[arg(long)]
     pub json: bool,
 }
@@ -122,7 +122,7 @@ impl Forecaster {
                         instance: ii,
                         track: inst.track,
                         kind: inst.kind,
-                        modes: vec![Mode { trajectory, displacement: None }],
+                        modes: vec![Mode { trajectory, displacement: None, probability: None }],
                     });
                 }
                 Ok(SceneForecast { agents })
@@ -131,6 +131,7 @@ impl Forecaster {
                 let mut engine = ENGINE.lock().unwrap_or_else(|e| e.into_inner());
                 let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
                 scene.load_into(&mut *core).map_err(|e| e.to_string())?;
+                let scores = model.config().mode_scores;
                 let pred = engine.predict(model, &core).map_err(|e| e.to_string())?;
                 let agents = pred
                     .agents
@@ -143,7 +144,12 @@ impl Forecaster {
                             .world()
                             .iter()
                             .zip(a.disp())
-                            .map(|(w, &d)| Mode { trajectory: w.to_vec(), displacement: Some(f64::from(d)) })
+                            .zip(a.prob())
+                            .map(|((w, &d), &p)| Mode {
+                                trajectory: w.to_vec(),
+                                displacement: Some(f64::from(d)),
+                                probability: scores.then_some(f64::from(p)),
+                            })
                             .collect(),
                     })
                     .collect();
@@ -236,13 +242,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         forecast.agents.len(),
         fc.name()
     );
-    println!("{:>10}  {:<6}  {:>14}  {:>14}  {:>12}", "track", "kind", "end x (m)", "end y (m)", "displ. (m)");
+    println!(
+        "{:>10}  {:<6}  {:>14}  {:>14}  {:>12}  {:>7}",
+        "track", "kind", "end x (m)", "end y (m)", "displ. (m)", "prob."
+    );
     for a in &forecast.agents {
         let Some(best) = a.modes.first() else { continue };
         let end = best.trajectory.last().copied().unwrap_or([f64::NAN, f64::NAN]);
         let disp = best.displacement.map(|d| format!("{d:.3}")).unwrap_or_else(|| "-".into());
+        let prob = best.probability.map(|p| format!("{p:.3}")).unwrap_or_else(|| "-".into());
         let kind = if a.kind == Kind::Target { "target" } else { "agent" };
-        println!("{:>10}  {kind:<6}  {:>14.3}  {:>14.3}  {disp:>12}", a.track, end[0], end[1]);
+        println!("{:>10}  {kind:<6}  {:>14.3}  {:>14.3}  {disp:>12}  {prob:>7}", a.track, end[0], end[1]);
     }
     if let Some(png) = &args.plot {
         eprintln!("wrote {}", png.display());

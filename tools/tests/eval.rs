@@ -219,6 +219,7 @@ fn eval_agrees_with_metrics_computed_from_predict_json() {
     assert_eq!((t11["kind"].as_str(), t11["track"].as_i64()), (Some("target"), Some(2)));
     assert_eq!(t11["modes"][0]["trajectory"][29], serde_json::json!([98.0, 5.0]));
     assert_eq!(t11["modes"][0]["displacement"], Value::Null);
+    assert_eq!(t11["modes"][0]["probability"], Value::Null, "a baseline predicts no probability");
     assert_eq!(preds[2]["agents"][0]["modes"][0]["trajectory"][0], serde_json::json!([3.0, 10.0]));
     // The target comes first, then the other agents (lanes are not forecast).
     let kinds: Vec<&str> = preds[0]["agents"].as_array().unwrap().iter().map(|a| a["kind"].as_str().unwrap()).collect();
@@ -275,7 +276,8 @@ fn predict_prints_best_endpoints_and_plots_a_png() {
     let text = stdout(&o);
     let line = text.lines().find(|l| l.contains("target")).unwrap_or_else(|| panic!("{text}"));
     let cols: Vec<&str> = line.split_whitespace().collect();
-    assert_eq!(cols, ["2", "target", "98.000", "5.000", "-"]);
+    assert_eq!(cols, ["2", "target", "98.000", "5.000", "-", "-"], "no displacement, no probability");
+    assert!(text.lines().any(|l| l.split_whitespace().last() == Some("prob.")), "{text}");
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
     let dim = |at: usize| u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap());
@@ -374,6 +376,8 @@ fn model_eval_runs_end_to_end_and_agrees_with_predict() {
             let disp: Vec<f64> =
                 modes.iter().map(|m| m["displacement"].as_f64().expect("a model predicts it")).collect();
             assert!(disp.windows(2).all(|w| w[0] <= w[1]), "modes ranked by displacement: {disp:?}");
+            // the default config has no mode scores: no probabilities
+            assert!(modes.iter().all(|m| m["probability"] == Value::Null), "{modes:?}");
             for md in modes {
                 let t = md["trajectory"].as_array().unwrap();
                 assert_eq!(t.len(), 30);
@@ -383,6 +387,55 @@ fn model_eval_runs_end_to_end_and_agrees_with_predict() {
         assert_eq!(p["agents"][0]["kind"], "target");
     }
     assert_metrics_eq(&v, metrics_from_predictions(&preds));
+}
+
+/// A model with mode scores: `predict --json` gives every mode's `probability`, the core's
+/// [`tpcn::AgentForecast::prob`] exactly (in the order of the displacements), summing to 1; the table shows the
+/// best mode's.
+#[test]
+fn predict_gives_the_mode_probabilities_of_a_model_with_scores() {
+    static ENGINE: std::sync::Mutex<tpcn::Engine> = std::sync::Mutex::new(tpcn::Engine::new());
+    static SCENE: std::sync::Mutex<tpcn::Scene> = std::sync::Mutex::new(tpcn::Scene::new());
+    let dir = tempfile::tempdir().unwrap();
+    let data = write_hand(dir.path());
+    let cfg = tpcn::Config { version: 2, mode_scores: true, head_history: true, ..tpcn::Config::default() };
+    let w = tpcn_tools::convert::random_weights(&cfg, 21);
+    let bytes = tpcn_tools::convert::to_blob(&cfg, &w, tpcn::blob::Precision::F32).unwrap();
+    let model_path = dir.path().join("scores.tpcn");
+    std::fs::write(&model_path, &bytes).unwrap();
+    let model = tpcn::Model::from_bytes(&bytes).unwrap();
+    let (d, m) = (data.to_str().unwrap(), model_path.to_str().unwrap());
+    let scenes = dataset::read(&data).unwrap().scenes;
+    let mut engine = ENGINE.lock().unwrap();
+    let mut core = SCENE.lock().unwrap();
+    for (i, scene) in scenes.iter().enumerate() {
+        let p = json(&run(&["predict", "--model", m, "--scene", d, "--index", &i.to_string(), "--json"]));
+        scene.load_into(&mut *core).unwrap();
+        let want = engine.predict(&model, &core).unwrap();
+        let agents = p["agents"].as_array().unwrap();
+        assert_eq!(agents.len(), want.agents.len());
+        for (a, w) in agents.iter().zip(want.agents) {
+            assert_eq!(a["track"].as_i64(), Some(w.track));
+            let modes = a["modes"].as_array().unwrap();
+            // the f32 values, exactly (serde_json's parser may be 1 ulp off in f64, never in f32)
+            let f32_bits = |key: &str| -> Vec<u32> {
+                modes.iter().map(|m| (m[key].as_f64().unwrap_or_else(|| panic!("{key}")) as f32).to_bits()).collect()
+            };
+            let bits = |v: &[f32]| v.iter().map(|q| q.to_bits()).collect::<Vec<_>>();
+            assert_eq!(f32_bits("probability"), bits(w.prob()), "scene {i} track {}", w.track);
+            assert_eq!(f32_bits("displacement"), bits(w.disp()), "scene {i} track {}", w.track);
+            let prob: Vec<f64> = modes.iter().map(|m| m["probability"].as_f64().unwrap()).collect();
+            let sum: f64 = prob.iter().sum();
+            assert!(prob.iter().all(|&q| q > 0.0 && q <= 1.0) && (sum - 1.0).abs() < 1e-5, "{prob:?}");
+        }
+        if i == 1 {
+            let o = run(&["predict", "--model", m, "--scene", d, "--index", "1"]);
+            let text = stdout(&o);
+            let line = text.lines().find(|l| l.contains("target")).unwrap_or_else(|| panic!("{text}"));
+            let cols: Vec<&str> = line.split_whitespace().collect();
+            assert_eq!(cols.last().copied(), Some(format!("{:.3}", want.agents[0].prob()[0]).as_str()), "{line}");
+        }
+    }
 }
 
 #[test]
