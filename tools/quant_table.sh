@@ -5,21 +5,21 @@
 #
 #   tools/quant_table.sh [-a AV1.safetensors] [-s SYNTH.safetensors] [-o OUTDIR] [-x] [-- INT8 CONVERT FLAGS...]
 #
-#   -a  the AV1 model       (default models/av1-agents.safetensors), calibrated on $TPCN_AV1_TRAIN; `-a -` skips it
+#   -a  the AV1 model       (default models/av1-history.safetensors, the shipped model), calibrated on $TPCN_AV1_TRAIN; `-a -` skips it
 #   -s  the synthetic model (default models/synthetic.safetensors),  calibrated on $TPCN_SYNTH_TRAIN; `-s -` skips it
 #   -o  where the blobs, logs and JSON results go (default a new temporary directory)
 #   -x  in-domain rows only (AV1 model on $TPCN_AV1_VAL, synthetic model on $TPCN_SYNTH_TEST); without it the
 #       cross-domain rows are added too
 #   flags after `--` replace the int8 conversion flags of the shipped model ($INT8_FLAGS below)
 #
-# Splits (override by environment): TPCN_AV1_TRAIN=/work/data/av1_train.tpcnd TPCN_AV1_VAL=/work/data/av1_val.tpcnd
-# TPCN_SYNTH_TRAIN=/work/data/synth_train.tpcnd TPCN_SYNTH_TEST=/work/data/synth_test.tpcnd; TPCN_TOOLS=a tpcn-tools
+# Splits (environment, required for the rows that use them): TPCN_AV1_TRAIN, TPCN_AV1_VAL, TPCN_SYNTH_TRAIN,
+# TPCN_SYNTH_TEST (.tpcnd files, docs/DATA.md); TPCN_TOOLS=a tpcn-tools
 # binary to use instead of building target/release/tpcn-tools. Calibration always
 # reads a train split, evaluation the validation / test split. Needs python3 for the table. About 6 minutes on
 # the 2-core host (the synthetic test split dominates).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
-av1="$root/models/av1-agents.safetensors"
+av1="$root/models/av1-history.safetensors"
 syn="$root/models/synthetic.safetensors"
 out=""
 cross=1
@@ -37,10 +37,10 @@ shift $((OPTIND - 1))
 # the int8 flags of the shipped conversion (tools/make_default_model.sh uses the same)
 INT8_FLAGS=(--calib-method max --equalize 0.5 --bias-correct 1 --head-fit)
 [ $# -gt 0 ] && INT8_FLAGS=("$@")
-av1_train="${TPCN_AV1_TRAIN:-/work/data/av1_train.tpcnd}"
-av1_val="${TPCN_AV1_VAL:-/work/data/av1_val.tpcnd}"
-syn_train="${TPCN_SYNTH_TRAIN:-/work/data/synth_train.tpcnd}"
-syn_test="${TPCN_SYNTH_TEST:-/work/data/synth_test.tpcnd}"
+av1_train="${TPCN_AV1_TRAIN:?set TPCN_AV1_TRAIN to the split (.tpcnd, docs/DATA.md)}"
+av1_val="${TPCN_AV1_VAL:?set TPCN_AV1_VAL to the split (.tpcnd, docs/DATA.md)}"
+syn_train="${TPCN_SYNTH_TRAIN:?set TPCN_SYNTH_TRAIN to the split (.tpcnd, docs/DATA.md)}"
+syn_test="${TPCN_SYNTH_TEST:?set TPCN_SYNTH_TEST to the split (.tpcnd, docs/DATA.md)}"
 models=()
 [ "$av1" != - ] && models+=(av1)
 [ "$syn" != - ] && models+=(syn)
@@ -62,7 +62,7 @@ echo "weights: $av1 ($(sha "$av1")), $syn ($(sha "$syn")); int8 flags: ${INT8_FL
 
 rows=()
 for m in "${models[@]}"; do
-  if [ $m = av1 ]; then w="$av1"; name=av1-agents; calib="$av1_train"; else w="$syn"; name=synthetic; calib="$syn_train"; fi
+  if [ $m = av1 ]; then w="$av1"; name="$(basename "$av1" .safetensors)"; calib="$av1_train"; else w="$syn"; name=synthetic; calib="$syn_train"; fi
   for p in f32 f16; do
     nice -n 10 "$bin" convert --weights "$w" --out "$out/$name.$p.tpcn" --precision $p >/dev/null
   done

@@ -6,11 +6,11 @@
 #   the splits; PYTHON: the venv's python). Two invocations with disjoint names can share a 2-core machine.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-R="${1:-/work/runs/abl}"
+R="${1:?usage: ablations.sh RUN_DIR}"
 ONLY=" ${*:2} "
 P="${PYTHON:-python}"
-TRAIN="${TPCN_AV1_TRAIN:-/work/data/av1_train.tpcnd}"
-VAL="${TPCN_AV1_VAL:-/work/data/av1_val.tpcnd}"
+TRAIN="${TPCN_AV1_TRAIN:?set TPCN_AV1_TRAIN to the split (.tpcnd, docs/DATA.md)}"
+VAL="${TPCN_AV1_VAL:?set TPCN_AV1_VAL to the split (.tpcnd, docs/DATA.md)}"
 mkdir -p "$R"
 COMMON=(--data "$TRAIN" --val "$VAL" --val-scenes 200 --batch 8 --threads 1 --seed 1 --clip 5 --head-lr-mult 1
   --target-weight 4 --width 32 --bottleneck 16 --temporal 16 --head 128)

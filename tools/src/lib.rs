@@ -15,5 +15,6 @@ pub mod metrics;
 pub mod plot;
 pub mod predict;
 pub mod progress;
+pub mod reliability;
 pub mod synth;
 pub mod weights;

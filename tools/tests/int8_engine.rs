@@ -58,7 +58,7 @@ fn hash_prediction(p: &tpcn::Prediction<'_>) -> u64 {
         fnv(&mut h, &a.track.to_le_bytes());
         fnv(&mut h, &(a.modes as u32).to_le_bytes());
         fnv(&mut h, &a.order[..a.modes]);
-        for d in a.disp() {
+        for d in a.disp().iter().chain(a.prob()) {
             fnv(&mut h, &d.to_bits().to_le_bytes());
         }
         for m in a.local() {
@@ -80,7 +80,7 @@ fn golden_text(model: &Model<'_>, name: &str) -> String {
     writeln!(out, "# tpcn int8 golden: fixture tests/fixtures/{name}, model models/default.tpcn").unwrap();
     writeln!(
         out,
-        "# scene id agents hash(track, modes, order, disp bits, local bits; FNV-1a 64) best-endpoint-x-bits y-bits"
+        "# scene id agents hash(track, modes, order, disp and prob bits, local bits; FNV-1a 64) best-endpoint-x-bits y-bits"
     )
     .unwrap();
     for (i, s) in fixture(name).iter().enumerate() {

@@ -331,8 +331,8 @@ impl Fnv {
 
 /// The hash of one forecast (docs/EMBEDDED.md, "Output hash"): FNV-1a 64 over, little-endian, the counters (points
 /// used, cropped, instances, agents, voxels and neighbours per block, each as u64), then per agent its track
-/// (i64), instance (u64), modes (u64) and, per used mode, `disp` (f32 bits), `order` (u8), the local trajectory
-/// (f32 bits, `[t][xy]`) and the world trajectory (f64 bits).
+/// (i64), instance (u64), modes (u64) and, per used mode, `disp` (f32 bits), `prob` (f32 bits), `order` (u8), the
+/// local trajectory (f32 bits, `[t][xy]`) and the world trajectory (f64 bits).
 pub fn hash_prediction(p: &Prediction<'_>) -> u64 {
     let mut h = Fnv::default();
     let c = &p.counters;
@@ -348,6 +348,7 @@ pub fn hash_prediction(p: &Prediction<'_>) -> u64 {
         h.u64(a.modes as u64);
         for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
             h.bytes(&a.disp.get(m).copied().unwrap_or(0.0).to_le_bytes());
+            h.bytes(&a.prob.get(m).copied().unwrap_or(0.0).to_le_bytes());
             h.bytes(&[a.order.get(m).copied().unwrap_or(0)]);
             for xy in a.local.get(m).iter().flat_map(|t| t.iter()) {
                 h.bytes(&xy[0].to_le_bytes());
@@ -363,8 +364,8 @@ pub fn hash_prediction(p: &Prediction<'_>) -> u64 {
 }
 
 /// The hash of `tools/tests/int8_engine.rs` (the golden int8 outputs of `tests/golden/int8/`): FNV-1a 64 over,
-/// per agent, its track (i64), modes (u32), `order[..modes]`, the used `disp` (f32 bits) and local trajectories
-/// (f32 bits), little-endian.
+/// per agent, its track (i64), modes (u32), `order[..modes]`, the used `disp` and `prob` (f32 bits) and local
+/// trajectories (f32 bits), little-endian.
 pub fn golden_hash(p: &Prediction<'_>) -> u64 {
     let mut h = Fnv::default();
     for a in p.agents {
@@ -372,7 +373,7 @@ pub fn golden_hash(p: &Prediction<'_>) -> u64 {
         h.bytes(&a.track.to_le_bytes());
         h.bytes(&(a.modes as u32).to_le_bytes());
         h.bytes(a.order.get(..k).unwrap_or(&[]));
-        for d in a.disp() {
+        for d in a.disp().iter().chain(a.prob()) {
             h.bytes(&d.to_bits().to_le_bytes());
         }
         for xy in a.local().iter().flat_map(|m| m.iter()) {
