@@ -538,10 +538,10 @@ fn default_capacity_engine_in_static_memory() {
         })
         .unwrap();
     t.join().unwrap();
-    // docs/ENGINE.md, "Memory": 12 W (P + V) + 2 W P + W V (int8 rows) + 53 P + 20 V + 24 I + 4384 A + 16 W + 8 H,
+    // docs/ENGINE.md, "Memory": 12 W (P + V) + 2 W P + W V (int8 rows) + 53 P + 20 V + 24 I + 4408 A + 16 W + 8 H,
     // plus < 64 bytes
     let formula = |p: usize, v: usize, i: usize, a: usize, w: usize, h: usize| {
-        12 * w * (p + v) + 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4384 * a + 16 * w + 8 * h
+        12 * w * (p + v) + 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4408 * a + 16 * w + 8 * h
     };
     for (size, f) in [
         (<Engine>::MEMORY_BYTES, formula(8192, 8192, 1024, 256, 64, 128)),

@@ -438,6 +438,8 @@ fn print_text(r: &Report) {
         ("horizon (T)", c.horizon.to_string()),
         ("history", c.history.to_string()),
         ("crop (m)", c.crop.to_string()),
+        ("head_history", c.head_history.to_string()),
+        ("mode_scores", c.mode_scores.to_string()),
         ("blocks", c.blocks.to_string()),
         ("radii (m)", f32s(&c.radii)),
         ("voxel_sizes (m)", f32s(&c.voxel_sizes)),

@@ -24,7 +24,7 @@ fn repo() -> PathBuf {
 }
 
 /// The f32 source of the default model (docs/QUANTIZATION.md, "The shipped model").
-const DEFAULT_SOURCE: &str = "models/av1-agents.safetensors";
+const DEFAULT_SOURCE: &str = "models/av1-history.safetensors";
 
 /// The fixtures the golden int8 outputs cover.
 const FIXTURES: [&str; 3] = ["av1_val.tpcnd", "av2_0a0a2bb7-c4f4-44cd-958a-9ee15cb34aca.tpcnd", "synth_small.tpcnd"];
@@ -163,9 +163,8 @@ fn int8_engine_and_engine_are_bit_identical() {
 }
 
 /// The int8 model against its f32 source on the fixtures: the target's trajectories (mode-matched by head index)
-/// stay within 1.5 m on average and 3 m at worst per scene. Measured with session 6's av1-agents weights (7 scenes):
-/// mean 0.27 m, worst 0.74 m (an earlier model with signed activations: 0.98 m, 1.47 m; briefly trained weights:
-/// 0.02 m); docs/QUANTIZATION.md has the metric-level comparison on the full splits and where the error comes from.
+/// stay within 1.5 m on average and 3 m at worst per scene (the shipped av1-history weights: printed by the test,
+/// `--nocapture`); docs/QUANTIZATION.md has the metric-level comparison on the full splits.
 #[test]
 fn int8_close_to_f32() {
     let q = default_blob();
@@ -205,15 +204,16 @@ fn int8_close_to_f32() {
 
 #[test]
 fn int8_engine_memory() {
-    type Argo = Int8Engine<8192, 1024, 4096, 56, 32, 64, 128>;
+    type Argo = Int8Engine<8192, 1024, 4096, 56, 32, 64, 512>;
     let m = Argo::MEMORY_BYTES;
-    println!("Int8Engine<8192, 1024, 4096, 56, 32, 64, 128>: {m} bytes");
-    assert!(m <= 2 << 20, "{m} bytes > 2 MiB");
+    println!("Int8Engine<8192, 1024, 4096, 56, 32, 64, 512>: {m} bytes");
+    // about 2 MiB: the AV1 capacities with 56 forecast slots of 4408 bytes (trajectories, disp, prob)
+    assert!(m <= (2 << 20) + 4096, "{m} bytes > 2 MiB + 4 KiB");
     assert_eq!(m, std::mem::size_of::<Int8Engine>());
     // docs/ENGINE.md's formula for a 64-bit host: 2 W P + W V int8 rows, 53 P + 20 V + 24 I of geometry and tables,
-    // 4384 A of outputs, under 64 bytes of padding and counters
+    // 4408 A of outputs, under 64 bytes of padding and counters
     let (p, i, v, a, w) = (8192, 1024, 4096, 56, 64);
-    let formula = 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4384 * a;
+    let formula = 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4408 * a;
     assert!(m >= formula && m < formula + 64, "{m} vs formula {formula}");
 }
 
