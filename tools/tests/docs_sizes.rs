@@ -4,7 +4,7 @@
 //! The form, documented in docs/ENGINE.md: a size the docs state for a type is written as digits with thousands
 //! commas followed by ` B` (`2,096,936 B`), on a line that names the type before it: `` `Int8Engine` ``,
 //! `` `Engine` `` or `` `Scene` `` for the default capacities, or the type with its capacities written out
-//! (`` `Int8Engine<1024, 128, 1024, 16, 32, 64, 128>` ``, `` `Scene<8192, 1024>` ``). The nearest such name before
+//! (`` `Int8Engine<1024, 128, 1024, 16, 32, 64, 512>` ``, `` `Scene<8192, 1024>` ``). The nearest such name before
 //! the number is the one it is checked against. `N B` is used for nothing else in these files; other byte counts
 //! (blobs, 32-bit firmware measurements) are written `N bytes`. The firmware's measured sections
 //! (`ffi_tests/firmware/measure.sh` under QEMU) are not checked here: there is no cheap way to rerun them.
@@ -19,12 +19,12 @@ const DOCS: [&str; 3] = ["README.md", "docs/ENGINE.md", "docs/EMBEDDED.md"];
 /// needs a row here.
 fn known() -> Vec<(&'static str, Vec<usize>, usize)> {
     vec![
-        ("Int8Engine", vec![8192, 1024, 4096, 56, 32, 64, 128], size_of::<Int8Engine>()),
-        ("Int8Engine", vec![1024, 128, 1024, 16, 32, 64, 128], size_of::<Int8Engine<1024, 128, 1024, 16>>()),
-        ("Engine", vec![8192, 1024, 8192, 256, 32, 64, 128], size_of::<Engine>()),
+        ("Int8Engine", vec![8192, 1024, 4096, 55, 32, 64, 512], size_of::<Int8Engine>()),
+        ("Int8Engine", vec![1024, 128, 1024, 16, 32, 64, 512], size_of::<Int8Engine<1024, 128, 1024, 16>>()),
+        ("Engine", vec![8192, 1024, 8192, 256, 32, 64, 512], size_of::<Engine>()),
         ("Engine", vec![4096, 512, 4096, 64, 16, 64, 128], size_of::<Engine<4096, 512, 4096, 64, 16, 64, 128>>()),
         ("Engine", vec![2048, 256, 2048, 32, 16, 64, 128], size_of::<Engine<2048, 256, 2048, 32, 16, 64, 128>>()),
-        ("Engine", vec![512, 64, 512, 16, 32, 64, 128], size_of::<Engine<512, 64, 512, 16>>()),
+        ("Engine", vec![512, 64, 512, 16, 32, 64, 512], size_of::<Engine<512, 64, 512, 16>>()),
         ("Scene", vec![8192, 1024], size_of::<Scene>()),
         ("Scene", vec![2048, 128], size_of::<Scene<2048, 128>>()),
         ("Scene", vec![1024, 128], size_of::<Scene<1024, 128>>()),
@@ -33,8 +33,8 @@ fn known() -> Vec<(&'static str, Vec<usize>, usize)> {
 
 fn defaults(name: &str) -> Vec<usize> {
     match name {
-        "Int8Engine" => vec![8192, 1024, 4096, 56, 32, 64, 128],
-        "Engine" => vec![8192, 1024, 8192, 256, 32, 64, 128],
+        "Int8Engine" => vec![8192, 1024, 4096, 55, 32, 64, 512],
+        "Engine" => vec![8192, 1024, 8192, 256, 32, 64, 512],
         _ => vec![8192, 1024],
     }
 }
@@ -129,10 +129,10 @@ fn engine_sizes_quoted_in_the_docs_are_size_of() {
 
 #[test]
 fn the_parser_reads_the_documented_form() {
-    let line = "| `Int8Engine<1024, 128, 1024, 16, 32, 64, 128>` | 344,616 B | 2 MiB = 2,097,152 | `Scene` 163,872 B |";
+    let line = "| `Int8Engine<1024, 128, 1024, 16, 32, 64, 512>` | 344,616 B | 2 MiB = 2,097,152 | `Scene` 163,872 B |";
     let sizes = quoted_sizes(line);
     assert_eq!(sizes.iter().map(|s| s.0).collect::<Vec<_>>(), [344_616, 163_872]);
-    assert_eq!(named_type(line, sizes[0].1), Some(("Int8Engine", vec![1024, 128, 1024, 16, 32, 64, 128])));
+    assert_eq!(named_type(line, sizes[0].1), Some(("Int8Engine", vec![1024, 128, 1024, 16, 32, 64, 512])));
     assert_eq!(named_type(line, sizes[1].1), Some(("Scene", vec![8192, 1024])));
     assert_eq!(named_type("`Int8Engine::new()` is 2,096,936 B", 22), None);
 }

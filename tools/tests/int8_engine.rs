@@ -204,9 +204,9 @@ fn int8_close_to_f32() {
 
 #[test]
 fn int8_engine_memory() {
-    type Argo = Int8Engine<8192, 1024, 4096, 56, 32, 64, 512>;
+    type Argo = Int8Engine<8192, 1024, 4096, 55, 32, 64, 512>;
     let m = Argo::MEMORY_BYTES;
-    println!("Int8Engine<8192, 1024, 4096, 56, 32, 64, 512>: {m} bytes");
+    println!("Int8Engine<8192, 1024, 4096, 55, 32, 64, 512>: {m} bytes");
     // about 2 MiB: the AV1 capacities with 56 forecast slots of 4408 bytes (trajectories, disp, prob)
     assert!(m <= (2 << 20) + 4096, "{m} bytes > 2 MiB + 4 KiB");
     assert_eq!(m, std::mem::size_of::<Int8Engine>());
