@@ -87,7 +87,7 @@ impl AgentFrame {
 
     /// An offset `t` in the agent's frame, in the local frame: `(c*tx - s*ty, s*tx + c*ty)`.
     #[inline]
-    pub fn to_local(&self, t: [f32; 2]) -> [f32; 2] {
+    pub fn rotate_to_local(&self, t: [f32; 2]) -> [f32; 2] {
         let [c, s] = self.rot;
         [c * t[0] - s * t[1], s * t[0] + c * t[1]]
     }
@@ -191,7 +191,7 @@ fn finish(fc: &mut AgentForecast, q: usize, ins: &Instance, m: &Modes, af: Optio
             *d = m.disp.get(o as usize).copied().unwrap_or(0.0);
             *p = prob.get(o as usize).copied().unwrap_or(0.0);
             for ((l, w), s) in loc.iter_mut().zip(wor.iter_mut()).zip(src.iter()) {
-                let off = af.map_or(*s, |af| af.to_local(*s));
+                let off = af.map_or(*s, |af| af.rotate_to_local(*s));
                 *l = [anchor[0] + off[0], anchor[1] + off[1]];
                 *w = ag.frame.to_world(*l);
             }

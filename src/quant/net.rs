@@ -45,6 +45,13 @@ const AFFINE_MAX: usize = 512;
 /// (one row) in pieces of up to [`AFFINE_MAX`] columns widened on the stack.
 #[inline]
 fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[u8]], acc: &mut [i32]) {
+    product(kernel, l, parts.iter().flat_map(|p| p.iter().map(|&v| v as i16)), acc);
+    add_bias(l, acc);
+}
+
+/// `acc = W x` (int32, no bias) for the first `acc.len()` outputs and the first columns of `W`, `x` given as
+/// i16 values (through the tile kernel, one row, pieces of up to [`AFFINE_MAX`] columns).
+fn product<K: Kernel>(kernel: &K, l: &Layer<'_>, xs: impl Iterator<Item = i16>, acc: &mut [i32]) {
     acc.fill(0);
     let mut x = [0i16; AFFINE_MAX];
     let rows = acc.len();
@@ -54,21 +61,23 @@ fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[u8]], acc: &mut [i32]
         kernel.tile_i8::<1>(&spec, x, acc);
         x.fill(0);
     };
-    for part in parts {
-        for &v in part.iter() {
-            if let Some(d) = x.get_mut(k) {
-                *d = v as i16;
-            }
-            k += 1;
-            if k == AFFINE_MAX {
-                run(&mut x, k0, k);
-                (k0, k) = (k0 + AFFINE_MAX, 0);
-            }
+    for v in xs {
+        if let Some(d) = x.get_mut(k) {
+            *d = v;
+        }
+        k += 1;
+        if k == AFFINE_MAX {
+            run(&mut x, k0, k);
+            (k0, k) = (k0 + AFFINE_MAX, 0);
         }
     }
     if k > 0 {
         run(&mut x, k0, k);
     }
+}
+
+/// `acc += b` (saturating).
+fn add_bias(l: &Layer<'_>, acc: &mut [i32]) {
     for (o, a) in acc.iter_mut().enumerate() {
         *a = a.saturating_add(l.bias.get_i32(o));
     }
@@ -732,15 +741,22 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
                 *d += x as i32;
             }
         }
+        let n = rows.len() as u32;
         for (d, &x) in gm.iter_mut().zip(s.iter()) {
-            *d = relu_u8(div_round(x, rows.len() as u32));
+            *d = relu_u8(div_round(x, n));
         }
         tap::<O, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
         if !hist.is_empty() {
             obs.row(Tap::HeadHistory, a, hist);
         }
         let ac = acc.get_mut(..h).unwrap_or(&mut []);
-        affine(kernel, &hw.fc1, &[head(&gm, c)], ac);
+        // W g = (W sum) / n, rounded once: the mean's own rounding (gm, the tap) stays out of the product. An
+        // agent has at most `history` points, so each sum (<= 20 * 255) fits i16.
+        product(kernel, &hw.fc1, s.iter().map(|&v| v.clamp(0, i16::MAX as i32) as i16), ac);
+        for v in ac.iter_mut() {
+            *v = div_round(*v, n);
+        }
+        add_bias(&hw.fc1, ac);
         history_into(&hw.fc1, c, hist, ac);
         r1.relu_out(ac, h1.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());

@@ -8,6 +8,7 @@ use crate::error::flat;
 use crate::import::{self, av1::Split};
 use crate::metrics::{self, Accumulator, Metrics};
 use crate::predict::{Baseline, Forecaster};
+use crate::reliability::{Calibration, Reliability};
 
 /// Arguments of `tpcn-tools eval`.
 #[derive(clap::Args, Debug)]
@@ -85,6 +86,9 @@ pub struct Evaluation {
     pub metrics: Metrics,
     /// The target's minFDE6 of each scene, in scene order, m.
     pub min_fde6: Vec<f64>,
+    /// How often the top-ranked mode is the best, and the calibration of the mode probabilities
+    /// ([`crate::reliability`]).
+    pub calibration: Calibration,
 }
 
 /// Forecast every scene and compute the metrics. `progress` is called after each scene.
@@ -97,6 +101,7 @@ pub fn evaluate(
     mut progress: impl FnMut(),
 ) -> anyhow::Result<Evaluation> {
     let mut acc = Accumulator::default();
+    let mut rel = Reliability::default();
     let mut min_fde6 = Vec::with_capacity(scenes.len());
     for (si, scene) in scenes.iter().enumerate() {
         let at = || format!("{label}: scene {si} (id {})", scene.id);
@@ -106,11 +111,15 @@ pub fn evaluate(
         let modes: Vec<&[[f64; 2]]> = t.modes.iter().map(|m| m.trajectory.as_slice()).collect();
         let m = metrics::scene_metrics(&modes, target).map_err(|e| anyhow::anyhow!("{}: {e}", at()))?;
         acc.add(&m);
+        let prob: Vec<f32> = t.modes.iter().map(|x| x.probability.unwrap_or(0.0) as f32).collect();
+        let fde: Vec<f64> = m.modes.iter().map(|e| e.fde).collect();
+        rel.add(&prob, &fde);
         min_fde6.push(m.at[1].min_fde);
         progress();
     }
     let metrics = acc.finish().ok_or_else(|| anyhow::anyhow!("{label}: no scene to evaluate"))?;
-    Ok(Evaluation { metrics, min_fde6 })
+    let calibration = rel.finish().ok_or_else(|| anyhow::anyhow!("{label}: no scene to evaluate"))?;
+    Ok(Evaluation { metrics, min_fde6, calibration })
 }
 
 /// One picture of `eval --plot-dir`.
@@ -179,6 +188,8 @@ struct JsonOut {
     split: &'static str,
     precision: &'static str,
     skipped_files: usize,
+    /// The top mode's hit rate and the probabilities' calibration (`ece` null without mode scores).
+    calibration: Calibration,
     /// The pictures of `--plot-dir` (absent without it).
     #[serde(skip_serializing_if = "Option::is_none")]
     plots: Option<Vec<Plot>>,
@@ -222,6 +233,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             split: args.split.name(),
             precision: fc.precision(),
             skipped_files: data.skipped,
+            calibration: ev.calibration.clone(),
             plots,
             stability,
         };
@@ -243,6 +255,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("{:<8} {:>10.4} {:>10.4}", "minADE", m.min_ade1, m.min_ade6);
     println!("{:<8} {:>10.4} {:>10.4}", "minFDE", m.min_fde1, m.min_fde6);
     println!("{:<8} {:>10.4} {:>10.4}", "MR", m.mr1, m.mr6);
+    let c = &ev.calibration;
+    match c.ece {
+        Some(e) => println!(
+            "ranking    top mode is the best of the K in {:.1} % of scenes; probabilities: ECE {e:.4} ({} bins)",
+            100.0 * c.top_is_best,
+            c.bins.len()
+        ),
+        None => println!(
+            "ranking    top mode is the best of the K in {:.1} % of scenes; no probabilities",
+            100.0 * c.top_is_best
+        ),
+    }
     if let Some(s) = &stability {
         println!(
             "jitter     +-{} mm, {} scenes x {} draws: top-mode endpoint moves {:.3} m mean, {:.3} m p99; mode set \

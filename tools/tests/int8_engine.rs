@@ -207,12 +207,11 @@ fn int8_engine_memory() {
     type Argo = Int8Engine<8192, 1024, 4096, 55, 32, 64, 512>;
     let m = Argo::MEMORY_BYTES;
     println!("Int8Engine<8192, 1024, 4096, 55, 32, 64, 512>: {m} bytes");
-    // about 2 MiB: the AV1 capacities with 56 forecast slots of 4408 bytes (trajectories, disp, prob)
-    assert!(m <= (2 << 20) + 4096, "{m} bytes > 2 MiB + 4 KiB");
+    assert!(m <= 2 << 20, "{m} bytes > 2 MiB");
     assert_eq!(m, std::mem::size_of::<Int8Engine>());
     // docs/ENGINE.md's formula for a 64-bit host: 2 W P + W V int8 rows, 53 P + 20 V + 24 I of geometry and tables,
     // 4408 A of outputs, under 64 bytes of padding and counters
-    let (p, i, v, a, w) = (8192, 1024, 4096, 56, 64);
+    let (p, i, v, a, w) = (8192, 1024, 4096, 55, 64);
     let formula = 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4408 * a;
     assert!(m >= formula && m < formula + 64, "{m} vs formula {formula}");
 }
