@@ -544,14 +544,14 @@ fn default_capacity_engine_in_static_memory() {
         12 * w * (p + v) + 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4408 * a + 16 * w + 8 * h
     };
     for (size, f) in [
-        (<Engine>::MEMORY_BYTES, formula(8192, 8192, 1024, 256, 64, 128)),
-        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 7_671_808),
-        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 3_836_928),
+        (<Engine>::MEMORY_BYTES, formula(8192, 8192, 1024, 256, 64, 512)),
+        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 7_673_344),
+        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 3_837_696),
         (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, formula(4096, 4096, 512, 64, 64, 128)),
     ] {
         assert!(size >= f && size < f + 64, "{size} vs {f}");
     }
-    assert_eq!(<Engine>::MEMORY_BYTES, 15_902_760);
+    assert_eq!(<Engine>::MEMORY_BYTES, 15_911_976);
     println!("Engine (defaults) = {} bytes; Scene = {} bytes", <Engine>::MEMORY_BYTES, std::mem::size_of::<Scene>());
 }
 
@@ -654,11 +654,11 @@ fn blob_corruption_is_rejected() {
     b[0] = b'X';
     assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::BadMagic));
     let mut b = good.clone();
-    // version 1 (signed int8 ReLU activations) and a future version 3 are both refused
-    b[8] = 1;
-    assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: 1 }));
-    b[8] = 3;
-    assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: 3 }));
+    // version 1 (signed int8 ReLU activations), version 2 (no head switches) and a future version 4 are refused
+    for v in [1u8, 2, 4] {
+        b[8] = v;
+        assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: v as u32 }));
+    }
     let b = &good[..good.len() - 64];
     assert_eq!(Model::from_bytes(b).err(), Some(ModelError::Length { header: good.len(), actual: good.len() - 64 }));
     assert_eq!(Model::from_bytes(&good[..100]).err(), Some(ModelError::TooShort { len: 100 }));

@@ -69,9 +69,9 @@ fn inspect_reports_the_shipped_model() {
     assert_eq!(r["precision"], "int8");
     assert_eq!(r["checksum"], "OK");
     assert_eq!(r["validation"], "OK");
-    // version 2: unsigned ReLU activations (docs/FORMAT.md), read at offset 8 of the file too
-    assert_eq!(r["format_version"], 2);
-    assert_eq!(u32_at(&blob, 8), 2);
+    // version 3: the head switches in the header (docs/FORMAT.md), read at offset 8 of the file too
+    assert_eq!(r["format_version"], 3);
+    assert_eq!(u32_at(&blob, 8), 3);
     assert_eq!(r["file_bytes"].as_u64(), Some(blob.len() as u64));
     // The config, read independently at the offsets of docs/FORMAT.md.
     let cfg = &r["config"];
@@ -80,13 +80,19 @@ fn inspect_reports_the_shipped_model() {
     {
         assert_eq!(cfg[key].as_u64(), Some(u64::from(u32_at(&blob, off))), "{key}");
     }
+    // the head switches at 148 and 152: the shipped model has both
+    for (key, off) in [("head_history", 148), ("mode_scores", 152)] {
+        assert_eq!(cfg[key].as_u64(), Some(u64::from(u32_at(&blob, off))), "{key}");
+        assert_eq!(u32_at(&blob, off), 1, "{key}");
+    }
     let l = u32_at(&blob, 112) as usize;
     assert_eq!(cfg["intervals"].as_array().unwrap().len(), l);
     assert_eq!(cfg["blocks"], 4);
-    // MODEL.md section 6: per block 8 layers (weight + bias) and L MIL layers (weight + bias); the head 4 layers.
+    // MODEL.md section 6: per block 8 layers (weight + bias) and L MIL layers (weight + bias); the head 5 layers
+    // (fc1, fc2, traj, disp, score).
     assert_eq!(l, 5, "the shipped model has 5 intervals");
-    let expected_tensors = 4 * (2 * 8 + 2 * l) + 2 * 4;
-    assert_eq!(expected_tensors, 112);
+    let expected_tensors = 4 * (2 * 8 + 2 * l) + 2 * 5;
+    assert_eq!(expected_tensors, 114);
     assert_eq!(r["tensor_count"].as_u64(), Some(expected_tensors as u64));
     let tensors = r["tensors"].as_array().unwrap();
     assert_eq!(tensors.len(), expected_tensors);
@@ -107,7 +113,9 @@ fn inspect_reports_the_shipped_model() {
     }
     let fc1 = tensors.iter().find(|t| t["name"] == "head.fc1.weight").unwrap();
     let (c, h) = (u64::from(u32_at(&blob, 40)), u64::from(u32_at(&blob, 52)));
-    assert_eq!(fc1["shape"], serde_json::json!([h, c]));
+    // MODEL.md section 6: fc1 reads the pooled feature and, with head_history, 3 values per observed frame
+    let history = u64::from(u32_at(&blob, 68));
+    assert_eq!(fc1["shape"], serde_json::json!([h, c + 3 * history]));
     // Engine memory: size_of the core's engines.
     let engines = r["engines"].as_array().unwrap();
     assert_eq!(engines.len(), 2);
@@ -125,7 +133,7 @@ fn inspect_reports_the_shipped_model() {
     let text = stdout(&o);
     assert!(text.contains("precision       int8"), "{text}");
     assert!(text.contains(&format!("checksum        OK (CRC-32 {:#010x})", u32_at(&blob, 16))), "{text}");
-    assert!(text.contains("tensors         112 "), "{text}");
+    assert!(text.contains("tensors         114 "), "{text}");
     assert!(text.contains("head.traj.weight"), "{text}");
     assert!(stderr(&o).is_empty(), "{}", stderr(&o));
 }
@@ -145,8 +153,8 @@ fn inspect_of_a_corrupted_copy_shows_it_and_fails_on_the_checksum() {
     assert!(line.contains(p) && line.contains("checksum"), "{line}");
     let text = stdout(&o);
     assert!(text.contains("checksum        MISMATCH: stored"), "{text}");
-    assert!(text.contains("tensors         112 "), "what can be read is still printed: {text}");
-    assert_eq!(text.lines().filter(|l| l.contains(" blocks.") || l.contains(" head.")).count(), 112);
+    assert!(text.contains("tensors         114 "), "what can be read is still printed: {text}");
+    assert_eq!(text.lines().filter(|l| l.contains(" blocks.") || l.contains(" head.")).count(), 114);
 
     let o = run(&["inspect", p, "--json"]);
     assert_eq!(o.status.code(), Some(1));

@@ -186,18 +186,18 @@ fn flips_behind_the_checksum_hit_the_named_check() {
                 }
             }
             (None, None) => {
-                // header fields 20..160 or padding
+                // header fields 20..156 (config and head switches), reserved 156..160 or padding
                 match got {
                     Ok(m) => {
                         m.config().validate().unwrap();
-                        if (32..148).contains(&at) {
+                        if (32..156).contains(&at) {
                             // a config value still in range (crop, radii, voxel sizes, nsample, intervals)
                             accepted_config += 1;
                         } else {
                             panic!("accepted a flip at {at}");
                         }
                     }
-                    Err(e) if (148..HEADER_LEN).contains(&at) || at >= table_end => {
+                    Err(e) if (156..HEADER_LEN).contains(&at) || at >= table_end => {
                         // reserved header bytes, the gap before the data and the padding: each must be zero
                         assert_eq!(e, ModelError::Padding { offset: at }, "flip of reserved/padding byte {at}");
                         rejected_padding += 1;
@@ -339,7 +339,7 @@ fn int8_flips_behind_the_checksum_hit_the_named_check() {
                 assert!(got.is_err(), "accepted a flip of header word {}", at / 4 * 4);
                 rejected += 1;
             }
-            (None, None, None) if (32..148).contains(&at) => match got {
+            (None, None, None) if (32..156).contains(&at) => match got {
                 Ok(_) => accepted_config += 1, // a config value still in range
                 Err(_) => rejected += 1,
             },
@@ -368,7 +368,7 @@ fn every_reserved_and_padding_byte_must_be_zero() {
     for blob in [int8_blob(), &tiny_blob(Precision::F32)[..]] {
         let table = entries(blob);
         let mut covered = vec![false; blob.len()];
-        covered[..148].iter_mut().for_each(|c| *c = true); // fixed header fields and config
+        covered[..156].iter_mut().for_each(|c| *c = true); // fixed header fields and config
         for e in &table {
             for r in [e.at..e.at + 32, e.offset..e.offset + e.length, e.q_off..e.q_off + e.q_len] {
                 covered[r].iter_mut().for_each(|c| *c = true);
@@ -376,7 +376,7 @@ fn every_reserved_and_padding_byte_must_be_zero() {
         }
         let free: Vec<usize> = (0..blob.len()).filter(|&i| !covered[i]).collect();
         assert!(free.iter().all(|&i| blob[i] == 0), "the writer leaves padding zero");
-        assert!(free.len() >= 12, "the reserved header bytes at least");
+        assert!(free.len() >= 4, "the reserved header bytes at least");
         let mut b = blob.to_vec();
         for (k, &at) in free.iter().enumerate() {
             b[at] = 1 + (k % 255) as u8;
