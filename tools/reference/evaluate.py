@@ -204,8 +204,9 @@ def main(argv=None):
     p.add_argument("--plot-dir", help="write PNG plots of the first --plot-n scenes here")
     p.add_argument("--plot-n", type=int, default=4)
     p.add_argument("--reliability-plot", help="for a model with mode scores: write its reliability diagram (PNG)")
-    p.add_argument("--rank", choices=["auto", "disp", "score"], default="auto",
-                   help="mode order: by the mode scores where the model has them (auto), or by disp")
+    p.add_argument("--rank", choices=["auto", "disp", "score"], default="disp",
+                   help="mode order: by disp (MODEL.md 3.4, what the core does), by the mode scores, or auto (the "
+                        "scores where the model has them)")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
     res = run(a.weights, a.dataset, a.batch, a.device, a.limit, a.plot_dir, a.plot_n, a.rank)

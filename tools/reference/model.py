@@ -54,7 +54,8 @@ CONFIG_KEYS = list(DEFAULT_CONFIG)
 # ``head_history`` 1: each forecast agent's head also reads its own ordered history (one slot per observed frame:
 # position relative to its anchor in the agent's own heading frame, / HIST_SCALE, and a valid flag) and predicts its
 # trajectory in that frame (see :func:`agent_frames`). ``mode_scores`` 1: a ``head.score`` layer gives one logit per
-# mode (softmax: the mode probabilities), trained by cross-entropy towards the best mode; modes are ranked by it.
+# mode (softmax: the mode probabilities), trained by cross-entropy towards the best mode. MODEL.md ranks by ``disp``
+# either way; :func:`postprocess` ranks by the scores only when given them (``evaluate.py --rank score``).
 # ``head_frames`` Cf > 0: the head also reads the agent's block-4 features frame by frame: ``ReLU(head.frame(F_4[i]))``
 # (width Cf) of the agent's point at each observed frame, in one slot per frame (zeros where it has none).
 HEAD_OPTIONS = {"head_history": 0, "mode_scores": 0, "head_frames": 0}

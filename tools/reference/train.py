@@ -150,9 +150,9 @@ def parse_args(argv=None):
                    "the blocks and the head layers that keep their shape; head.fc1 keeps its pooled columns and its "
                    "new history columns start at 0; new layers keep their initialisation), this run's config")
     p.add_argument("--head-history", type=int, default=0, help="1: the head reads each agent's ordered history in "
-                   "its own frame (model.HEAD_OPTIONS; reference only)")
-    p.add_argument("--mode-scores", type=int, default=0, help="1: a head.score layer, mode probabilities by softmax, "
-                   "ranked by them (model.HEAD_OPTIONS; reference only)")
+                   "its own frame (MODEL.md 3.4, config version 2)")
+    p.add_argument("--mode-scores", type=int, default=0, help="1: a head.score layer, mode probabilities by softmax "
+                   "(MODEL.md 3.4, config version 2)")
     p.add_argument("--score-weight", type=float, default=1.0, help="weight of the mode-score cross-entropy")
     p.add_argument("--qat", action="store_true",
                    help="quantization-aware training: int8 fake quantization of weights and activations (qat.py)")
