@@ -228,6 +228,10 @@ fn eval_agrees_with_metrics_computed_from_predict_json() {
     assert_metrics_eq(&v, metrics_from_predictions(&preds));
 }
 
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
 fn fixture_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/av1")
 }
@@ -582,4 +586,56 @@ fn jitter_on_the_shipped_model_reports_finite_moves() {
     assert!((0.0..=1.0).contains(&t), "{s}");
     let bad = run(&["eval", "--baseline", "cv", "--data", &data, "--jitter=-1"]);
     assert!(!bad.status.success() && stderr(&bad).contains("--jitter -1"), "{}", stderr(&bad));
+}
+
+/// `eval`'s `calibration` (top-is-best, ECE) of the shipped model against the same quantities computed here from
+/// `predict --json` of every scene (probabilities, trajectories, ground truth), independently of
+/// `tpcn_tools::reliability`: ten equal-width bins, a probability of 1 in the last.
+#[test]
+fn eval_calibration_agrees_with_predict_json() {
+    let data = repo().join("tests/fixtures/av1_val.tpcnd");
+    let d = data.to_str().unwrap();
+    let model = repo().join("models/default.tpcn");
+    let m = model.to_str().unwrap();
+    let ev = json(&run(&["eval", "--model", m, "--data", d, "--json"]));
+    let n = ev["scenes"].as_u64().unwrap() as usize;
+    let (mut top, mut bins) = (0usize, [(0usize, 0.0f64, 0usize); 10]);
+    for i in 0..n {
+        let p = json(&run(&["predict", "--model", m, "--scene", d, "--index", &i.to_string(), "--json"]));
+        let target = p["agents"].as_array().unwrap().iter().find(|a| a["kind"] == "target").unwrap();
+        let gt = target["ground_truth"].as_array().unwrap().last().unwrap().clone();
+        let (gx, gy) = (gt[1].as_f64().unwrap(), gt[2].as_f64().unwrap());
+        let modes = target["modes"].as_array().unwrap();
+        let fde: Vec<f64> = modes
+            .iter()
+            .map(|md| {
+                let e = md["trajectory"].as_array().unwrap().last().unwrap();
+                (e[0].as_f64().unwrap() - gx).hypot(e[1].as_f64().unwrap() - gy)
+            })
+            .collect();
+        let best = (0..fde.len()).fold(0, |b, k| if fde[k] < fde[b] { k } else { b });
+        top += usize::from(best == 0);
+        for (k, md) in modes.iter().enumerate() {
+            // compared in f32: the probability is the core's f32 printed as JSON
+            let pr = md["probability"].as_f64().unwrap() as f32 as f64;
+            let b = ((pr * 10.0) as usize).min(9);
+            bins[b].0 += 1;
+            bins[b].1 += pr;
+            bins[b].2 += usize::from(k == best);
+        }
+    }
+    let total: usize = bins.iter().map(|b| b.0).sum();
+    let ece: f64 = bins
+        .iter()
+        .filter(|b| b.0 > 0)
+        .map(|&(c, s, h)| c as f64 / total as f64 * (s / c as f64 - h as f64 / c as f64).abs())
+        .sum();
+    let c = &ev["calibration"];
+    assert_eq!(c["scenes"].as_u64(), Some(n as u64));
+    assert!((num(c, "top_is_best") - top as f64 / n as f64).abs() < 1e-12, "{c}");
+    assert!((num(c, "ece") - ece).abs() < 1e-6, "eval {} vs {ece}", c["ece"]);
+    assert_eq!(c["bins"].as_array().unwrap().len(), bins.iter().filter(|b| b.0 > 0).count());
+    // the pooled-head baseline has no probabilities: no ECE, but a top-is-best rate
+    let cv = json(&run(&["eval", "--baseline", "cv", "--data", d, "--json"]));
+    assert!(cv["calibration"]["ece"].is_null() && cv["calibration"]["top_is_best"].is_number(), "{cv}");
 }
