@@ -378,7 +378,8 @@ tpcn_status tpcn_scene_add(struct tpcn_engine *engine,
                            size_t *index);
 
 // Replaces the scene with `scene` (all instances in flat arrays), validated exactly as adding each instance with
-// `tpcn_scene_add` after `tpcn_scene_clear`. On error the scene is empty and the error names the instance.
+// `tpcn_scene_add` after `tpcn_scene_clear`. On every error (arguments included) the scene is empty, so a
+// following `tpcn_predict` fails with `TPCN_STATUS_SCENE_NO_TARGET`; a scene error names the instance.
 //
 // # Safety
 // `engine`: see `tpcn_engine_init`; `scene` must point to a `tpcn_scene_arrays` whose arrays have the lengths it

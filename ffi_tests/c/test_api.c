@@ -374,6 +374,54 @@ static void test_handles(const unsigned char *model, size_t len) {
 }
 
 /* The probabilities of one agent: K values in (0, 1] summing to 1 if the model has mode scores, else all 0. */
+/* Issue #20: tpcn_scene_set empties the scene on every rejected argument (NULL or misaligned struct, a NULL or
+ * misaligned array, a length too large to address, lengths that do not sum, an unknown kind), so the next
+ * tpcn_predict sees an empty scene and never runs on the previous one. */
+static void test_scene_set_error_empties_scene(tpcn_engine *e) {
+    double x[8] = {0, 1, 2, 3, 4, 5, 6, 7}, y[8] = {0};
+    int32_t f[8] = {12, 13, 14, 15, 16, 17, 18, 19};
+    uint8_t kinds[1] = {TPCN_KIND_TARGET}, bad_kind[1] = {9};
+    int64_t tracks[1] = {1};
+    uint32_t lengths[1] = {8}, bad_lengths[1] = {7};
+    alignas(16) unsigned char raw[sizeof(tpcn_scene_arrays) + 16];
+    tpcn_scene_arrays good, a;
+    size_t n;
+    int k;
+    good.n_instances = 1;
+    good.kinds = kinds;
+    good.tracks = tracks;
+    good.lengths = lengths;
+    good.n_points = 8;
+    good.x = x;
+    good.y = y;
+    good.frames = f;
+    for (k = 0; k < 8; k++) {
+        const tpcn_scene_arrays *arg = &a;
+        a = good;
+        switch (k) {
+        case 0: arg = NULL; break;
+        case 1: /* the struct itself misaligned */
+            memcpy(raw + 1, &good, sizeof good);
+            arg = (const tpcn_scene_arrays *)(const void *)(raw + 1);
+            break;
+        case 2: a.x = (const double *)(const void *)((const char *)x + 1); break;
+        case 3: a.frames = NULL; break;
+        case 4: a.lengths = bad_lengths; break;
+        case 5: a.kinds = bad_kind; break;
+        case 6: a.n_points = SIZE_MAX; break;
+        default: a.tracks = NULL; break;
+        }
+        CHECK_STATUS(tpcn_scene_set(e, &good), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_OK);
+        CHECK(tpcn_scene_set(e, arg) != TPCN_STATUS_OK);
+        n = 99;
+        CHECK_STATUS(tpcn_scene_count(e, &n, NULL), TPCN_STATUS_OK);
+        CHECK(n == 0);
+        CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_SCENE_NO_TARGET);
+        if (n != 0) fprintf(stderr, "  (scene_set fault %d left %zu instances)\n", k, n);
+    }
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -553,6 +601,7 @@ int main(int argc, char **argv) {
     g_failed += worker.failures;
     /* the error tests reuse engine A after the fixture scenes; it still predicts afterwards */
     test_scene_errors(a);
+    test_scene_set_error_empties_scene(a);
     if (scenes.n > 0) test_probabilities(argv[3], &scenes.scenes[0]);
     {
         tpcn_scene_arrays arrays = scene_arrays(&scenes.scenes[0]);

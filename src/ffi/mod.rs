@@ -356,7 +356,8 @@ pub unsafe extern "C" fn tpcn_scene_add(
 }
 
 /// Replaces the scene with `scene` (all instances in flat arrays), validated exactly as adding each instance with
-/// `tpcn_scene_add` after `tpcn_scene_clear`. On error the scene is empty and the error names the instance.
+/// `tpcn_scene_add` after `tpcn_scene_clear`. On every error (arguments included) the scene is empty, so a
+/// following `tpcn_predict` fails with `TPCN_STATUS_SCENE_NO_TARGET`; a scene error names the instance.
 ///
 /// # Safety
 /// `engine`: see `tpcn_engine_init`; `scene` must point to a `tpcn_scene_arrays` whose arrays have the lengths it
@@ -364,6 +365,8 @@ pub unsafe extern "C" fn tpcn_scene_add(
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const TpcnSceneArrays) -> TpcnStatus {
     let f = |s: &mut State| {
+        // first: whatever is rejected below, the scene is then empty (never the previous one)
+        s.scene.clear();
         if scene.is_null() {
             return Err(plain(TpcnStatus::NullPointer));
         }
@@ -393,7 +396,6 @@ pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const T
         if let Some(instance) = kinds.iter().position(|&k| kind_of(k as u32).is_none()) {
             return Err(Fault::Kind { instance, kind: kinds.get(instance).copied().unwrap_or(0) as u32 });
         }
-        s.scene.clear();
         let mut start = 0usize;
         for ((&k, &track), &len) in kinds.iter().zip(tracks).zip(lengths) {
             let end = start + len as usize;
