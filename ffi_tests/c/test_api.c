@@ -422,6 +422,11 @@ static void test_scene_set_error_empties_scene(tpcn_engine *e) {
     }
 }
 
+/* Issue #20: tpcn_engine_deinit(NULL) is a no-op that returns OK (as the header says NULL may be passed). */
+static void test_deinit_null(void) {
+    CHECK_STATUS(tpcn_engine_deinit(NULL), TPCN_STATUS_OK);
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -566,6 +571,7 @@ int main(int argc, char **argv) {
     test_versions();
     test_init_errors(model, len, argv[3]);
     test_handles(model, len);
+    test_deinit_null();
 
     CHECK(len == (size_t)tpcn_test_model_len && memcmp(model, tpcn_test_model, len) == 0);
     CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);

@@ -246,12 +246,17 @@ unsafe fn init(
 }
 
 /// Releases an engine: afterwards the handle is rejected (`TPCN_STATUS_NOT_INITIALIZED`) and the memory (and the
-/// blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory.
+/// blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory. NULL is
+/// a no-op that returns `TPCN_STATUS_OK` (as `free(NULL)`); a released or never initialised engine gives
+/// `TPCN_STATUS_NOT_INITIALIZED`.
 ///
 /// # Safety
 /// `engine` must be NULL or point to engine memory (see `tpcn_engine_init`).
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_engine_deinit(engine: *mut TpcnEngine) -> TpcnStatus {
+    if engine.is_null() {
+        return TpcnStatus::Ok;
+    }
     // SAFETY: forwarded contract.
     match unsafe { state(engine) } {
         Ok(s) => {
