@@ -427,6 +427,34 @@ static void test_deinit_null(void) {
     CHECK_STATUS(tpcn_engine_deinit(NULL), TPCN_STATUS_OK);
 }
 
+/* Issue #20: the out pointer is checked before the result: with no prediction yet, NULL is NULL_POINTER (and a
+ * misaligned out pointer MISALIGNED), not NO_RESULT. */
+static void test_result_null_out_first(const unsigned char *model, size_t len) {
+    unsigned char *mem = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
+    tpcn_engine *e = NULL;
+    size_t counts[2];
+    tpcn_counters c;
+    tpcn_agent_view v;
+    tpcn_forecast *fc = (tpcn_forecast *)malloc(sizeof(tpcn_forecast));
+    CHECK(mem != NULL && fc != NULL);
+    if (!mem || !fc) return;
+    CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, model, len, &e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_result_count(e, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_counters(e, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_agent(e, 0, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_copy(e, 0, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_agent(e, 5, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_count(e, (size_t *)(void *)((char *)counts + 1)), TPCN_STATUS_MISALIGNED);
+    /* valid out pointers: then there is no result */
+    CHECK_STATUS(tpcn_result_count(e, &counts[0]), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_result_agent(e, 0, &v), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_result_copy(e, 0, fc), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
+    free(fc);
+    free(mem);
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -571,6 +599,7 @@ int main(int argc, char **argv) {
     test_versions();
     test_init_errors(model, len, argv[3]);
     test_handles(model, len);
+    test_result_null_out_first(model, len);
     test_deinit_null();
 
     CHECK(len == (size_t)tpcn_test_model_len && memcmp(model, tpcn_test_model, len) == 0);

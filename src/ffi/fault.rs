@@ -112,6 +112,8 @@ pub(super) fn model_info(e: &ModelError) -> TpcnErrorInfo {
 }
 
 /// Why a call failed: small enough to pass around, turned into a `TpcnErrorInfo` once, when it is recorded.
+/// `Arg`: a pointer argument is NULL, misaligned or too long an array (`status`); `name` is the argument as the
+/// header spells it, `align` its type's alignment.
 #[derive(Clone, Copy, Debug)]
 pub(super) enum Fault {
     Status(TpcnStatus),
@@ -121,6 +123,7 @@ pub(super) enum Fault {
     LengthSum { sum: u64, n_points: usize },
     Kind { instance: usize, kind: u32 },
     Index { index: usize, len: usize },
+    Arg { status: TpcnStatus, name: &'static str, align: usize },
 }
 
 impl Fault {
@@ -148,6 +151,21 @@ impl Fault {
                 ..TpcnErrorInfo::new(TpcnStatus::IndexOutOfRange)
             }
             .with_message(format_args!("agent index {index}, the prediction has {len} agents")),
+            Fault::Arg { status, name, align } => {
+                let info = TpcnErrorInfo::new(status);
+                match status {
+                    TpcnStatus::NullPointer => info.with_message(format_args!("argument {name} is NULL")),
+                    TpcnStatus::Misaligned => {
+                        info.with_message(format_args!("argument {name} is not aligned for its type ({align} bytes)"))
+                    }
+                    TpcnStatus::LengthMismatch => {
+                        info.with_message(format_args!("argument {name}: the length is too large to address"))
+                    }
+                    _ => {
+                        info.with_message(format_args!("argument {name}: {}", status.message().trim_end_matches('\0')))
+                    }
+                }
+            }
         }
     }
 }

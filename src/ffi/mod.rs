@@ -41,7 +41,7 @@ use crate::engine::DEFAULT_AGENTS;
 use crate::output::AgentForecast;
 use crate::{Kind, Model};
 use fault::{plain, Fault};
-use state::{put, slice, state, with_state, CheckEngine, State, MAGIC};
+use state::{arg_out, put, slice, state, with_state, CheckEngine, State, MAGIC};
 use types::kind_of;
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -295,6 +295,7 @@ pub unsafe extern "C" fn tpcn_engine_last_error(engine: *mut TpcnEngine, info: *
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_engine_has_probabilities(engine: *mut TpcnEngine, has: *mut u32) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("has", has)?;
         // SAFETY: `model` is written by `tpcn_engine_init` before `magic`, and a `State` is only reached through
         // `state()`, which checked `magic`.
         let model = unsafe { s.model.assume_init_ref() };
@@ -430,8 +431,11 @@ pub unsafe extern "C" fn tpcn_scene_count(
     points: *mut usize,
 ) -> TpcnStatus {
     let f = |s: &mut State| {
-        for (p, v) in [(instances, s.scene.instance_count()), (points, s.scene.point_count())] {
+        for (name, p, v) in
+            [("instances", instances, s.scene.instance_count()), ("points", points, s.scene.point_count())]
+        {
             if !p.is_null() {
+                arg_out(name, p)?;
                 // SAFETY: writable (caller's contract).
                 unsafe { put(p, v) }.map_err(plain)?;
             }
@@ -480,6 +484,7 @@ pub unsafe extern "C" fn tpcn_predict(engine: *mut TpcnEngine) -> TpcnStatus {
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_count(engine: *mut TpcnEngine, count: *mut usize) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("count", count)?;
         let n = s.agents().map_err(plain)?.len();
         // SAFETY: writable (caller's contract).
         unsafe { put(count, n) }.map_err(plain)
@@ -495,6 +500,7 @@ pub unsafe extern "C" fn tpcn_result_count(engine: *mut TpcnEngine, count: *mut 
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_counters(engine: *mut TpcnEngine, counters: *mut TpcnCounters) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("counters", counters)?;
         s.agents().map_err(plain)?;
         // SAFETY: writable (caller's contract).
         unsafe { put(counters, TpcnCounters::from(&s.counters)) }.map_err(plain)
@@ -520,6 +526,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
     view: *mut TpcnAgentView,
 ) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("view", view)?;
         let a = agent_at(s, index)?;
         let v = TpcnAgentView {
             track: a.track,
@@ -544,6 +551,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_copy(engine: *mut TpcnEngine, index: usize, out: *mut TpcnForecast) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("out", out)?;
         let a = agent_at(s, index)?;
         let mut fc = TpcnForecast {
             track: a.track,

@@ -1,6 +1,6 @@
 //! The engine state in the caller's memory, and the checks every pointer from C passes before it is used.
 
-use core::mem::{size_of, MaybeUninit};
+use core::mem::{align_of, size_of, MaybeUninit};
 use core::ptr;
 
 use super::fault::Fault;
@@ -70,6 +70,19 @@ pub(super) unsafe fn slice<'a, T>(p: *const T, n: usize) -> Result<&'a [T], Tpcn
     }
     // SAFETY: non-null, aligned, the byte size fits isize; validity of the `n` values is the caller's contract.
     Ok(unsafe { core::slice::from_raw_parts(p, n) })
+}
+
+/// Checks an out-parameter (`name`, as the header spells it) before anything else is looked at: NULL or
+/// misaligned is a fault naming it.
+pub(super) fn arg_out<T>(name: &'static str, p: *mut T) -> Result<(), Fault> {
+    let status = if p.is_null() {
+        TpcnStatus::NullPointer
+    } else if !p.is_aligned() {
+        TpcnStatus::Misaligned
+    } else {
+        return Ok(());
+    };
+    Err(Fault::Arg { status, name, align: align_of::<T>() })
 }
 
 /// Writes `v` to an out-parameter.

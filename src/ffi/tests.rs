@@ -262,7 +262,8 @@ fn handles_are_checked_before_use() {
     assert_eq!(unsafe { tpcn_result_count(odd, &mut n) }, TpcnStatus::Misaligned);
     let e = init(&mut mem, &model);
     // out-parameters
-    assert_eq!(unsafe { tpcn_result_count(e, ptr::null_mut()) }, TpcnStatus::NoResult);
+    // the out pointer is checked first, before whether there is a result (issue #20)
+    assert_eq!(unsafe { tpcn_result_count(e, ptr::null_mut()) }, TpcnStatus::NullPointer);
     assert_eq!(unsafe { tpcn_engine_last_error(e, ptr::null_mut()) }, TpcnStatus::NullPointer);
     assert_eq!(unsafe { tpcn_scene_set(e, ptr::null()) }, TpcnStatus::NullPointer);
     // release: the handle is rejected afterwards, twice too
