@@ -455,6 +455,49 @@ static void test_result_null_out_first(const unsigned char *model, size_t len) {
     free(mem);
 }
 
+/* Issue #20: a misaligned array's message names the argument, not the engine memory. */
+static void test_misaligned_message_names_argument(tpcn_engine *e) {
+    double x[5] = {0, 1, 2, 3, 4}, y[5] = {0};
+    int32_t f[5] = {15, 16, 17, 18, 19};
+    size_t index[2];
+    const double *xo = (const double *)(const void *)((const char *)x + 1);
+    const int32_t *fo = (const int32_t *)(const void *)((const char *)f + 1);
+    uint8_t kinds[1] = {TPCN_KIND_TARGET};
+    int64_t tracks[1] = {1};
+    uint32_t lengths[1] = {4};
+    tpcn_scene_arrays a;
+    tpcn_error_info info;
+    static const char *names[5] = {"argument x ", "argument y ", "argument frame ", "argument index ",
+                                   "argument scene->frames "};
+    int k;
+    a.n_instances = 1;
+    a.kinds = kinds;
+    a.tracks = tracks;
+    a.lengths = lengths;
+    a.n_points = 4;
+    a.x = x;
+    a.y = y;
+    a.frames = fo;
+    for (k = 0; k < 5; k++) {
+        tpcn_status s;
+        switch (k) {
+        case 0: s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, xo, y, f, 4, NULL); break;
+        case 1: s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, xo, f, 4, NULL); break;
+        case 2: s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, fo, 4, NULL); break;
+        case 3:
+            s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, f, 4, (size_t *)(void *)((char *)index + 1));
+            break;
+        default: s = tpcn_scene_set(e, &a); break;
+        }
+        CHECK_STATUS(s, TPCN_STATUS_MISALIGNED);
+        CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+        CHECK(info.status == TPCN_STATUS_MISALIGNED);
+        CHECK(strstr(info.message, names[k]) == info.message && strstr(info.message, "not aligned") != NULL);
+        CHECK(strstr(info.message, "engine memory") == NULL);
+        if (strstr(info.message, names[k]) != info.message) fprintf(stderr, "  (message: %s)\n", info.message);
+    }
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -637,6 +680,7 @@ int main(int argc, char **argv) {
     /* the error tests reuse engine A after the fixture scenes; it still predicts afterwards */
     test_scene_errors(a);
     test_scene_set_error_empties_scene(a);
+    test_misaligned_message_names_argument(a);
     if (scenes.n > 0) test_probabilities(argv[3], &scenes.scenes[0]);
     {
         tpcn_scene_arrays arrays = scene_arrays(&scenes.scenes[0]);

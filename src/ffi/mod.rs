@@ -41,7 +41,7 @@ use crate::engine::DEFAULT_AGENTS;
 use crate::output::AgentForecast;
 use crate::{Kind, Model};
 use fault::{plain, Fault};
-use state::{arg_out, put, slice, state, with_state, CheckEngine, State, MAGIC};
+use state::{arg_out, arg_slice, put, slice, state, with_state, CheckEngine, State, MAGIC};
 use types::kind_of;
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -345,10 +345,9 @@ pub unsafe extern "C" fn tpcn_scene_add(
     let f = |s: &mut State| {
         let kind = kind_of(kind).ok_or(Fault::Kind { instance: s.scene.instance_count(), kind })?;
         // SAFETY: `x`, `y`, `frame` point to `n` values each (caller's contract), read only during this call.
-        let (xs, ys, fs) = unsafe { (slice(x, n), slice(y, n), slice(frame, n)) };
-        let (xs, ys, fs) = (xs.map_err(plain)?, ys.map_err(plain)?, fs.map_err(plain)?);
-        if !index.is_null() && !index.is_aligned() {
-            return Err(plain(TpcnStatus::Misaligned));
+        let (xs, ys, fs) = unsafe { (arg_slice("x", x, n)?, arg_slice("y", y, n)?, arg_slice("frame", frame, n)?) };
+        if !index.is_null() {
+            arg_out("index", index)?;
         }
         let i = s.add_instance(kind, track, xs, ys, fs).map_err(Fault::Scene)?;
         if !index.is_null() {
@@ -373,27 +372,20 @@ pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const T
     let f = |s: &mut State| {
         // first: whatever is rejected below, the scene is then empty (never the previous one)
         s.scene.clear();
-        if scene.is_null() {
-            return Err(plain(TpcnStatus::NullPointer));
-        }
-        if !scene.is_aligned() {
-            return Err(plain(TpcnStatus::Misaligned));
-        }
+        arg_out("scene", scene.cast_mut())?;
         // SAFETY: non-null, aligned, a readable `tpcn_scene_arrays` (caller's contract); all fields are plain data.
         let a = unsafe { scene.read() };
         // SAFETY: the arrays have the lengths `a` states (caller's contract) and are only read during this call.
-        let arrays = unsafe {
+        let (kinds, tracks, lengths, xs, ys, fs) = unsafe {
             (
-                slice(a.kinds, a.n_instances),
-                slice(a.tracks, a.n_instances),
-                slice(a.lengths, a.n_instances),
-                slice(a.x, a.n_points),
-                slice(a.y, a.n_points),
-                slice(a.frames, a.n_points),
+                arg_slice("scene->kinds", a.kinds, a.n_instances)?,
+                arg_slice("scene->tracks", a.tracks, a.n_instances)?,
+                arg_slice("scene->lengths", a.lengths, a.n_instances)?,
+                arg_slice("scene->x", a.x, a.n_points)?,
+                arg_slice("scene->y", a.y, a.n_points)?,
+                arg_slice("scene->frames", a.frames, a.n_points)?,
             )
         };
-        let (kinds, tracks, lengths) = (arrays.0.map_err(plain)?, arrays.1.map_err(plain)?, arrays.2.map_err(plain)?);
-        let (xs, ys, fs) = (arrays.3.map_err(plain)?, arrays.4.map_err(plain)?, arrays.5.map_err(plain)?);
         let total = lengths.iter().try_fold(0usize, |acc, &l| acc.checked_add(l as usize));
         if total != Some(a.n_points) {
             let sum = lengths.iter().map(|&l| l as u64).sum::<u64>();

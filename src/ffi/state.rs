@@ -72,6 +72,15 @@ pub(super) unsafe fn slice<'a, T>(p: *const T, n: usize) -> Result<&'a [T], Tpcn
     Ok(unsafe { core::slice::from_raw_parts(p, n) })
 }
 
+/// [`slice`], its fault naming the argument (`name`, as the header spells it).
+///
+/// # Safety
+/// As [`slice`].
+pub(super) unsafe fn arg_slice<'a, T>(name: &'static str, p: *const T, n: usize) -> Result<&'a [T], Fault> {
+    // SAFETY: forwarded contract.
+    unsafe { slice(p, n) }.map_err(|status| Fault::Arg { status, name, align: align_of::<T>() })
+}
+
 /// Checks an out-parameter (`name`, as the header spells it) before anything else is looked at: NULL or
 /// misaligned is a fault naming it.
 pub(super) fn arg_out<T>(name: &'static str, p: *mut T) -> Result<(), Fault> {
