@@ -498,6 +498,30 @@ static void test_misaligned_message_names_argument(tpcn_engine *e) {
     }
 }
 
+/* Issue #20: the hints for version 1 and version 2 blobs fit tpcn_error_info.message whole: never cut mid-word. */
+static void test_version_messages(const unsigned char *model, size_t len) {
+    unsigned char *bad = (unsigned char *)malloc(len);
+    static const char *tail = "reconvert the model from its safetensors with this build's tpcn-tools convert";
+    tpcn_error_info info;
+    uint32_t v;
+    CHECK(bad != NULL);
+    if (!bad) return;
+    for (v = 1; v <= 2; v++) {
+        size_t n;
+        memcpy(bad, model, len);
+        put_u32(bad + 8, v);
+        fix_crc(bad, len);
+        CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_VERSION);
+        CHECK(info.value == (int64_t)v && info.limit == TPCN_BLOB_FORMAT_VERSION);
+        n = strlen(info.message);
+        CHECK(n + 1 < sizeof info.message); /* not filled to the brim: nothing was cut */
+        CHECK(n >= strlen(tail) && strcmp(info.message + n - strlen(tail), tail) == 0);
+        if (n < strlen(tail) || strcmp(info.message + n - strlen(tail), tail) != 0)
+            fprintf(stderr, "  (version %u message: %s)\n", (unsigned)v, info.message);
+    }
+    free(bad);
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -644,6 +668,7 @@ int main(int argc, char **argv) {
     test_handles(model, len);
     test_result_null_out_first(model, len);
     test_deinit_null();
+    test_version_messages(model, len);
 
     CHECK(len == (size_t)tpcn_test_model_len && memcmp(model, tpcn_test_model, len) == 0);
     CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);

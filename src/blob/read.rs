@@ -96,16 +96,16 @@ impl fmt::Display for ModelError {
         match self {
             ModelError::TooShort { len } => write!(f, "blob of {len} bytes is shorter than its header"),
             ModelError::BadMagic => write!(f, "not a tpcn model blob (bad magic)"),
+            // the hints fit `tpcn_error_info.message` (159 bytes) whole (a test in src/ffi/tests.rs)
             ModelError::Version { found: 1 } => write!(
                 f,
-                "blob format version 1 (int8 activations signed), this build reads {FORMAT_VERSION} (unsigned ReLU \
-                 activations): reconvert the model from its safetensors with this build's tpcn-tools convert"
+                "blob format version 1 (signed int8 activations), this build reads {FORMAT_VERSION}: reconvert the \
+                 model from its safetensors with this build's tpcn-tools convert"
             ),
             ModelError::Version { found: 2 } => write!(
                 f,
-                "blob format version 2 (no head switches in the header), this build reads {FORMAT_VERSION} \
-                 (head_history, mode_scores): reconvert the model from its safetensors with this build's tpcn-tools \
-                 convert"
+                "blob format version 2 (no head switches), this build reads {FORMAT_VERSION}: reconvert the model \
+                 from its safetensors with this build's tpcn-tools convert"
             ),
             ModelError::Version { found } => {
                 write!(f, "blob format version {found}, this build reads {FORMAT_VERSION}")

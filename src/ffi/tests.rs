@@ -529,3 +529,55 @@ fn scene_set_validates_lengths_and_kinds() {
     unsafe { tpcn_scene_count(e, &mut ni, &mut np) };
     assert_eq!((ni, np), (5, a.3.len()));
 }
+
+/// Issue #20: a message longer than `tpcn_error_info.message` is cut between words (marked "..."), never inside one.
+#[test]
+fn long_messages_are_cut_between_words() {
+    let long = "abcdef ".repeat(30) + "end";
+    let m = message(&TpcnErrorInfo::new(TpcnStatus::Ok).with_message(format_args!("{long}")));
+    assert!(m.len() < 160, "{m}");
+    let kept = m.strip_suffix("...").unwrap_or_else(|| panic!("a cut message ends with \"...\": {m:?}"));
+    assert!(long.starts_with(kept), "{m:?}");
+    assert_eq!(long.as_bytes()[kept.len()], b' ', "cut inside a word: {m:?}");
+    // a message that fits is kept whole
+    let m = message(&TpcnErrorInfo::new(TpcnStatus::Ok).with_message(format_args!("short message")));
+    assert_eq!(m, "short message");
+}
+
+/// Issue #20: the blob messages with fixed text fit `tpcn_error_info.message` whole (the version hints included).
+#[test]
+fn model_messages_fit_the_error_info() {
+    use crate::blob::{ModelError, TensorFault};
+    let mut errors = vec![
+        ModelError::TooShort { len: usize::MAX },
+        ModelError::BadMagic,
+        ModelError::Length { header: usize::MAX, actual: usize::MAX },
+        ModelError::Checksum { stored: u32::MAX, computed: u32::MAX },
+        ModelError::Table,
+        ModelError::Padding { offset: usize::MAX },
+    ];
+    for found in [0, 1, 2, 4, u32::MAX] {
+        errors.push(ModelError::Version { found });
+    }
+    for fault in [
+        TensorFault::Unknown,
+        TensorFault::Duplicate,
+        TensorFault::Missing,
+        TensorFault::DType(255),
+        TensorFault::Shape,
+        TensorFault::Misaligned,
+        TensorFault::OutOfBounds,
+        TensorFault::Length,
+        TensorFault::Reserved,
+        TensorFault::NonFinite,
+    ] {
+        for id in (0..=300).chain([u16::MAX]) {
+            errors.push(ModelError::Tensor { id: TensorId(id), fault });
+        }
+    }
+    for e in errors {
+        let full = std::format!("{e}");
+        let m = message(&super::fault::model_info(&e));
+        assert_eq!(m, full, "{e:?}: the message is cut ({} bytes, room for 159)", full.len());
+    }
+}

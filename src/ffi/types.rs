@@ -70,26 +70,50 @@ impl TpcnErrorInfo {
             message: [0; 160],
         };
         let text = status.message();
-        let _ = write!(MessageBuf::new(&mut info.message), "{}", text.trim_end_matches('\0'));
+        let mut buf = MessageBuf::new(&mut info.message);
+        let _ = write!(buf, "{}", text.trim_end_matches('\0'));
+        buf.finish();
         info
     }
 
     pub(super) fn with_message(mut self, args: fmt::Arguments<'_>) -> TpcnErrorInfo {
         self.message = [0; 160];
-        let _ = MessageBuf::new(&mut self.message).write_fmt(args);
+        let mut buf = MessageBuf::new(&mut self.message);
+        let _ = buf.write_fmt(args);
+        buf.finish();
         self
     }
 }
 
-/// Writes into a fixed C string, truncating, always NUL-terminated.
+/// Writes into a fixed C string, always NUL-terminated; a text that does not fit is cut between words and ends
+/// with "..." (`finish`), never inside a word.
 struct MessageBuf<'a> {
     buf: &'a mut [c_char; 160],
     len: usize,
+    /// Some of the text did not fit.
+    cut: bool,
 }
 
 impl<'a> MessageBuf<'a> {
     fn new(buf: &'a mut [c_char; 160]) -> MessageBuf<'a> {
-        MessageBuf { buf, len: 0 }
+        MessageBuf { buf, len: 0, cut: false }
+    }
+
+    /// If the text was cut: keeps the words before the last space that leaves room for "..." (or, with no such
+    /// space, as much as that room), then "..." and the NUL.
+    fn finish(self) {
+        if !self.cut {
+            return;
+        }
+        const MORE: &[u8] = b"...";
+        let room = self.buf.len() - 1 - MORE.len();
+        // `buf[room]` is a text byte too (the text filled the buffer), so a space there ends a whole word
+        let keep = (1..=room).rev().find(|&i| self.buf.get(i) == Some(&(b' ' as c_char))).unwrap_or(room);
+        let tail = self.buf.get_mut(keep..).unwrap_or(&mut []);
+        tail.fill(0);
+        for (slot, &b) in tail.iter_mut().zip(MORE) {
+            *slot = b as c_char;
+        }
     }
 }
 
@@ -98,6 +122,7 @@ impl fmt::Write for MessageBuf<'_> {
         for b in s.bytes() {
             // keep the last byte for the NUL; non-ASCII bytes become '?' so the text stays valid in any C locale
             if self.len + 1 >= self.buf.len() {
+                self.cut = true;
                 return Ok(());
             }
             let c = if b.is_ascii() { b } else { b'?' };
