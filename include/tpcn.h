@@ -117,10 +117,14 @@ enum tpcn_status
     TPCN_STATUS_MODEL_TENSOR_OUT_OF_BOUNDS = 36,
     // Model blob: a tensor's byte length does not match its shape and dtype.
     TPCN_STATUS_MODEL_TENSOR_LENGTH = 37,
-    // Model blob: a tensor's reserved fields are not zero.
+    // Model blob: a tensor's reserved fields are not zero, or an int8 weight has no quantization record or one
+    // of the wrong length.
     TPCN_STATUS_MODEL_TENSOR_RESERVED = 38,
     // Model blob: a tensor holds a NaN or infinite value.
     TPCN_STATUS_MODEL_TENSOR_NON_FINITE = 39,
+    // Model blob: an int8 weight's quantization record has values out of range (a scale not finite or not
+    // positive, a multiplier negative, a shift outside -31..=31).
+    TPCN_STATUS_MODEL_TENSOR_QUANT = 40,
     // Scene: a coordinate is NaN or infinite.
     TPCN_STATUS_SCENE_NON_FINITE = 50,
     // Scene: a frame outside 0..=19 (agents) or not 0 (lanes).

@@ -148,7 +148,7 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             case 6: put_u32(e0 + 28, 1); break;                    /* record length 1 (float: a reserved word) */
             default:
                 if (e0[2] == 2) {
-                    /* int8: no weight value is invalid; a NaN scale in the quantization record is RESERVED */
+                    /* int8: no weight value is invalid; a NaN scale in the quantization record is QUANT */
                     uint32_t q0 = (uint32_t)e0[24] | (uint32_t)e0[25] << 8 | (uint32_t)e0[26] << 16 |
                                   (uint32_t)e0[27] << 24;
                     memcpy(bad + q0, nan_bits, 4);
@@ -159,7 +159,7 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             }
             fix_crc(bad, len);
             {
-                tpcn_status w = (fault == 7 && e0[2] == 2) ? TPCN_STATUS_MODEL_TENSOR_RESERVED : want[fault];
+                tpcn_status w = (fault == 7 && e0[2] == 2) ? TPCN_STATUS_MODEL_TENSOR_QUANT : want[fault];
                 CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), w);
                 CHECK_STATUS(tpcn_model_check(bad, len, &info), w);
             }
@@ -522,6 +522,40 @@ static void test_version_messages(const unsigned char *model, size_t len) {
     free(bad);
 }
 
+/* Issue #20: an int8 weight's quantization record with values out of range (checksum right) has its own message,
+ * not "reserved fields not zero". */
+static void test_quant_record_fault(const unsigned char *model, size_t len) {
+    unsigned char *bad = (unsigned char *)malloc(len);
+    const unsigned char *e0 = model + 160;
+    uint32_t q0 = (uint32_t)e0[24] | (uint32_t)e0[25] << 8 | (uint32_t)e0[26] << 16 | (uint32_t)e0[27] << 24;
+    const unsigned char nan_bits[4] = {0x00, 0x00, 0xC0, 0x7F};
+    const unsigned char zero_bits[4] = {0x00, 0x00, 0x00, 0x00};
+    const unsigned char minus_one_bits[4] = {0x00, 0x00, 0x80, 0xBF};
+    tpcn_error_info info;
+    int k;
+    CHECK(bad != NULL && e0[2] == 2 && q0 > 0 && q0 + 36 <= len); /* MODEL.tpcn is int8: entry 0 an int8 weight */
+    if (!bad || e0[2] != 2) {
+        free(bad);
+        return;
+    }
+    for (k = 0; k < 3; k++) {
+        memcpy(bad, model, len);
+        switch (k) {
+        case 0: memcpy(bad + q0, nan_bits, 4); break;             /* input scale NaN */
+        case 1: memcpy(bad + q0 + 16, zero_bits, 4); break;       /* channel 0 weight scale 0 */
+        default: memcpy(bad + q0 + 16, minus_one_bits, 4); break; /* channel 0 weight scale -1 */
+        }
+        fix_crc(bad, len);
+        CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_TENSOR_QUANT);
+        CHECK_STATUS(init_status(engine_a_mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_TENSOR_QUANT);
+        CHECK(info.tensor == (int64_t)(e0[0] | (e0[1] << 8)));
+        CHECK(strstr(info.message, "quantization record") != NULL && strstr(info.message, "reserved") == NULL);
+        CHECK(strstr(tpcn_status_str(info.status), "quantization record") != NULL);
+        if (strstr(info.message, "quantization record") == NULL) fprintf(stderr, "  (message: %s)\n", info.message);
+    }
+    free(bad);
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -667,6 +701,7 @@ int main(int argc, char **argv) {
     test_init_errors(model, len, argv[3]);
     test_handles(model, len);
     test_result_null_out_first(model, len);
+    test_quant_record_fault(model, len);
     test_deinit_null();
     test_version_messages(model, len);
 

@@ -34,11 +34,14 @@ pub enum TensorFault {
     OutOfBounds,
     /// Byte length does not match shape and dtype.
     Length,
-    /// The quantization record words: not zero for a float tensor, or an int8 weight's record of the wrong
-    /// length or with unusable values.
+    /// The quantization record words: not zero for a float tensor, or an int8 weight without a record or with
+    /// one of the wrong length.
     Reserved,
     /// A value is NaN or infinite.
     NonFinite,
+    /// An int8 weight's quantization record has values out of range: a scale not finite or not positive (the
+    /// output scale: negative), a multiplier negative or a shift outside `-31..=31` (docs/QUANTIZATION.md).
+    QuantRecord,
 }
 
 /// Why [`Model::from_bytes`] rejected a blob.
@@ -118,6 +121,11 @@ impl fmt::Display for ModelError {
             }
             ModelError::Config(e) => write!(f, "blob {e}"),
             ModelError::Table => write!(f, "blob tensor table malformed"),
+            ModelError::Tensor { id, fault: TensorFault::QuantRecord } => write!(
+                f,
+                "blob tensor {id}: quantization record values out of range (scale <= 0 or not finite, multiplier \
+                 < 0 or shift outside -31..=31)"
+            ),
             ModelError::Tensor { id, fault } => write!(f, "blob tensor {id}: {fault:?}"),
             ModelError::Padding { offset } => write!(f, "blob byte {offset} is reserved or padding and is not 0"),
         }
@@ -285,7 +293,7 @@ impl<'a> Model<'a> {
                     .and_then(|b| Quant::new(b, channels))
                     .ok_or(err(TensorFault::Reserved))?;
                 if !q.is_usable() {
-                    return Err(err(TensorFault::Reserved));
+                    return Err(err(TensorFault::QuantRecord));
                 }
                 q
             } else {

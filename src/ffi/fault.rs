@@ -104,6 +104,7 @@ pub(super) fn model_info(e: &ModelError) -> TpcnErrorInfo {
                 TensorFault::Length => (S::ModelTensorLength, -1),
                 TensorFault::Reserved => (S::ModelTensorReserved, -1),
                 TensorFault::NonFinite => (S::ModelTensorNonFinite, -1),
+                TensorFault::QuantRecord => (S::ModelTensorQuant, -1),
             };
             TpcnErrorInfo { tensor: id.0 as i64, value, ..TpcnErrorInfo::new(status) }
         }

@@ -100,10 +100,14 @@ statuses! {
         ModelTensorOutOfBounds = 36 => "model blob tensor data out of bounds",
         /// Model blob: a tensor's byte length does not match its shape and dtype.
         ModelTensorLength = 37 => "model blob tensor byte length wrong",
-        /// Model blob: a tensor's reserved fields are not zero.
+        /// Model blob: a tensor's reserved fields are not zero, or an int8 weight has no quantization record or one
+        /// of the wrong length.
         ModelTensorReserved = 38 => "model blob tensor reserved fields not zero",
         /// Model blob: a tensor holds a NaN or infinite value.
         ModelTensorNonFinite = 39 => "model blob tensor value not finite",
+        /// Model blob: an int8 weight's quantization record has values out of range (a scale not finite or not
+        /// positive, a multiplier negative, a shift outside -31..=31).
+        ModelTensorQuant = 40 => "model blob tensor quantization record values out of range",
 
         /// Scene: a coordinate is NaN or infinite.
         SceneNonFinite = 50 => "scene coordinate not finite",

@@ -570,6 +570,7 @@ fn model_messages_fit_the_error_info() {
         TensorFault::Length,
         TensorFault::Reserved,
         TensorFault::NonFinite,
+        TensorFault::QuantRecord,
     ] {
         for id in (0..=300).chain([u16::MAX]) {
             errors.push(ModelError::Tensor { id: TensorId(id), fault });

@@ -347,7 +347,7 @@ fn int8_blob_faults() {
     recrc(&mut b);
     assert_eq!(
         Model::from_bytes(&b).unwrap_err(),
-        ModelError::Tensor { id: TensorId(130), fault: TensorFault::Reserved }
+        ModelError::Tensor { id: TensorId(130), fault: TensorFault::QuantRecord }
     );
     // a shift outside -31..=31
     let mut b = good.clone();

@@ -329,7 +329,7 @@ fn int8_flips_behind_the_checksum_hit_the_named_check() {
                     assert_eq!(got, Ok(true), "record byte {r} of tensor {}", e.id);
                     accepted_record += 1;
                 } else {
-                    let want = ModelError::Tensor { id: tpcn::TensorId(e.id), fault: TensorFault::Reserved };
+                    let want = ModelError::Tensor { id: tpcn::TensorId(e.id), fault: TensorFault::QuantRecord };
                     assert_eq!(got.err(), Some(want), "record byte {r} of tensor {}", e.id);
                     rejected_record += 1;
                 }
