@@ -117,10 +117,14 @@ enum tpcn_status
     TPCN_STATUS_MODEL_TENSOR_OUT_OF_BOUNDS = 36,
     // Model blob: a tensor's byte length does not match its shape and dtype.
     TPCN_STATUS_MODEL_TENSOR_LENGTH = 37,
-    // Model blob: a tensor's reserved fields are not zero.
+    // Model blob: a tensor's reserved fields are not zero, or an int8 weight has no quantization record or one
+    // of the wrong length.
     TPCN_STATUS_MODEL_TENSOR_RESERVED = 38,
     // Model blob: a tensor holds a NaN or infinite value.
     TPCN_STATUS_MODEL_TENSOR_NON_FINITE = 39,
+    // Model blob: an int8 weight's quantization record has values out of range (a scale not finite or not
+    // positive, a multiplier negative, a shift outside -31..=31).
+    TPCN_STATUS_MODEL_TENSOR_QUANT = 40,
     // Scene: a coordinate is NaN or infinite.
     TPCN_STATUS_SCENE_NON_FINITE = 50,
     // Scene: a frame outside 0..=19 (agents) or not 0 (lanes).
@@ -335,7 +339,9 @@ tpcn_status tpcn_engine_init(void *mem,
                              struct tpcn_engine **engine);
 
 // Releases an engine: afterwards the handle is rejected (`TPCN_STATUS_NOT_INITIALIZED`) and the memory (and the
-// blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory.
+// blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory. NULL is
+// a no-op that returns `TPCN_STATUS_OK` (as `free(NULL)`); a released or never initialised engine gives
+// `TPCN_STATUS_NOT_INITIALIZED`.
 //
 // # Safety
 // `engine` must be NULL or point to engine memory (see `tpcn_engine_init`).
@@ -378,7 +384,8 @@ tpcn_status tpcn_scene_add(struct tpcn_engine *engine,
                            size_t *index);
 
 // Replaces the scene with `scene` (all instances in flat arrays), validated exactly as adding each instance with
-// `tpcn_scene_add` after `tpcn_scene_clear`. On error the scene is empty and the error names the instance.
+// `tpcn_scene_add` after `tpcn_scene_clear`. On every error (arguments included) the scene is empty, so a
+// following `tpcn_predict` fails with `TPCN_STATUS_SCENE_NO_TARGET`; a scene error names the instance.
 //
 // # Safety
 // `engine`: see `tpcn_engine_init`; `scene` must point to a `tpcn_scene_arrays` whose arrays have the lengths it

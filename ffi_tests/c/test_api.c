@@ -148,7 +148,7 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             case 6: put_u32(e0 + 28, 1); break;                    /* record length 1 (float: a reserved word) */
             default:
                 if (e0[2] == 2) {
-                    /* int8: no weight value is invalid; a NaN scale in the quantization record is RESERVED */
+                    /* int8: no weight value is invalid; a NaN scale in the quantization record is QUANT */
                     uint32_t q0 = (uint32_t)e0[24] | (uint32_t)e0[25] << 8 | (uint32_t)e0[26] << 16 |
                                   (uint32_t)e0[27] << 24;
                     memcpy(bad + q0, nan_bits, 4);
@@ -159,7 +159,7 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             }
             fix_crc(bad, len);
             {
-                tpcn_status w = (fault == 7 && e0[2] == 2) ? TPCN_STATUS_MODEL_TENSOR_RESERVED : want[fault];
+                tpcn_status w = (fault == 7 && e0[2] == 2) ? TPCN_STATUS_MODEL_TENSOR_QUANT : want[fault];
                 CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), w);
                 CHECK_STATUS(tpcn_model_check(bad, len, &info), w);
             }
@@ -374,6 +374,188 @@ static void test_handles(const unsigned char *model, size_t len) {
 }
 
 /* The probabilities of one agent: K values in (0, 1] summing to 1 if the model has mode scores, else all 0. */
+/* Issue #20: tpcn_scene_set empties the scene on every rejected argument (NULL or misaligned struct, a NULL or
+ * misaligned array, a length too large to address, lengths that do not sum, an unknown kind), so the next
+ * tpcn_predict sees an empty scene and never runs on the previous one. */
+static void test_scene_set_error_empties_scene(tpcn_engine *e) {
+    double x[8] = {0, 1, 2, 3, 4, 5, 6, 7}, y[8] = {0};
+    int32_t f[8] = {12, 13, 14, 15, 16, 17, 18, 19};
+    uint8_t kinds[1] = {TPCN_KIND_TARGET}, bad_kind[1] = {9};
+    int64_t tracks[1] = {1};
+    uint32_t lengths[1] = {8}, bad_lengths[1] = {7};
+    alignas(16) unsigned char raw[sizeof(tpcn_scene_arrays) + 16];
+    tpcn_scene_arrays good, a;
+    size_t n;
+    int k;
+    good.n_instances = 1;
+    good.kinds = kinds;
+    good.tracks = tracks;
+    good.lengths = lengths;
+    good.n_points = 8;
+    good.x = x;
+    good.y = y;
+    good.frames = f;
+    for (k = 0; k < 8; k++) {
+        const tpcn_scene_arrays *arg = &a;
+        a = good;
+        switch (k) {
+        case 0: arg = NULL; break;
+        case 1: /* the struct itself misaligned */
+            memcpy(raw + 1, &good, sizeof good);
+            arg = (const tpcn_scene_arrays *)(const void *)(raw + 1);
+            break;
+        case 2: a.x = (const double *)(const void *)((const char *)x + 1); break;
+        case 3: a.frames = NULL; break;
+        case 4: a.lengths = bad_lengths; break;
+        case 5: a.kinds = bad_kind; break;
+        case 6: a.n_points = SIZE_MAX; break;
+        default: a.tracks = NULL; break;
+        }
+        CHECK_STATUS(tpcn_scene_set(e, &good), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_OK);
+        CHECK(tpcn_scene_set(e, arg) != TPCN_STATUS_OK);
+        n = 99;
+        CHECK_STATUS(tpcn_scene_count(e, &n, NULL), TPCN_STATUS_OK);
+        CHECK(n == 0);
+        CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_SCENE_NO_TARGET);
+        if (n != 0) fprintf(stderr, "  (scene_set fault %d left %zu instances)\n", k, n);
+    }
+}
+
+/* Issue #20: tpcn_engine_deinit(NULL) is a no-op that returns OK (as the header says NULL may be passed). */
+static void test_deinit_null(void) {
+    CHECK_STATUS(tpcn_engine_deinit(NULL), TPCN_STATUS_OK);
+}
+
+/* Issue #20: the out pointer is checked before the result: with no prediction yet, NULL is NULL_POINTER (and a
+ * misaligned out pointer MISALIGNED), not NO_RESULT. */
+static void test_result_null_out_first(const unsigned char *model, size_t len) {
+    unsigned char *mem = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
+    tpcn_engine *e = NULL;
+    size_t counts[2];
+    tpcn_counters c;
+    tpcn_agent_view v;
+    tpcn_forecast *fc = (tpcn_forecast *)malloc(sizeof(tpcn_forecast));
+    CHECK(mem != NULL && fc != NULL);
+    if (!mem || !fc) return;
+    CHECK_STATUS(tpcn_engine_init(mem, TPCN_ENGINE_SIZE, model, len, &e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_result_count(e, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_counters(e, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_agent(e, 0, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_copy(e, 0, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_agent(e, 5, NULL), TPCN_STATUS_NULL_POINTER);
+    CHECK_STATUS(tpcn_result_count(e, (size_t *)(void *)((char *)counts + 1)), TPCN_STATUS_MISALIGNED);
+    /* valid out pointers: then there is no result */
+    CHECK_STATUS(tpcn_result_count(e, &counts[0]), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_result_agent(e, 0, &v), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_result_copy(e, 0, fc), TPCN_STATUS_NO_RESULT);
+    CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
+    free(fc);
+    free(mem);
+}
+
+/* Issue #20: a misaligned array's message names the argument, not the engine memory. */
+static void test_misaligned_message_names_argument(tpcn_engine *e) {
+    double x[5] = {0, 1, 2, 3, 4}, y[5] = {0};
+    int32_t f[5] = {15, 16, 17, 18, 19};
+    size_t index[2];
+    const double *xo = (const double *)(const void *)((const char *)x + 1);
+    const int32_t *fo = (const int32_t *)(const void *)((const char *)f + 1);
+    uint8_t kinds[1] = {TPCN_KIND_TARGET};
+    int64_t tracks[1] = {1};
+    uint32_t lengths[1] = {4};
+    tpcn_scene_arrays a;
+    tpcn_error_info info;
+    static const char *names[5] = {"argument x ", "argument y ", "argument frame ", "argument index ",
+                                   "argument scene->frames "};
+    int k;
+    a.n_instances = 1;
+    a.kinds = kinds;
+    a.tracks = tracks;
+    a.lengths = lengths;
+    a.n_points = 4;
+    a.x = x;
+    a.y = y;
+    a.frames = fo;
+    for (k = 0; k < 5; k++) {
+        tpcn_status s;
+        switch (k) {
+        case 0: s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, xo, y, f, 4, NULL); break;
+        case 1: s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, xo, f, 4, NULL); break;
+        case 2: s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, fo, 4, NULL); break;
+        case 3:
+            s = tpcn_scene_add(e, TPCN_KIND_AGENT, 1, x, y, f, 4, (size_t *)(void *)((char *)index + 1));
+            break;
+        default: s = tpcn_scene_set(e, &a); break;
+        }
+        CHECK_STATUS(s, TPCN_STATUS_MISALIGNED);
+        CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+        CHECK(info.status == TPCN_STATUS_MISALIGNED);
+        CHECK(strstr(info.message, names[k]) == info.message && strstr(info.message, "not aligned") != NULL);
+        CHECK(strstr(info.message, "engine memory") == NULL);
+        if (strstr(info.message, names[k]) != info.message) fprintf(stderr, "  (message: %s)\n", info.message);
+    }
+}
+
+/* Issue #20: the hints for version 1 and version 2 blobs fit tpcn_error_info.message whole: never cut mid-word. */
+static void test_version_messages(const unsigned char *model, size_t len) {
+    unsigned char *bad = (unsigned char *)malloc(len);
+    static const char *tail = "reconvert the model from its safetensors with this build's tpcn-tools convert";
+    tpcn_error_info info;
+    uint32_t v;
+    CHECK(bad != NULL);
+    if (!bad) return;
+    for (v = 1; v <= 2; v++) {
+        size_t n;
+        memcpy(bad, model, len);
+        put_u32(bad + 8, v);
+        fix_crc(bad, len);
+        CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_VERSION);
+        CHECK(info.value == (int64_t)v && info.limit == TPCN_BLOB_FORMAT_VERSION);
+        n = strlen(info.message);
+        CHECK(n + 1 < sizeof info.message); /* not filled to the brim: nothing was cut */
+        CHECK(n >= strlen(tail) && strcmp(info.message + n - strlen(tail), tail) == 0);
+        if (n < strlen(tail) || strcmp(info.message + n - strlen(tail), tail) != 0)
+            fprintf(stderr, "  (version %u message: %s)\n", (unsigned)v, info.message);
+    }
+    free(bad);
+}
+
+/* Issue #20: an int8 weight's quantization record with values out of range (checksum right) has its own message,
+ * not "reserved fields not zero". */
+static void test_quant_record_fault(const unsigned char *model, size_t len) {
+    unsigned char *bad = (unsigned char *)malloc(len);
+    const unsigned char *e0 = model + 160;
+    uint32_t q0 = (uint32_t)e0[24] | (uint32_t)e0[25] << 8 | (uint32_t)e0[26] << 16 | (uint32_t)e0[27] << 24;
+    const unsigned char nan_bits[4] = {0x00, 0x00, 0xC0, 0x7F};
+    const unsigned char zero_bits[4] = {0x00, 0x00, 0x00, 0x00};
+    const unsigned char minus_one_bits[4] = {0x00, 0x00, 0x80, 0xBF};
+    tpcn_error_info info;
+    int k;
+    CHECK(bad != NULL && e0[2] == 2 && q0 > 0 && q0 + 36 <= len); /* MODEL.tpcn is int8: entry 0 an int8 weight */
+    if (!bad || e0[2] != 2) {
+        free(bad);
+        return;
+    }
+    for (k = 0; k < 3; k++) {
+        memcpy(bad, model, len);
+        switch (k) {
+        case 0: memcpy(bad + q0, nan_bits, 4); break;             /* input scale NaN */
+        case 1: memcpy(bad + q0 + 16, zero_bits, 4); break;       /* channel 0 weight scale 0 */
+        default: memcpy(bad + q0 + 16, minus_one_bits, 4); break; /* channel 0 weight scale -1 */
+        }
+        fix_crc(bad, len);
+        CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_TENSOR_QUANT);
+        CHECK_STATUS(init_status(engine_a_mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_TENSOR_QUANT);
+        CHECK(info.tensor == (int64_t)(e0[0] | (e0[1] << 8)));
+        CHECK(strstr(info.message, "quantization record") != NULL && strstr(info.message, "reserved") == NULL);
+        CHECK(strstr(tpcn_status_str(info.status), "quantization record") != NULL);
+        if (strstr(info.message, "quantization record") == NULL) fprintf(stderr, "  (message: %s)\n", info.message);
+    }
+    free(bad);
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -518,6 +700,10 @@ int main(int argc, char **argv) {
     test_versions();
     test_init_errors(model, len, argv[3]);
     test_handles(model, len);
+    test_result_null_out_first(model, len);
+    test_quant_record_fault(model, len);
+    test_deinit_null();
+    test_version_messages(model, len);
 
     CHECK(len == (size_t)tpcn_test_model_len && memcmp(model, tpcn_test_model, len) == 0);
     CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);
@@ -553,6 +739,8 @@ int main(int argc, char **argv) {
     g_failed += worker.failures;
     /* the error tests reuse engine A after the fixture scenes; it still predicts afterwards */
     test_scene_errors(a);
+    test_scene_set_error_empties_scene(a);
+    test_misaligned_message_names_argument(a);
     if (scenes.n > 0) test_probabilities(argv[3], &scenes.scenes[0]);
     {
         tpcn_scene_arrays arrays = scene_arrays(&scenes.scenes[0]);

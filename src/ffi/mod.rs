@@ -41,7 +41,7 @@ use crate::engine::DEFAULT_AGENTS;
 use crate::output::AgentForecast;
 use crate::{Kind, Model};
 use fault::{plain, Fault};
-use state::{put, slice, state, with_state, CheckEngine, State, MAGIC};
+use state::{arg_out, arg_slice, put, slice, state, with_state, CheckEngine, State, MAGIC};
 use types::kind_of;
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -246,12 +246,17 @@ unsafe fn init(
 }
 
 /// Releases an engine: afterwards the handle is rejected (`TPCN_STATUS_NOT_INITIALIZED`) and the memory (and the
-/// blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory.
+/// blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory. NULL is
+/// a no-op that returns `TPCN_STATUS_OK` (as `free(NULL)`); a released or never initialised engine gives
+/// `TPCN_STATUS_NOT_INITIALIZED`.
 ///
 /// # Safety
 /// `engine` must be NULL or point to engine memory (see `tpcn_engine_init`).
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_engine_deinit(engine: *mut TpcnEngine) -> TpcnStatus {
+    if engine.is_null() {
+        return TpcnStatus::Ok;
+    }
     // SAFETY: forwarded contract.
     match unsafe { state(engine) } {
         Ok(s) => {
@@ -290,6 +295,7 @@ pub unsafe extern "C" fn tpcn_engine_last_error(engine: *mut TpcnEngine, info: *
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_engine_has_probabilities(engine: *mut TpcnEngine, has: *mut u32) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("has", has)?;
         // SAFETY: `model` is written by `tpcn_engine_init` before `magic`, and a `State` is only reached through
         // `state()`, which checked `magic`.
         let model = unsafe { s.model.assume_init_ref() };
@@ -339,10 +345,9 @@ pub unsafe extern "C" fn tpcn_scene_add(
     let f = |s: &mut State| {
         let kind = kind_of(kind).ok_or(Fault::Kind { instance: s.scene.instance_count(), kind })?;
         // SAFETY: `x`, `y`, `frame` point to `n` values each (caller's contract), read only during this call.
-        let (xs, ys, fs) = unsafe { (slice(x, n), slice(y, n), slice(frame, n)) };
-        let (xs, ys, fs) = (xs.map_err(plain)?, ys.map_err(plain)?, fs.map_err(plain)?);
-        if !index.is_null() && !index.is_aligned() {
-            return Err(plain(TpcnStatus::Misaligned));
+        let (xs, ys, fs) = unsafe { (arg_slice("x", x, n)?, arg_slice("y", y, n)?, arg_slice("frame", frame, n)?) };
+        if !index.is_null() {
+            arg_out("index", index)?;
         }
         let i = s.add_instance(kind, track, xs, ys, fs).map_err(Fault::Scene)?;
         if !index.is_null() {
@@ -356,7 +361,8 @@ pub unsafe extern "C" fn tpcn_scene_add(
 }
 
 /// Replaces the scene with `scene` (all instances in flat arrays), validated exactly as adding each instance with
-/// `tpcn_scene_add` after `tpcn_scene_clear`. On error the scene is empty and the error names the instance.
+/// `tpcn_scene_add` after `tpcn_scene_clear`. On every error (arguments included) the scene is empty, so a
+/// following `tpcn_predict` fails with `TPCN_STATUS_SCENE_NO_TARGET`; a scene error names the instance.
 ///
 /// # Safety
 /// `engine`: see `tpcn_engine_init`; `scene` must point to a `tpcn_scene_arrays` whose arrays have the lengths it
@@ -364,27 +370,22 @@ pub unsafe extern "C" fn tpcn_scene_add(
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const TpcnSceneArrays) -> TpcnStatus {
     let f = |s: &mut State| {
-        if scene.is_null() {
-            return Err(plain(TpcnStatus::NullPointer));
-        }
-        if !scene.is_aligned() {
-            return Err(plain(TpcnStatus::Misaligned));
-        }
+        // first: whatever is rejected below, the scene is then empty (never the previous one)
+        s.scene.clear();
+        arg_out("scene", scene.cast_mut())?;
         // SAFETY: non-null, aligned, a readable `tpcn_scene_arrays` (caller's contract); all fields are plain data.
         let a = unsafe { scene.read() };
         // SAFETY: the arrays have the lengths `a` states (caller's contract) and are only read during this call.
-        let arrays = unsafe {
+        let (kinds, tracks, lengths, xs, ys, fs) = unsafe {
             (
-                slice(a.kinds, a.n_instances),
-                slice(a.tracks, a.n_instances),
-                slice(a.lengths, a.n_instances),
-                slice(a.x, a.n_points),
-                slice(a.y, a.n_points),
-                slice(a.frames, a.n_points),
+                arg_slice("scene->kinds", a.kinds, a.n_instances)?,
+                arg_slice("scene->tracks", a.tracks, a.n_instances)?,
+                arg_slice("scene->lengths", a.lengths, a.n_instances)?,
+                arg_slice("scene->x", a.x, a.n_points)?,
+                arg_slice("scene->y", a.y, a.n_points)?,
+                arg_slice("scene->frames", a.frames, a.n_points)?,
             )
         };
-        let (kinds, tracks, lengths) = (arrays.0.map_err(plain)?, arrays.1.map_err(plain)?, arrays.2.map_err(plain)?);
-        let (xs, ys, fs) = (arrays.3.map_err(plain)?, arrays.4.map_err(plain)?, arrays.5.map_err(plain)?);
         let total = lengths.iter().try_fold(0usize, |acc, &l| acc.checked_add(l as usize));
         if total != Some(a.n_points) {
             let sum = lengths.iter().map(|&l| l as u64).sum::<u64>();
@@ -393,7 +394,6 @@ pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const T
         if let Some(instance) = kinds.iter().position(|&k| kind_of(k as u32).is_none()) {
             return Err(Fault::Kind { instance, kind: kinds.get(instance).copied().unwrap_or(0) as u32 });
         }
-        s.scene.clear();
         let mut start = 0usize;
         for ((&k, &track), &len) in kinds.iter().zip(tracks).zip(lengths) {
             let end = start + len as usize;
@@ -423,8 +423,11 @@ pub unsafe extern "C" fn tpcn_scene_count(
     points: *mut usize,
 ) -> TpcnStatus {
     let f = |s: &mut State| {
-        for (p, v) in [(instances, s.scene.instance_count()), (points, s.scene.point_count())] {
+        for (name, p, v) in
+            [("instances", instances, s.scene.instance_count()), ("points", points, s.scene.point_count())]
+        {
             if !p.is_null() {
+                arg_out(name, p)?;
                 // SAFETY: writable (caller's contract).
                 unsafe { put(p, v) }.map_err(plain)?;
             }
@@ -473,6 +476,7 @@ pub unsafe extern "C" fn tpcn_predict(engine: *mut TpcnEngine) -> TpcnStatus {
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_count(engine: *mut TpcnEngine, count: *mut usize) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("count", count)?;
         let n = s.agents().map_err(plain)?.len();
         // SAFETY: writable (caller's contract).
         unsafe { put(count, n) }.map_err(plain)
@@ -488,6 +492,7 @@ pub unsafe extern "C" fn tpcn_result_count(engine: *mut TpcnEngine, count: *mut 
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_counters(engine: *mut TpcnEngine, counters: *mut TpcnCounters) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("counters", counters)?;
         s.agents().map_err(plain)?;
         // SAFETY: writable (caller's contract).
         unsafe { put(counters, TpcnCounters::from(&s.counters)) }.map_err(plain)
@@ -513,6 +518,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
     view: *mut TpcnAgentView,
 ) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("view", view)?;
         let a = agent_at(s, index)?;
         let v = TpcnAgentView {
             track: a.track,
@@ -537,6 +543,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_copy(engine: *mut TpcnEngine, index: usize, out: *mut TpcnForecast) -> TpcnStatus {
     let f = |s: &mut State| {
+        arg_out("out", out)?;
         let a = agent_at(s, index)?;
         let mut fc = TpcnForecast {
             track: a.track,
