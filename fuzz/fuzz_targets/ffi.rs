@@ -193,7 +193,9 @@ fuzz_target!(|data: &[u8]| {
             }
             1 => {
                 let got = unsafe { tpcn_engine_deinit(handle) };
-                assert_eq!(got, gate.unwrap_or(TpcnStatus::Ok));
+                // NULL is a no-op (as free(NULL)); any other bad handle is refused as by every call
+                let want = if handle.is_null() { TpcnStatus::Ok } else { gate.unwrap_or(TpcnStatus::Ok) };
+                assert_eq!(got, want);
                 if gate.is_none() && on_mem {
                     sh = Shadow::default();
                 }
@@ -362,12 +364,13 @@ fuzz_target!(|data: &[u8]| {
                         _ => tpcn_result_copy(handle, index, outp!(copy.as_mut_ptr(), TpcnForecast)),
                     }
                 };
-                let want = gate.unwrap_or_else(|| match &sh.result {
-                    None => TpcnStatus::NoResult,
-                    Some(res) if which >= 8 && index >= res.len() => TpcnStatus::IndexOutOfRange,
-                    Some(_) if outsel == 0 => TpcnStatus::NullPointer,
-                    Some(_) if outsel == 1 => TpcnStatus::Misaligned,
-                    Some(_) => TpcnStatus::Ok,
+                // the handle first, then the out pointer, then the result and the index (docs/C_API.md)
+                let want = gate.unwrap_or_else(|| match (outsel, &sh.result) {
+                    (0, _) => TpcnStatus::NullPointer,
+                    (1, _) => TpcnStatus::Misaligned,
+                    (_, None) => TpcnStatus::NoResult,
+                    (_, Some(res)) if which >= 8 && index >= res.len() => TpcnStatus::IndexOutOfRange,
+                    (_, Some(_)) => TpcnStatus::Ok,
                 });
                 assert_eq!(got, want, "result call {which}");
                 if gate.is_none() && want != TpcnStatus::Ok {

@@ -14,10 +14,10 @@ use libfuzzer_sys::fuzz_target;
 use tpcn::{Engine, Error, Int8Engine, Kind, Point, Resource, Scene, SceneError};
 use tpcn_fuzz::{check_prediction, fingerprint, instances, model, Reader};
 
-type SmallEngine = Engine<48, 12, 40, 6, 32, 64, 128>;
+type SmallEngine = Engine<48, 12, 40, 6, 32, 64, 512>;
 type SmallScene = Scene<64, 16>;
 
-type SmallInt8 = Int8Engine<48, 12, 40, 6, 32, 64, 128>;
+type SmallInt8 = Int8Engine<48, 12, 40, 6, 32, 64, 512>;
 
 static SMALL: Mutex<SmallEngine> = Mutex::new(Engine::new());
 static SMALL8: Mutex<SmallInt8> = Mutex::new(Int8Engine::new());
