@@ -65,8 +65,8 @@ pub fn run(cmd: &mut Command) -> String {
     text
 }
 
-/// Builds `target/release/libtpcn.a` exactly as docs/C_API.md says (`cargo build --release -p tpcn --features
-/// std`) and returns its folder. Once per test process.
+/// Builds `target/release/libtpcn.a` exactly as docs/C_API.md says (`cargo rustc --release -p tpcn --crate-type
+/// staticlib`, as the CMake package does) and returns its folder. Once per test process.
 pub fn staticlib_dir() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
@@ -75,7 +75,7 @@ pub fn staticlib_dir() -> &'static Path {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         run(Command::new(cargo)
             .current_dir(&root)
-            .args(["build", "--release", "-p", "tpcn", "--features", "std", "--target-dir"])
+            .args(["rustc", "--release", "-p", "tpcn", "--lib", "--crate-type", "staticlib", "--target-dir"])
             .arg(&target)
             // the outer `cargo test` may set flags for its own profile; this build is the documented one
             .env_remove("RUSTFLAGS")

@@ -572,7 +572,9 @@ fn model_messages_fit_the_error_info() {
         TensorFault::NonFinite,
         TensorFault::QuantRecord,
     ] {
-        for id in (0..=300).chain([u16::MAX]) {
+        // every id (each names its tensor); under Miri, which checks memory rather than lengths, one in 41 (3,300
+        // messages take 400 s there)
+        for id in (0..=300).step_by(if cfg!(miri) { 41 } else { 1 }).chain([u16::MAX]) {
             errors.push(ModelError::Tensor { id: TensorId(id), fault });
         }
     }
