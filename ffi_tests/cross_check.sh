@@ -15,6 +15,18 @@ model="$root/models/default.tpcn" log="$root/tests/fixtures/av1/3463.csv"
 cmake -S ffi_tests/examples -B "$work/host" -DCMAKE_BUILD_TYPE=Release -DTPCN_CARGO_TARGET_DIR="$root/target" \
   >/dev/null
 cmake --build "$work/host" >/dev/null
+# every source of the core is a dependency of the archive (src/quant/*.rs was once missed)
+for f in src/quant/net.rs src/ffi/state.rs src/lib.rs; do
+  grep -rqF "$root/$f" "$work/host/tpcn/CMakeFiles/tpcn_cargo_build.dir/build.make" || {
+    echo "cross_check: $f is not a dependency of libtpcn.a"; exit 1; }
+done
+# the archive is the no_std core alone: a fully static link needs nothing more and warns about nothing (an archive
+# with Rust's std warned about getaddrinfo and friends)
+lib="$root/target/release/libtpcn.a"
+c++ -std=c++17 -static ffi_tests/examples/planner.cpp -I include "$lib" -o "$work/planner-static" 2>"$work/static.log"
+if grep -qi warning "$work/static.log"; then cat "$work/static.log"; echo "cross_check: -static link warns"; exit 1; fi
+"$work/planner-static" "$model" "$log" >/dev/null
+
 cmake -S ffi_tests/examples -B "$work/aarch64" -DCMAKE_BUILD_TYPE=Release -DTPCN_CARGO_TARGET_DIR="$root/target" \
   -DCMAKE_TOOLCHAIN_FILE="$root/cmake/toolchains/aarch64-linux-gnu.cmake" >/dev/null
 grep -q '^TPCN_RUST_TARGET:STRING=aarch64-unknown-linux-gnu$' "$work/aarch64/CMakeCache.txt"
