@@ -551,9 +551,9 @@ mod tests {
             s
         };
         let shapes: &[(usize, usize, usize)] = if cfg!(miri) {
-            // Miri interprets every MAC: three shapes keep the step short and still cover both kernels, an offset
-            // column start and a tail
-            &[(1, 8, 0), (9, 66, 2), (7, 300, 5)]
+            // Miri interprets every MAC (the three shapes of before took 1,100 s there): two small shapes still
+            // cover both kernels, one row and several, an offset column start and a tail
+            &[(1, 8, 0), (5, 40, 3)]
         } else {
             &[(1, 8, 0), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)]
         };
