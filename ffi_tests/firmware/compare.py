@@ -11,6 +11,13 @@ the rejected scenes and the capacity scene's counters must be equal. Then:
   --golden DIR also match every forecast scene's `golden` line (agents, hash, best endpoint bits) with the line
                of its fixture scene in DIR/<fixture>.txt (tests/golden/int8, written by tools/tests/int8_engine.rs);
                scenes.txt beside this script says which fixture scene each dumped scene is.
+A report with a `view capi` line (the C firmware, ffi_tests/firmware_c/) holds only what the C API returns: its
+`scene`, `total` and `capacity` lines have no hash and it has no `val` and `golden` lines (the C API returns no local
+trajectories and mode order). Then the counters are compared as above, and instead of the hashes and `val` lines the
+`api` hashes (counters, per agent track, instance, modes, `disp`, `prob` and world trajectories) and the `wval` lines
+(`disp`, `prob` as f32 bits, world trajectories as f64 bits): equal with --exact, within the tolerance otherwise;
+--golden then checks the host report's `golden` lines (the C report equals the host's in everything the C API
+returns, and the host's forecasts equal the golden ones).
 Exit status 0 when the reports agree, 1 otherwise (the first differences are printed).
 """
 import os
@@ -25,7 +32,8 @@ def parse(path):
     lines = open(path, encoding="utf-8", errors="replace").read().splitlines()
     if not any(line.startswith("done ok") for line in lines):
         sys.exit(f"{path}: no `done ok` line (the run failed or was cut short)")
-    counters, hashes, vals, golden = {}, {}, {}, {}
+    counters, hashes, vals, golden, api, wvals = {}, {}, {}, {}, {}, {}
+    capi = "view capi" in lines
     for line in lines:
         w = line.split()
         if line.startswith("golden "):
@@ -33,20 +41,27 @@ def parse(path):
         elif line.startswith("scene ") and " rejected" in line:
             counters[("scene", w[1])] = "rejected"
         elif line.startswith("scene "):
-            counters[("scene", w[1])] = " ".join(w[2:-2])
-            hashes[("scene", w[1])] = w[-1]
+            m = re.match(r"scene (\d+) (.*?)(?: hash (\w+))?$", line)
+            counters[("scene", m.group(1))] = m.group(2)
+            hashes[("scene", m.group(1))] = m.group(3)
         elif line.startswith("total "):
-            counters[("total",)] = " ".join(w[1:-2])
-            hashes[("total",)] = w[-1]
+            m = re.match(r"total (.*?)(?: hash (\w+))?$", line)
+            counters[("total",)] = m.group(1)
+            hashes[("total",)] = m.group(2)
         elif line.startswith("capacity "):
-            m = re.match(r"capacity (.*) hash (\w+) stack \d+$", line)
+            m = re.match(r"capacity (.*?)(?: hash (\w+))? stack \d+$", line)
             if not m:
                 sys.exit(f"{path}: bad capacity line: {line}")
             counters[("capacity",)] = m.group(1)
             hashes[("capacity",)] = m.group(2)
         elif line.startswith("val "):
             vals[tuple(w[1:4])] = [struct.unpack("<f", bytes.fromhex(h)[::-1])[0] for h in w[4:]]
-    return counters, hashes, vals, golden
+        elif line.startswith("api "):
+            api[tuple(w[1:-1])] = w[-1]
+        elif line.startswith("wval "):
+            f32 = [struct.unpack("<f", bytes.fromhex(h)[::-1])[0] for h in w[4:6]]
+            wvals[tuple(w[1:4])] = f32 + [struct.unpack("<d", bytes.fromhex(h)[::-1])[0] for h in w[6:]]
+    return counters, hashes, vals, golden, api, wvals, capi
 
 
 def check_golden(report, golden_dir, errors):
@@ -87,24 +102,30 @@ def main():
     if len(args) != 2:
         sys.exit(__doc__)
     host, target = parse(args[0]), parse(args[1])
+    capi = host[6] or target[6]
+    # what is compared besides the counters: the C API view's `api` hashes and `wval` lines, or the whole report's
+    hk, vk = (4, 5) if capi else (1, 2)
     errors = []
     if host[0] != target[0]:
         for k in sorted(set(host[0]) | set(target[0])):
             if host[0].get(k) != target[0].get(k):
                 errors.append(f"counters {k}: host {host[0].get(k)!r} target {target[0].get(k)!r}")
-    same_hash = host[1] == target[1] and host[2] == target[2]
+    if capi and not host[vk]:
+        errors.append(f"{args[0]}: no wval lines to compare the C API view with")
+    same_hash = host[hk] == target[hk] and host[vk] == target[vk]
     worst = 0.0
     if exact and not same_hash:
-        if host[2] != target[2]:
-            errors.append("val lines differ")
-        for k in sorted(set(host[1]) | set(target[1])):
-            if host[1].get(k) != target[1].get(k):
-                errors.append(f"hash {k}: host {host[1].get(k)} target {target[1].get(k)}")
+        if host[vk] != target[vk]:
+            diff = [k for k in sorted(set(host[vk]) | set(target[vk])) if host[vk].get(k) != target[vk].get(k)]
+            errors.append(f"val lines differ ({len(diff)}; scene, agent, mode of the first: {diff[:3]})")
+        for k in sorted(set(host[hk]) | set(target[hk])):
+            if host[hk].get(k) != target[hk].get(k):
+                errors.append(f"hash {k}: host {host[hk].get(k)} target {target[hk].get(k)}")
     if not exact:
-        if set(host[2]) != set(target[2]):
-            errors.append(f"val lines differ: host {len(host[2])} target {len(target[2])}")
-        for k in sorted(set(host[2]) & set(target[2])):
-            a, b = host[2][k], target[2][k]
+        if set(host[vk]) != set(target[vk]):
+            errors.append(f"val lines differ: host {len(host[vk])} target {len(target[vk])}")
+        for k in sorted(set(host[vk]) & set(target[vk])):
+            a, b = host[vk][k], target[vk][k]
             if len(a) != len(b):
                 errors.append(f"val {k}: {len(a)} vs {len(b)} values")
                 continue
@@ -113,7 +134,8 @@ def main():
                 worst = max(worst, d)
                 if not d <= max(ABS, REL * abs(x)):
                     errors.append(f"val {k}[{i}]: host {x} target {y}")
-    matched = check_golden(target, golden_dir, errors) if golden_dir else 0
+    # the C API view has no golden lines: the host's are checked (the target equals the host in what it returns)
+    matched = check_golden(host if capi else target, golden_dir, errors) if golden_dir else 0
     if golden_dir and matched == 0:
         errors.append("golden: no scene matched")
     for e in errors[:20]:
@@ -121,9 +143,10 @@ def main():
     if errors:
         print(f"compare {args[1]}: FAILED ({len(errors)} differences)")
         return 1
-    n = len(host[2])
-    how = "bit-identical (all hashes and values equal)" if same_hash else f"within tolerance (max |diff| {worst:.3g})"
-    gold = f"; {matched} scenes equal to the golden files" if golden_dir else ""
+    n = len(host[vk])
+    what = "C API view: api hashes and wval" if capi else "all hashes and"
+    how = f"bit-identical ({what} values equal)" if same_hash else f"within tolerance (max |diff| {worst:.3g})"
+    gold = f"; {matched} scenes equal to the golden files{' (host report)' if capi else ''}" if golden_dir else ""
     print(f"compare {args[1]}: {how}; {n} agent-modes, {len(host[0])} counter lines{gold}")
     return 0
 

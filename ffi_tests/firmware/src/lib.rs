@@ -384,9 +384,58 @@ pub fn golden_hash(p: &Prediction<'_>) -> u64 {
     h.0
 }
 
+/// The hash of what the C API returns of one forecast (`tpcn_result_counters`, `tpcn_result_agent`; the C firmware
+/// of `ffi_tests/firmware_c/` computes the same): FNV-1a 64 over, little-endian, the counters as in
+/// [`hash_prediction`], then per agent its track (i64), instance (u64), modes (u64) and, per used mode, `disp` (f32
+/// bits), `prob` (f32 bits) and the world trajectory (f64 bits, `[t][xy]`).
+pub fn api_hash(p: &Prediction<'_>) -> u64 {
+    let mut h = Fnv::default();
+    let c = &p.counters;
+    for v in [c.points_used, c.points_cropped, c.instances, c.agents] {
+        h.u64(v as u64);
+    }
+    for v in c.voxels.iter().chain(c.neighbours.iter()) {
+        h.u64(*v as u64);
+    }
+    for a in p.agents {
+        h.u64(a.track as u64);
+        h.u64(u64::from(a.instance));
+        h.u64(a.modes as u64);
+        for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
+            h.bytes(&a.disp.get(m).copied().unwrap_or(0.0).to_bits().to_le_bytes());
+            h.bytes(&a.prob.get(m).copied().unwrap_or(0.0).to_bits().to_le_bytes());
+            for xy in a.world.get(m).iter().flat_map(|t| t.iter()) {
+                h.bytes(&xy[0].to_bits().to_le_bytes());
+                h.bytes(&xy[1].to_bits().to_le_bytes());
+            }
+        }
+    }
+    h.0
+}
+
+/// The report lines of one forecast as the C API sees it (what the C firmware prints too): an `api scene` line
+/// ([`api_hash`]) and one `wval` line per agent and mode (`disp` and `prob` as f32 bits, then the world trajectory
+/// as f64 bits, in hex). Returns the hash.
+pub fn report_api<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Result<u64, fmt::Error> {
+    let h = api_hash(p);
+    writeln!(out, "api scene {scene} {h:016x}")?;
+    for (ai, a) in p.agents.iter().enumerate() {
+        for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
+            let (d, pr) = (a.disp.get(m).copied().unwrap_or(0.0), a.prob.get(m).copied().unwrap_or(0.0));
+            write!(out, "wval {scene} {ai} {m} {:08x} {:08x}", d.to_bits(), pr.to_bits())?;
+            for xy in a.world.get(m).iter().flat_map(|t| t.iter()) {
+                write!(out, " {:016x} {:016x}", xy[0].to_bits(), xy[1].to_bits())?;
+            }
+            writeln!(out)?;
+        }
+    }
+    Ok(h)
+}
+
 /// Writes the report lines of one forecast: a `scene` line (counters and hash), a `golden` line (agents, the
 /// [`golden_hash`], the best mode's local endpoint bits: the fields of a `tests/golden/int8` line), a `target`
 /// line (a few values), and one `val` line per agent and mode (disp, then the local trajectory, f32 bits in hex).
+/// The C API view's lines ([`report_api`]) are written by [`run`].
 pub fn report<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Result<u64, fmt::Error> {
     let c = &p.counters;
     let h = hash_prediction(p);
@@ -508,6 +557,7 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
     let mut dump = Dump::new(dump).map_err(RunError::Dump)?;
     let mut sum = Summary::default();
     let mut total = Fnv::default();
+    let mut api_total = Fnv::default();
     while let Some((s, status)) = dump.next_into(scene, buf).map_err(RunError::Dump)? {
         match status {
             Err(e @ (SceneError::TooManyPoints { .. } | SceneError::TooManyInstances { .. })) => {
@@ -524,6 +574,7 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
             Ok(p) => {
                 let h = report(out, s, &p)?;
                 total.u64(h);
+                api_total.u64(report_api(out, s, &p)?);
                 sum.ok += 1;
                 sum.stack_peak = sum.stack_peak.max(stack);
                 writeln!(out, "stack {s} {stack}")?;
@@ -536,12 +587,14 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
         }
     }
     writeln!(out, "total {} scenes {} rejected {} hash {:016x}", caps::NAME, sum.ok, sum.rejected, total.0)?;
+    writeln!(out, "api total {:016x}", api_total.0)?;
     let voxel = model.config().voxel_sizes.iter().fold(0.0f32, |a, &b| a.max(b));
     let spacing = 1.25 * f64::from(voxel);
     fill_capacity(scene, buf, caps::P, caps::I, caps::A, caps::V, spacing).map_err(RunError::FillScene)?;
     let (e, sc, m) = (&mut *engine, &*scene, &model);
-    let (result, stack) = probe.measure(move || e.predict(m, sc).map(|p| (p.counters, hash_prediction(&p))));
-    let (c, h) = result.map_err(RunError::Fill)?;
+    let (result, stack) =
+        probe.measure(move || e.predict(m, sc).map(|p| (p.counters, hash_prediction(&p), api_hash(&p))));
+    let (c, h, api) = result.map_err(RunError::Fill)?;
     let full = c.points_used == caps::P
         && c.instances == caps::I
         && c.agents == caps::A
@@ -551,6 +604,7 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
         "capacity points {} instances {} agents {} voxels {:?} neighbours {:?} hash {h:016x} stack {stack}",
         c.points_used, c.instances, c.agents, c.voxels, c.neighbours
     )?;
+    writeln!(out, "api capacity {api:016x}")?;
     if !full {
         return Err(RunError::FillCounters);
     }
