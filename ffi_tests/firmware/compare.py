@@ -11,7 +11,8 @@ the rejected scenes and the capacity scene's counters must be equal. Then:
   --golden DIR also match every forecast scene's `golden` line (agents, hash, best endpoint bits) with the line
                of its fixture scene in DIR/<fixture>.txt (tests/golden/int8, written by tools/tests/int8_engine.rs);
                scenes.txt beside this script says which fixture scene each dumped scene is.
-A report with a `view capi` line (the C firmware, ffi_tests/firmware_c/) holds only what the C API returns: its
+Where both reports have the C API view's lines (`api`, `wval`, below; the Rust firmware and checker print them),
+those are compared too, as the `val` lines are. A report with a `view capi` line (the C firmware, ffi_tests/firmware_c/) holds only what the C API returns: its
 `scene`, `total` and `capacity` lines have no hash and it has no `val` and `golden` lines (the C API returns no local
 trajectories and mode order). Then the counters are compared as above, and instead of the hashes and `val` lines the
 `api` hashes (counters, per agent track, instance, modes, `disp`, `prob` and world trajectories) and the `wval` lines
@@ -103,37 +104,40 @@ def main():
         sys.exit(__doc__)
     host, target = parse(args[0]), parse(args[1])
     capi = host[6] or target[6]
-    # what is compared besides the counters: the C API view's `api` hashes and `wval` lines, or the whole report's
-    hk, vk = (4, 5) if capi else (1, 2)
+    # what is compared besides the counters: the whole report's hashes and values and, where both have them, the
+    # C API view's `api` hashes and `wval` lines; only the latter for a C API view
+    kinds = [(4, 5)] if capi else [(1, 2)] + ([(4, 5)] if host[5] and target[5] else [])
     errors = []
     if host[0] != target[0]:
         for k in sorted(set(host[0]) | set(target[0])):
             if host[0].get(k) != target[0].get(k):
                 errors.append(f"counters {k}: host {host[0].get(k)!r} target {target[0].get(k)!r}")
-    if capi and not host[vk]:
+    if capi and not host[5]:
         errors.append(f"{args[0]}: no wval lines to compare the C API view with")
-    same_hash = host[hk] == target[hk] and host[vk] == target[vk]
+    same_hash = all(host[hk] == target[hk] and host[vk] == target[vk] for hk, vk in kinds)
     worst = 0.0
-    if exact and not same_hash:
-        if host[vk] != target[vk]:
-            diff = [k for k in sorted(set(host[vk]) | set(target[vk])) if host[vk].get(k) != target[vk].get(k)]
-            errors.append(f"val lines differ ({len(diff)}; scene, agent, mode of the first: {diff[:3]})")
-        for k in sorted(set(host[hk]) | set(target[hk])):
-            if host[hk].get(k) != target[hk].get(k):
-                errors.append(f"hash {k}: host {host[hk].get(k)} target {target[hk].get(k)}")
-    if not exact:
-        if set(host[vk]) != set(target[vk]):
-            errors.append(f"val lines differ: host {len(host[vk])} target {len(target[vk])}")
-        for k in sorted(set(host[vk]) & set(target[vk])):
-            a, b = host[vk][k], target[vk][k]
-            if len(a) != len(b):
-                errors.append(f"val {k}: {len(a)} vs {len(b)} values")
-                continue
-            for i, (x, y) in enumerate(zip(a, b)):
-                d = abs(x - y)
-                worst = max(worst, d)
-                if not d <= max(ABS, REL * abs(x)):
-                    errors.append(f"val {k}[{i}]: host {x} target {y}")
+    for hk, vk in kinds:
+        name = "wval" if vk == 5 else "val"
+        if exact and not same_hash:
+            if host[vk] != target[vk]:
+                diff = [k for k in sorted(set(host[vk]) | set(target[vk])) if host[vk].get(k) != target[vk].get(k)]
+                errors.append(f"{name} lines differ ({len(diff)}; scene, agent, mode of the first: {diff[:3]})")
+            for k in sorted(set(host[hk]) | set(target[hk])):
+                if host[hk].get(k) != target[hk].get(k):
+                    errors.append(f"hash {k}: host {host[hk].get(k)} target {target[hk].get(k)}")
+        if not exact:
+            if set(host[vk]) != set(target[vk]):
+                errors.append(f"{name} lines differ: host {len(host[vk])} target {len(target[vk])}")
+            for k in sorted(set(host[vk]) & set(target[vk])):
+                a, b = host[vk][k], target[vk][k]
+                if len(a) != len(b):
+                    errors.append(f"{name} {k}: {len(a)} vs {len(b)} values")
+                    continue
+                for i, (x, y) in enumerate(zip(a, b)):
+                    d = abs(x - y)
+                    worst = max(worst, d)
+                    if not d <= max(ABS, REL * abs(x)):
+                        errors.append(f"{name} {k}[{i}]: host {x} target {y}")
     # the C API view has no golden lines: the host's are checked (the target equals the host in what it returns)
     matched = check_golden(host if capi else target, golden_dir, errors) if golden_dir else 0
     if golden_dir and matched == 0:
@@ -143,7 +147,7 @@ def main():
     if errors:
         print(f"compare {args[1]}: FAILED ({len(errors)} differences)")
         return 1
-    n = len(host[vk])
+    n = len(host[5] if capi else host[2])
     what = "C API view: api hashes and wval" if capi else "all hashes and"
     how = f"bit-identical ({what} values equal)" if same_hash else f"within tolerance (max |diff| {worst:.3g})"
     gold = f"; {matched} scenes equal to the golden files{' (host report)' if capi else ''}" if golden_dir else ""
