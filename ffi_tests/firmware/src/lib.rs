@@ -795,6 +795,67 @@ mod tests {
     }
 
     #[test]
+    fn api_hash_covers_what_the_c_api_returns() {
+        let mut a = tpcn::AgentForecast::ZERO;
+        a.track = -7;
+        a.instance = 3;
+        a.modes = 2;
+        a.disp = [1.5, 2.25, 9.0, 9.0, 9.0, 9.0];
+        a.prob = [0.75, 0.25, 0.0, 0.0, 0.0, 0.0];
+        for (m, t) in a.world.iter_mut().enumerate() {
+            for (i, xy) in t.iter_mut().enumerate() {
+                *xy = [100.0 + (m * 30 + i) as f64, -0.5 * i as f64];
+            }
+        }
+        let counters = tpcn::Counters {
+            points_used: 11,
+            points_cropped: 2,
+            instances: 4,
+            agents: 1,
+            voxels: [5, 6, 7, 8],
+            neighbours: [9, 10, 11, 12],
+        };
+        let frame = tpcn::preprocess::Frame { origin: [0.0; 2], c: 1.0, s: 0.0 };
+        let agents = [a];
+        let p = Prediction { agents: &agents, counters, frame };
+        // the bytes of docs/EMBEDDED.md's C API view, written out here: 12 counters, track, instance, modes, then
+        // per used mode disp, prob and the 30 world points
+        let mut bytes = Vec::new();
+        for v in [11u64, 2, 4, 1, 5, 6, 7, 8, 9, 10, 11, 12] {
+            bytes.extend(v.to_le_bytes());
+        }
+        bytes.extend((-7i64).to_le_bytes());
+        bytes.extend(3u64.to_le_bytes());
+        bytes.extend(2u64.to_le_bytes());
+        for m in 0..2 {
+            bytes.extend([1.5f32, 2.25][m].to_le_bytes());
+            bytes.extend([0.75f32, 0.25][m].to_le_bytes());
+            for i in 0..HORIZON {
+                bytes.extend((100.0 + (m * 30 + i) as f64).to_le_bytes());
+                bytes.extend((-0.5 * i as f64).to_le_bytes());
+            }
+        }
+        let mut want = Fnv::default();
+        want.bytes(&bytes);
+        assert_eq!(api_hash(&p), want.0);
+        // the local trajectories, the mode order and the unused modes are not part of it
+        let mut b = a;
+        b.local[0][0] = [1.0, 2.0];
+        b.order = [1, 0, 2, 3, 4, 5];
+        b.world[2][0] = [5.0, 5.0];
+        let agents_b = [b];
+        assert_eq!(api_hash(&Prediction { agents: &agents_b, counters, frame }), want.0);
+        let mut out = String::new();
+        assert_eq!(report_api(&mut out, 4, &p).unwrap(), want.0);
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert_eq!(lines[0], format!("api scene 4 {:016x}", want.0));
+        // 1.5 = 0x3fc00000, 0.75 = 0x3f400000; 100.0 = 0x4059000000000000, -0.5 * 0 = -0.0 = 0x8000000000000000
+        assert!(lines[1].starts_with("wval 4 0 0 3fc00000 3f400000 4059000000000000 8000000000000000 "));
+        assert_eq!(lines[2].split(' ').count(), 6 + 2 * HORIZON);
+    }
+
+    #[test]
     fn fnv_matches_the_reference_vectors() {
         // FNV-1a 64 test vectors (the published table): "" and "a", "foobar"
         assert_eq!(Fnv::default().0, 0xcbf2_9ce4_8422_2325);
