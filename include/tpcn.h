@@ -1,7 +1,8 @@
 /*
  * tpcn: TPCN motion forecasting inference, C API (C99, also valid C++). Reference: docs/C_API.md.
  *
- * Engines live in caller-provided memory (TPCN_ENGINE_SIZE bytes aligned to TPCN_ENGINE_ALIGN); nothing is
+ * Engines live in caller-provided memory (tpcn_engine_size_of(kind) bytes aligned to tpcn_engine_align_of(kind):
+ * TPCN_ENGINE_SIZE for the all-precision kind, TPCN_INT8_ENGINE_SIZE, TPCN_INT8_SMALL_ENGINE_SIZE); nothing is
  * allocated; every function returns a tpcn_status except the version, size and message queries.
  */
 
@@ -21,7 +22,7 @@
 
 // Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 // layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-#define TPCN_ABI_VERSION 3
+#define TPCN_ABI_VERSION 4
 
 // The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
 #define TPCN_BLOB_FORMAT_VERSION 3
@@ -35,26 +36,70 @@
 // Observed frames: agent points have frames `0..=19`, frame 19 is "now".
 #define TPCN_HISTORY 20
 
-// The most points a scene may hold (all instances together).
+// The most points a scene may hold (all instances together), `TPCN_ENGINE_ANY`.
 #define TPCN_SCENE_MAX_POINTS 8192
 
-// The most instances a scene may hold.
+// The most instances a scene may hold, `TPCN_ENGINE_ANY`.
 #define TPCN_SCENE_MAX_INSTANCES 1024
 
-// The most forecast agents (target included) of one prediction.
+// The most forecast agents (target included) of one prediction, `TPCN_ENGINE_ANY`.
 #define TPCN_MAX_AGENTS 256
 
-// Alignment of the engine memory, bytes (also `tpcn_engine_align`).
+// Alignment of the engine memory, bytes, `TPCN_ENGINE_ANY` (also `tpcn_engine_align`).
 #define TPCN_ENGINE_ALIGN 16
 
 #if defined(TPCN_POINTER_64)
-// Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16279616
+// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 64-bit pointers (also `tpcn_engine_size`).
+#define TPCN_ENGINE_SIZE 16082992
 #endif
 
 #if defined(TPCN_POINTER_32)
-// Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16276176
+// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 32-bit pointers (also `tpcn_engine_size`).
+#define TPCN_ENGINE_SIZE 16079536
+#endif
+
+// The most points a scene may hold, `TPCN_ENGINE_INT8`.
+#define TPCN_INT8_SCENE_MAX_POINTS 8192
+
+// The most instances a scene may hold, `TPCN_ENGINE_INT8`.
+#define TPCN_INT8_SCENE_MAX_INSTANCES 1024
+
+// The most forecast agents of one prediction, `TPCN_ENGINE_INT8`.
+#define TPCN_INT8_MAX_AGENTS 55
+
+// Alignment of the engine memory of `TPCN_ENGINE_INT8`, bytes.
+#define TPCN_INT8_ENGINE_ALIGN 16
+
+#if defined(TPCN_POINTER_64)
+// Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 64-bit pointers.
+#define TPCN_INT8_ENGINE_SIZE 2264896
+#endif
+
+#if defined(TPCN_POINTER_32)
+// Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 32-bit pointers.
+#define TPCN_INT8_ENGINE_SIZE 2261440
+#endif
+
+// The most points a scene may hold, `TPCN_ENGINE_INT8_SMALL`.
+#define TPCN_INT8_SMALL_SCENE_MAX_POINTS 2048
+
+// The most instances a scene may hold, `TPCN_ENGINE_INT8_SMALL`.
+#define TPCN_INT8_SMALL_SCENE_MAX_INSTANCES 128
+
+// The most forecast agents of one prediction, `TPCN_ENGINE_INT8_SMALL`.
+#define TPCN_INT8_SMALL_MAX_AGENTS 16
+
+// Alignment of the engine memory of `TPCN_ENGINE_INT8_SMALL`, bytes.
+#define TPCN_INT8_SMALL_ENGINE_ALIGN 16
+
+#if defined(TPCN_POINTER_64)
+// Bytes of engine memory of `TPCN_ENGINE_INT8_SMALL` on targets with 64-bit pointers.
+#define TPCN_INT8_SMALL_ENGINE_SIZE 390064
+#endif
+
+#if defined(TPCN_POINTER_32)
+// Bytes of engine memory of `TPCN_ENGINE_INT8_SMALL` on targets with 32-bit pointers.
+#define TPCN_INT8_SMALL_ENGINE_SIZE 386608
 #endif
 
 // What a function of the C ABI returns: `TPCN_STATUS_OK` (0) or why it failed. One value per error of the Rust
@@ -68,9 +113,10 @@ enum tpcn_status
     TPCN_STATUS_OK = 0,
     // A required pointer argument is NULL.
     TPCN_STATUS_NULL_POINTER = 1,
-    // A pointer is not aligned for its type (engine memory: to `TPCN_ENGINE_ALIGN`).
+    // A pointer is not aligned for its type (engine memory: to `tpcn_engine_align_of(kind)`, 16).
     TPCN_STATUS_MISALIGNED = 2,
-    // The engine memory is smaller than `tpcn_engine_size()`.
+    // The engine memory is smaller than `tpcn_engine_size_of(kind)` (`tpcn_engine_size()` for
+    // `tpcn_engine_init`).
     TPCN_STATUS_MEMORY_TOO_SMALL = 3,
     // The engine handle does not point to an initialised engine (never initialised, or released).
     TPCN_STATUS_NOT_INITIALIZED = 4,
@@ -141,10 +187,17 @@ enum tpcn_status
     TPCN_STATUS_SCENE_TWO_TARGETS = 56,
     // Scene: the target has no point at frame 19.
     TPCN_STATUS_SCENE_TARGET_NOT_OBSERVED_NOW = 57,
-    // Scene: more than `TPCN_SCENE_MAX_INSTANCES` instances.
+    // Scene: more instances than the engine kind's scene holds (`TPCN_SCENE_MAX_INSTANCES`,
+    // `TPCN_INT8_SCENE_MAX_INSTANCES`, `TPCN_INT8_SMALL_SCENE_MAX_INSTANCES`; `tpcn_error_info.limit`: the capacity).
     TPCN_STATUS_SCENE_TOO_MANY_INSTANCES = 58,
-    // Scene: more than `TPCN_SCENE_MAX_POINTS` points.
+    // Scene: more points than the engine kind's scene holds (`TPCN_SCENE_MAX_POINTS`,
+    // `TPCN_INT8_SCENE_MAX_POINTS`, `TPCN_INT8_SMALL_SCENE_MAX_POINTS`; `tpcn_error_info.limit`: the capacity).
     TPCN_STATUS_SCENE_TOO_MANY_POINTS = 59,
+    // The engine kind is not one of `TPCN_ENGINE_*` (`tpcn_error_info.value`: the kind given).
+    TPCN_STATUS_INVALID_ENGINE_KIND = 60,
+    // The model's precision is not one the engine kind runs: the int8 kinds (`TPCN_ENGINE_INT8`,
+    // `TPCN_ENGINE_INT8_SMALL`) run int8 models only (`tpcn_error_info.value`: the kind).
+    TPCN_STATUS_MODEL_PRECISION = 61,
     // Engine capacity exceeded: points surviving the crop.
     TPCN_STATUS_CAPACITY_POINTS = 70,
     // Engine capacity exceeded: instances surviving the crop.
@@ -191,6 +244,41 @@ typedef uint32_t tpcn_kind;
 
 // An engine (opaque): lives in the memory given to `tpcn_engine_init`.
 typedef struct tpcn_engine tpcn_engine;
+
+// An engine kind (`tpcn_engine_init_kind`): one of `TPCN_ENGINE_*`, chosen at run time; every other value is
+// rejected (`TPCN_STATUS_INVALID_ENGINE_KIND`). docs/C_API.md, "Which engine".
+typedef uint32_t tpcn_engine_kind;
+
+// What an engine kind is (`tpcn_engine_kind_info`) or an initialised engine is (`tpcn_engine_get_info`): its kind,
+// the models it runs, its memory and its capacities.
+typedef struct tpcn_engine_info {
+    // The `TPCN_ENGINE_*` kind.
+    tpcn_engine_kind kind;
+    // 1 if the kind runs f32 and f16 models as well as int8 ones (`TPCN_ENGINE_ANY`), 0 if int8 models only.
+    uint32_t runs_float;
+    // Bytes of engine memory (`tpcn_engine_size_of(kind)`).
+    size_t size;
+    // Alignment of the engine memory, bytes (`tpcn_engine_align_of(kind)`).
+    size_t align;
+    // The most points a scene may hold (`tpcn_scene_add` / `tpcn_scene_set`: `TPCN_STATUS_SCENE_TOO_MANY_POINTS`).
+    size_t scene_max_points;
+    // The most instances a scene may hold (`TPCN_STATUS_SCENE_TOO_MANY_INSTANCES`).
+    size_t scene_max_instances;
+    // The most points surviving the crop (`tpcn_predict`: `TPCN_STATUS_CAPACITY_POINTS`).
+    size_t max_points;
+    // The most instances surviving the crop (`TPCN_STATUS_CAPACITY_INSTANCES`).
+    size_t max_instances;
+    // The most distinct voxels of one block (`TPCN_STATUS_CAPACITY_VOXELS`).
+    size_t max_voxels;
+    // The most forecast agents, target included (`TPCN_STATUS_CAPACITY_AGENTS`).
+    size_t max_agents;
+    // The largest model nsample (`TPCN_STATUS_CAPACITY_NSAMPLE`).
+    size_t max_nsample;
+    // The widest model row, max(8, C, Cb, 2Cm) (`TPCN_STATUS_CAPACITY_WIDTH`).
+    size_t max_width;
+    // The widest model head (`TPCN_STATUS_CAPACITY_HEAD_WIDTH`).
+    size_t max_head;
+} tpcn_engine_info;
 
 // Details of the last failed call on an engine (`tpcn_engine_last_error`) or of a blob check
 // (`tpcn_model_check`). Fields that do not apply to the status are -1.
@@ -293,6 +381,18 @@ typedef struct tpcn_forecast {
     double world[TPCN_MAX_MODES][TPCN_HORIZON][2];
 } tpcn_forecast;
 
+// The all-precision engine (`tpcn_engine_init`): f32, f16 and int8 models, the Argoverse capacities;
+// `TPCN_ENGINE_SIZE` bytes.
+#define TPCN_ENGINE_ANY 0
+
+// The int8 engine: int8 models only (bit-identical results to `TPCN_ENGINE_ANY` on them), the Argoverse
+// capacities with fewer agents (`TPCN_INT8_MAX_AGENTS`); `TPCN_INT8_ENGINE_SIZE` bytes.
+#define TPCN_ENGINE_INT8 1
+
+// The small int8 engine for microcontrollers: int8 models only, small capacities (`TPCN_INT8_SMALL_*`; the
+// firmware's int8-small configuration, docs/EMBEDDED.md); `TPCN_INT8_SMALL_ENGINE_SIZE` bytes.
+#define TPCN_ENGINE_INT8_SMALL 2
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -306,11 +406,31 @@ uint32_t tpcn_abi_version(void);
 // The model blob format version this library reads.
 uint32_t tpcn_blob_format_version(void);
 
-// Bytes of memory an engine needs (exact; `TPCN_ENGINE_SIZE`).
+// Bytes of memory an all-precision engine (`TPCN_ENGINE_ANY`) needs (exact; `TPCN_ENGINE_SIZE`).
 size_t tpcn_engine_size(void);
 
-// Alignment the engine memory needs, bytes (`TPCN_ENGINE_ALIGN`).
+// Alignment the memory of an all-precision engine needs, bytes (`TPCN_ENGINE_ALIGN`).
 size_t tpcn_engine_align(void);
+
+// Bytes of memory an engine of kind `kind` needs (exact: `TPCN_ENGINE_SIZE`, `TPCN_INT8_ENGINE_SIZE`,
+// `TPCN_INT8_SMALL_ENGINE_SIZE`); 0 for a value that is no `TPCN_ENGINE_*`.
+size_t tpcn_engine_size_of(tpcn_engine_kind kind);
+
+// Alignment the memory of an engine of kind `kind` needs, bytes (`TPCN_ENGINE_ALIGN`, `TPCN_INT8_ENGINE_ALIGN`,
+// `TPCN_INT8_SMALL_ENGINE_ALIGN`); 0 for a value that is no `TPCN_ENGINE_*`.
+size_t tpcn_engine_align_of(tpcn_engine_kind kind);
+
+// The description of engine kind `kind` (models it runs, memory, capacities) into `info`, without an engine.
+//
+// # Safety
+// `info` must be NULL or writable.
+tpcn_status tpcn_engine_kind_info(tpcn_engine_kind kind, struct tpcn_engine_info *info);
+
+// The kind and capacities of an initialised engine into `info` (as `tpcn_engine_kind_info` of its kind).
+//
+// # Safety
+// `engine`: see `tpcn_engine_init_kind`; `info` writable.
+tpcn_status tpcn_engine_get_info(struct tpcn_engine *engine, struct tpcn_engine_info *info);
 
 // The static message of a status ("unknown status" for a value that is none), NUL-terminated; never NULL.
 const char *tpcn_status_str(int32_t status);
@@ -323,10 +443,21 @@ const char *tpcn_status_str(int32_t status);
 // `model` must point to `model_len` readable bytes; `info`, if not NULL, to a writable `tpcn_error_info`.
 tpcn_status tpcn_model_check(const void *model, size_t model_len, struct tpcn_error_info *info);
 
-// Places an engine in `mem` (`mem_len >= tpcn_engine_size()` bytes aligned to `tpcn_engine_align()`), for the
-// model blob `model` (validated here; it is read in place from then on). On success `*engine` is the handle (the
-// address `mem`); on failure `*engine` is NULL, `mem` is untouched and `tpcn_model_check` gives the details of a
-// model error. Initialising memory that holds an engine replaces it.
+// `tpcn_model_check` for an engine of kind `kind`: also that the kind runs the model's precision (the int8 kinds:
+// `TPCN_STATUS_MODEL_PRECISION` for a float model). An unknown kind is `TPCN_STATUS_INVALID_ENGINE_KIND`.
+//
+// # Safety
+// As `tpcn_model_check`.
+tpcn_status tpcn_model_check_kind(tpcn_engine_kind kind,
+                                  const void *model,
+                                  size_t model_len,
+                                  struct tpcn_error_info *info);
+
+// Places an all-precision engine (`TPCN_ENGINE_ANY`) in `mem` (`mem_len >= tpcn_engine_size()` bytes aligned
+// to `tpcn_engine_align()`), for the model blob `model` (validated here; it is read in place from then on). On
+// success `*engine` is the handle (the address `mem`); on failure `*engine` is NULL, `mem` is untouched and
+// `tpcn_model_check` gives the details of a model error. Initialising memory that holds an engine replaces it.
+// Equals `tpcn_engine_init_kind(TPCN_ENGINE_ANY, ...)`.
 //
 // # Safety
 // `mem` must be valid for `mem_len` bytes of reads and writes and used for nothing else while the engine lives;
@@ -337,6 +468,23 @@ tpcn_status tpcn_engine_init(void *mem,
                              const void *model,
                              size_t model_len,
                              struct tpcn_engine **engine);
+
+// Places an engine of kind `kind` (`TPCN_ENGINE_*`, docs/C_API.md "Which engine") in `mem` (`mem_len >=
+// tpcn_engine_size_of(kind)` bytes aligned to `tpcn_engine_align_of(kind)`), for the model blob `model`
+// (validated here, also that the kind runs its precision: `TPCN_STATUS_MODEL_PRECISION`; read in place from then
+// on). On success `*engine` is the handle (the address `mem`), which every other function takes whatever its kind;
+// on failure `*engine` is NULL, `mem` is untouched and `tpcn_model_check_kind` gives the details of a model
+// error. An unknown kind is `TPCN_STATUS_INVALID_ENGINE_KIND`. Initialising memory that holds an engine replaces
+// it.
+//
+// # Safety
+// As `tpcn_engine_init`, with `tpcn_engine_size_of(kind)` bytes.
+tpcn_status tpcn_engine_init_kind(tpcn_engine_kind kind,
+                                  void *mem,
+                                  size_t mem_len,
+                                  const void *model,
+                                  size_t model_len,
+                                  struct tpcn_engine **engine);
 
 // Releases an engine: afterwards the handle is rejected (`TPCN_STATUS_NOT_INITIALIZED`) and the memory (and the
 // blob) may be reused or freed by the caller. Nothing else is freed: the library never owned the memory. NULL is

@@ -202,6 +202,11 @@ impl<
     /// Checks that `model` fits this engine: its backend runs the model's precision ([`Int8Engine`]: int8 only),
     /// and the widths, head width and nsample fit the capacities.
     pub fn check(&self, model: &Model<'_>) -> Result<(), Error> {
+        Self::fits(model)
+    }
+
+    /// [`Engine::check`] without an engine (the C ABI checks a model before it places an engine).
+    pub(crate) fn fits(model: &Model<'_>) -> Result<(), Error> {
         B::accepts(model)?;
         let c = model.config();
         let need = |resource, capacity: usize, needed: usize| {

@@ -195,11 +195,24 @@ impl<const P: usize, const I: usize> Scene<P, I> {
 
     /// Adds an instance; returns its index. Errors name the instance (its would-be index) and point.
     pub fn add(&mut self, kind: Kind, track: i64, points: &[Point]) -> Result<usize, SceneError> {
+        self.add_with(kind, track, points.len(), |i| points.get(i).copied().unwrap_or_default())
+    }
+
+    /// [`Scene::add`] for the `n` points `at(0), .., at(n - 1)`, without a slice of them (the C ABI reads its
+    /// struct-of-arrays input through this: no staging buffer). `at` is called with `i < n` only, possibly more
+    /// than once per point.
+    pub(crate) fn add_with(
+        &mut self,
+        kind: Kind,
+        track: i64,
+        n: usize,
+        at: impl Fn(usize) -> Point,
+    ) -> Result<usize, SceneError> {
         let instance = self.n_inst;
         if instance >= I {
             return Err(SceneError::TooManyInstances { instance, capacity: I });
         }
-        if points.is_empty() {
+        if n == 0 {
             return Err(SceneError::EmptyInstance { instance });
         }
         if kind == Kind::Target {
@@ -208,7 +221,8 @@ impl<const P: usize, const I: usize> Scene<P, I> {
             }
         }
         let mut prev: Option<i32> = None;
-        for (point, p) in points.iter().enumerate() {
+        for point in 0..n {
+            let p = at(point);
             if !(p.x.is_finite() && p.y.is_finite()) {
                 return Err(SceneError::NonFinite { instance, point });
             }
@@ -226,19 +240,20 @@ impl<const P: usize, const I: usize> Scene<P, I> {
             prev = Some(p.frame);
         }
         let start = self.n_points;
-        if points.len() > P - start {
+        if n > P - start {
             return Err(SceneError::TooManyPoints { instance, point: P - start, capacity: P });
         }
-        let dst_xy = self.xy.get_mut(start..start + points.len()).unwrap_or(&mut []);
-        let dst_f = self.frame.get_mut(start..start + points.len()).unwrap_or(&mut []);
-        for ((d, f), p) in dst_xy.iter_mut().zip(dst_f.iter_mut()).zip(points) {
+        let dst_xy = self.xy.get_mut(start..start + n).unwrap_or(&mut []);
+        let dst_f = self.frame.get_mut(start..start + n).unwrap_or(&mut []);
+        for (i, (d, f)) in dst_xy.iter_mut().zip(dst_f.iter_mut()).enumerate() {
+            let p = at(i);
             *d = [p.x, p.y];
             *f = p.frame as u8;
         }
         if let Some(slot) = self.inst.get_mut(instance) {
-            *slot = InstanceInfo { kind, track, start: start as u32, len: points.len() as u32 };
+            *slot = InstanceInfo { kind, track, start: start as u32, len: n as u32 };
         }
-        self.n_points += points.len();
+        self.n_points += n;
         self.n_inst += 1;
         if kind == Kind::Target {
             self.target = Some(instance);

@@ -1,7 +1,7 @@
 /*
  * C11 test of the tpcn C API, linked against the real static library (-ltpcn -lm).
  *
- * usage: test_api MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt
+ * usage: test_api MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt OUT_INT8.txt OUT_INT8_SMALL.txt
  *
  * MODEL.tpcn is the shipped int8 model models/default.tpcn (any valid blob works). CAPACITY_DIR holds width.tpcn,
  * nsample.tpcn and head.tpcn: models that exceed one engine capacity each; f32.tpcn, a valid float model for
@@ -13,6 +13,9 @@
  *   then all scenes again in reverse order (OUT_VIEWS has both passes);
  * - engine B: aligned_alloc storage, the model embedded at compile time (model_blob.h), results printed from
  *   tpcn_result_copy to OUT_COPIES, in a second thread while A runs (independent engines, no shared state);
+ * - the int8 kinds (TPCN_ENGINE_INT8, TPCN_ENGINE_INT8_SMALL; static storage of the header's sizes) predict every
+ *   scene, printed to OUT_INT8 and OUT_INT8_SMALL (a scene a kind cannot hold: a `rejected` line with the call);
+ *   their sizes, capacities, the bad kinds, a float model and a scene over the small kind's capacity are checked;
  * - every status the API can return is provoked and checked;
  * - prints "probabilities N" (tpcn_engine_has_probabilities of MODEL.tpcn) to stdout.
  * The Rust test (ffi_tests/tests/c_api.rs) compares both outputs with the Rust API's, bit for bit.
@@ -25,6 +28,8 @@
 #include "model_blob.h"
 
 static alignas(TPCN_ENGINE_ALIGN) unsigned char engine_a_mem[TPCN_ENGINE_SIZE];
+static alignas(TPCN_INT8_ENGINE_ALIGN) unsigned char int8_mem[TPCN_INT8_ENGINE_SIZE];
+static alignas(TPCN_INT8_SMALL_ENGINE_ALIGN) unsigned char int8_small_mem[TPCN_INT8_SMALL_ENGINE_SIZE];
 
 /* CRC-32 (IEEE, as zlib) of the blob from byte 20, stored at byte 16: lets the test make blobs whose checksum is
  * right and whose content is not. */
@@ -556,6 +561,147 @@ static void test_quant_record_fault(const unsigned char *model, size_t len) {
     free(bad);
 }
 
+/* The engine kinds: sizes (the header's constants, the library's answers and the static arrays sized by the
+ * constants agree), capacities, and unknown kinds rejected everywhere a kind is taken. */
+static void test_kind_sizes(const unsigned char *model, size_t len) {
+    static const tpcn_engine_kind kinds[3] = {TPCN_ENGINE_ANY, TPCN_ENGINE_INT8, TPCN_ENGINE_INT8_SMALL};
+    static const size_t sizes[3] = {TPCN_ENGINE_SIZE, TPCN_INT8_ENGINE_SIZE, TPCN_INT8_SMALL_ENGINE_SIZE};
+    static const size_t aligns[3] = {TPCN_ENGINE_ALIGN, TPCN_INT8_ENGINE_ALIGN, TPCN_INT8_SMALL_ENGINE_ALIGN};
+    static const size_t scene_points[3] = {TPCN_SCENE_MAX_POINTS, TPCN_INT8_SCENE_MAX_POINTS,
+                                           TPCN_INT8_SMALL_SCENE_MAX_POINTS};
+    static const size_t scene_instances[3] = {TPCN_SCENE_MAX_INSTANCES, TPCN_INT8_SCENE_MAX_INSTANCES,
+                                              TPCN_INT8_SMALL_SCENE_MAX_INSTANCES};
+    static const size_t agents[3] = {TPCN_MAX_AGENTS, TPCN_INT8_MAX_AGENTS, TPCN_INT8_SMALL_MAX_AGENTS};
+    static const tpcn_engine_kind bad[3] = {3, 100, 0xFFFFFFFFu};
+    tpcn_engine_info ki;
+    tpcn_error_info info;
+    tpcn_engine *e = (tpcn_engine *)&e;
+    int k;
+    CHECK(sizeof engine_a_mem == tpcn_engine_size_of(TPCN_ENGINE_ANY));
+    CHECK(sizeof int8_mem == tpcn_engine_size_of(TPCN_ENGINE_INT8));
+    CHECK(sizeof int8_small_mem == tpcn_engine_size_of(TPCN_ENGINE_INT8_SMALL));
+    CHECK(TPCN_INT8_SMALL_ENGINE_SIZE < 400000 && TPCN_INT8_ENGINE_SIZE < TPCN_ENGINE_SIZE / 4);
+    for (k = 0; k < 3; k++) {
+        CHECK(tpcn_engine_size_of(kinds[k]) == sizes[k]);
+        CHECK(tpcn_engine_align_of(kinds[k]) == aligns[k]);
+        CHECK_STATUS(tpcn_engine_kind_info(kinds[k], &ki), TPCN_STATUS_OK);
+        CHECK(ki.kind == kinds[k] && ki.size == sizes[k] && ki.align == aligns[k]);
+        CHECK(ki.scene_max_points == scene_points[k] && ki.scene_max_instances == scene_instances[k]);
+        CHECK(ki.max_agents == agents[k] && ki.runs_float == (k == 0 ? 1u : 0u));
+    }
+    CHECK_STATUS(tpcn_engine_kind_info(TPCN_ENGINE_INT8_SMALL, NULL), TPCN_STATUS_NULL_POINTER);
+    for (k = 0; k < 3; k++) {
+        CHECK(tpcn_engine_size_of(bad[k]) == 0 && tpcn_engine_align_of(bad[k]) == 0);
+        CHECK_STATUS(tpcn_engine_kind_info(bad[k], &ki), TPCN_STATUS_INVALID_ENGINE_KIND);
+        e = (tpcn_engine *)&e;
+        CHECK_STATUS(tpcn_engine_init_kind(bad[k], int8_small_mem, sizeof int8_small_mem, model, len, &e),
+                     TPCN_STATUS_INVALID_ENGINE_KIND);
+        CHECK(e == NULL);
+        CHECK_STATUS(tpcn_model_check_kind(bad[k], model, len, &info), TPCN_STATUS_INVALID_ENGINE_KIND);
+        CHECK(info.value == (int64_t)bad[k] && strstr(info.message, "TPCN_ENGINE_*") != NULL);
+    }
+    CHECK(strcmp(tpcn_status_str(TPCN_STATUS_INVALID_ENGINE_KIND), "engine kind is not one of TPCN_ENGINE_*") == 0);
+}
+
+/* The int8 kinds: a float model is refused (memory untouched), memory too small or misaligned for the kind, and
+ * the small kind's scene capacities (2048 points, 128 instances) named in the error. */
+static void test_kind_errors(const unsigned char *model, size_t len, const char *capacity_dir) {
+    char path[4096];
+    size_t n = 0, i;
+    unsigned char *f32;
+    tpcn_error_info info;
+    tpcn_engine_info ki;
+    tpcn_engine *e = NULL;
+    double *xs;
+    int32_t *fs;
+    snprintf(path, sizeof path, "%s/f32.tpcn", capacity_dir);
+    f32 = read_file(path, &n);
+    CHECK(f32 != NULL);
+    if (f32) {
+        int k;
+        for (k = 0; k < 2; k++) {
+            tpcn_engine_kind kind = k == 0 ? TPCN_ENGINE_INT8 : TPCN_ENGINE_INT8_SMALL;
+            unsigned char *mem = k == 0 ? int8_mem : int8_small_mem;
+            size_t mem_len = k == 0 ? sizeof int8_mem : sizeof int8_small_mem;
+            memset(mem, 0x5A, 64);
+            e = (tpcn_engine *)&e;
+            CHECK_STATUS(tpcn_engine_init_kind(kind, mem, mem_len, f32, n, &e), TPCN_STATUS_MODEL_PRECISION);
+            CHECK(e == NULL && mem[0] == 0x5A && mem[63] == 0x5A);
+            CHECK_STATUS(tpcn_model_check_kind(kind, f32, n, &info), TPCN_STATUS_MODEL_PRECISION);
+            CHECK(info.value == (int64_t)kind && strstr(info.message, "int8 models only") != NULL);
+            CHECK(strstr(info.message, k == 0 ? "TPCN_ENGINE_INT8 " : "TPCN_ENGINE_INT8_SMALL ") == info.message);
+        }
+        CHECK_STATUS(tpcn_model_check_kind(TPCN_ENGINE_ANY, f32, n, &info), TPCN_STATUS_OK);
+        free(f32);
+    }
+    CHECK_STATUS(tpcn_engine_init_kind(TPCN_ENGINE_INT8, int8_small_mem, sizeof int8_small_mem, model, len, &e),
+                 TPCN_STATUS_MEMORY_TOO_SMALL);
+    CHECK_STATUS(tpcn_engine_init_kind(TPCN_ENGINE_INT8_SMALL, int8_small_mem, TPCN_INT8_SMALL_ENGINE_SIZE - 1, model,
+                                       len, &e),
+                 TPCN_STATUS_MEMORY_TOO_SMALL);
+    CHECK_STATUS(tpcn_engine_init_kind(TPCN_ENGINE_INT8_SMALL, int8_mem + 8, TPCN_INT8_SMALL_ENGINE_SIZE, model, len,
+                                       &e),
+                 TPCN_STATUS_MISALIGNED);
+
+    CHECK_STATUS(tpcn_engine_init_kind(TPCN_ENGINE_INT8_SMALL, int8_small_mem, sizeof int8_small_mem, model, len, &e),
+                 TPCN_STATUS_OK);
+    if (e == NULL) return;
+    CHECK_STATUS(tpcn_engine_get_info(e, &ki), TPCN_STATUS_OK);
+    CHECK(ki.kind == TPCN_ENGINE_INT8_SMALL && ki.size == TPCN_INT8_SMALL_ENGINE_SIZE && ki.max_points == 1024);
+    CHECK_STATUS(tpcn_engine_get_info(e, NULL), TPCN_STATUS_NULL_POINTER);
+    xs = (double *)calloc(TPCN_INT8_SMALL_SCENE_MAX_POINTS + 1, sizeof(double));
+    fs = (int32_t *)calloc(TPCN_INT8_SMALL_SCENE_MAX_POINTS + 1, sizeof(int32_t));
+    CHECK(xs && fs);
+    if (xs && fs) {
+        for (i = 0; i <= TPCN_INT8_SMALL_SCENE_MAX_POINTS; i++) xs[i] = 0.01 * (double)i;
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 1, xs, xs, fs, TPCN_INT8_SMALL_SCENE_MAX_POINTS + 1, NULL),
+                     TPCN_STATUS_SCENE_TOO_MANY_POINTS);
+        CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+        CHECK(info.instance == 0 && info.point == 2048 && info.limit == 2048);
+        CHECK(strstr(info.message, "more than 2048 points") != NULL);
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 1, xs, xs, fs, TPCN_INT8_SMALL_SCENE_MAX_POINTS, NULL),
+                     TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+        for (i = 0; i < TPCN_INT8_SMALL_SCENE_MAX_INSTANCES; i++)
+            CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, (int64_t)i, xs + i, xs, fs, 1, NULL), TPCN_STATUS_OK);
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 999, xs, xs, fs, 1, NULL), TPCN_STATUS_SCENE_TOO_MANY_INSTANCES);
+        CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+        CHECK(info.instance == 128 && info.limit == 128);
+    }
+    free(xs);
+    free(fs);
+    CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_NOT_INITIALIZED);
+}
+
+static void print_result(FILE *out, tpcn_engine *e, int64_t id, int copies);
+
+/* One int8 kind predicts every scene (static memory, the model read from the file) into `out`; a scene the kind
+ * cannot hold is a `rejected` line naming the call (the Rust side writes the same). */
+static void run_kind(tpcn_engine_kind kind, unsigned char *mem, size_t mem_len, const unsigned char *model,
+                     size_t len, const test_scenes *scenes, FILE *out) {
+    tpcn_engine *e = NULL;
+    size_t i;
+    CHECK_STATUS(tpcn_engine_init_kind(kind, mem, mem_len, model, len, &e), TPCN_STATUS_OK);
+    if (!e) return;
+    for (i = 0; i < scenes->n; i++) {
+        const test_scene *sc = &scenes->scenes[i];
+        tpcn_scene_arrays arrays = scene_arrays(sc);
+        tpcn_status s = i % 2 == 0 ? tpcn_scene_set(e, &arrays) : add_scene(e, sc);
+        if (s != TPCN_STATUS_OK) {
+            fprintf(out, "scene %" PRId64 " rejected at scene_set\n", sc->id);
+            continue;
+        }
+        s = tpcn_predict(e);
+        if (s != TPCN_STATUS_OK) {
+            fprintf(out, "scene %" PRId64 " rejected at predict\n", sc->id);
+            continue;
+        }
+        print_result(out, e, sc->id, i % 2);
+    }
+    CHECK_STATUS(tpcn_engine_deinit(e), TPCN_STATUS_OK);
+}
+
 static void check_probabilities(const float *prob, uint32_t modes, uint32_t has) {
     uint32_t k;
     double sum = 0.0;
@@ -682,9 +828,12 @@ int main(int argc, char **argv) {
     test_scenes scenes;
     pthread_t thread;
     struct worker worker;
-    FILE *out_views, *out_copies;
-    if (argc != 6) {
-        fprintf(stderr, "usage: %s MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt\n", argv[0]);
+    FILE *out_views, *out_copies, *out_int8, *out_small;
+    if (argc != 8) {
+        fprintf(stderr,
+                "usage: %s MODEL.tpcn SCENES.txt CAPACITY_DIR OUT_VIEWS.txt OUT_COPIES.txt OUT_INT8.txt "
+                "OUT_INT8_SMALL.txt\n",
+                argv[0]);
         return 2;
     }
     model = read_file(argv[1], &len);
@@ -694,8 +843,10 @@ int main(int argc, char **argv) {
     }
     out_views = fopen(argv[4], "w");
     out_copies = fopen(argv[5], "w");
+    out_int8 = fopen(argv[6], "w");
+    out_small = fopen(argv[7], "w");
     mem_b = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
-    if (!out_views || !out_copies || !mem_b) return 2;
+    if (!out_views || !out_copies || !out_int8 || !out_small || !mem_b) return 2;
 
     test_versions();
     test_init_errors(model, len, argv[3]);
@@ -704,6 +855,12 @@ int main(int argc, char **argv) {
     test_quant_record_fault(model, len);
     test_deinit_null();
     test_version_messages(model, len);
+    test_kind_sizes(model, len);
+    test_kind_errors(model, len, argv[3]);
+    run_kind(TPCN_ENGINE_INT8, int8_mem, sizeof int8_mem, model, len, &scenes, out_int8);
+    run_kind(TPCN_ENGINE_INT8_SMALL, int8_small_mem, sizeof int8_small_mem, model, len, &scenes, out_small);
+    fclose(out_int8);
+    fclose(out_small);
 
     CHECK(len == (size_t)tpcn_test_model_len && memcmp(model, tpcn_test_model, len) == 0);
     CHECK_STATUS(tpcn_engine_init(engine_a_mem, sizeof engine_a_mem, model, len, &a), TPCN_STATUS_OK);

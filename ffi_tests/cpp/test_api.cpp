@@ -45,7 +45,7 @@ static void test_errors(const unsigned char *model, std::size_t len) {
     // create: statuses through result<>, and value() throwing tpcn::error
     auto small = tpcn::engine::create(g_mem2.bytes, 1000, model, len);
     CHECK(!small && small.status() == TPCN_STATUS_MEMORY_TOO_SMALL);
-    CHECK(std::strcmp(small.message(), "engine memory is smaller than tpcn_engine_size()") == 0);
+    CHECK(std::strcmp(small.message(), "engine memory is smaller than tpcn_engine_size_of(kind)") == 0);
     bool thrown = false;
     try {
         (void)tpcn::engine::create(g_mem2.bytes + 1, sizeof g_mem2.bytes - 1, model, len).value();

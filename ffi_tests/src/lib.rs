@@ -243,41 +243,89 @@ pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
                 assert!(same, "scene {} agent {}: Int8Engine differs from Engine", sc.id, a.track);
             }
         }
-        let c = &pred.counters;
-        let _ = writeln!(
-            s,
-            "scene {} agents {} used {} cropped {} instances {} voxels {} {} {} {} neighbours {} {} {} {}",
-            sc.id,
-            pred.agents.len(),
-            c.points_used,
-            c.points_cropped,
-            c.instances,
-            c.voxels[0],
-            c.voxels[1],
-            c.voxels[2],
-            c.voxels[3],
-            c.neighbours[0],
-            c.neighbours[1],
-            c.neighbours[2],
-            c.neighbours[3]
-        );
-        for a in pred.agents {
-            let _ = write!(s, "agent {} {} {} disp", a.track, a.instance, a.modes);
-            for d in a.disp() {
-                let _ = write!(s, " {:08x}", d.to_bits());
-            }
-            s.push_str(" prob");
-            for p in a.prob() {
-                let _ = write!(s, " {:08x}", p.to_bits());
-            }
-            s.push_str(" world");
-            for v in a.world().iter().flatten().flatten() {
-                let _ = write!(s, " {:016x}", v.to_bits());
-            }
-            s.push('\n');
-        }
+        write_prediction(&mut s, sc.id, &pred);
     }
     s
+}
+
+/// The engine of the C ABI's `TPCN_ENGINE_INT8_SMALL`, as the firmware's int8-small configuration.
+pub type SmallEngine = Int8Engine<1024, 128, 1024, 16>;
+/// The scene of `TPCN_ENGINE_INT8_SMALL`.
+pub type SmallScene = Scene<2048, 128>;
+
+/// What the C ABI's engine kind `kind` (`tpcn::ffi::TPCN_ENGINE_INT8` or `TPCN_ENGINE_INT8_SMALL`) gives for
+/// `scenes`, computed with the Rust engine and scene of that kind's capacities ([`Int8Engine`] and [`Scene`];
+/// [`SmallEngine`] and [`SmallScene`]): as [`expected_output`], and a scene the kind cannot hold is the line
+/// `scene ID rejected at scene_set` (the scene's capacity) or `scene ID rejected at predict` (the engine's).
+pub fn expected_output_kind(model: &[u8], scenes: &[FlatScene], kind: u32) -> String {
+    static INT8: std::sync::Mutex<Int8Engine> = std::sync::Mutex::new(Int8Engine::new());
+    static SCENE: std::sync::Mutex<Scene> = std::sync::Mutex::new(Scene::new());
+    static SMALL: std::sync::Mutex<SmallEngine> = std::sync::Mutex::new(SmallEngine::new());
+    static SMALL_SCENE: std::sync::Mutex<SmallScene> = std::sync::Mutex::new(SmallScene::new());
+    let model = Model::from_bytes(model).unwrap_or_else(|e| panic!("model: {e}"));
+    let mut s = String::new();
+    macro_rules! run {
+        ($engine:expr, $scene:expr) => {{
+            let mut engine = $engine.lock().unwrap_or_else(|e| e.into_inner());
+            let mut scene = $scene.lock().unwrap_or_else(|e| e.into_inner());
+            for sc in scenes {
+                scene.clear();
+                if sc.instances.iter().any(|(k, t, p)| scene.add(*k, *t, p).is_err()) {
+                    let _ = writeln!(s, "scene {} rejected at scene_set", sc.id);
+                    continue;
+                }
+                match engine.predict(&model, &*scene) {
+                    Ok(pred) => write_prediction(&mut s, sc.id, &pred),
+                    Err(_) => {
+                        let _ = writeln!(s, "scene {} rejected at predict", sc.id);
+                    }
+                }
+            }
+        }};
+    }
+    match kind {
+        tpcn::ffi::TPCN_ENGINE_INT8 => run!(INT8, SCENE),
+        tpcn::ffi::TPCN_ENGINE_INT8_SMALL => run!(SMALL, SMALL_SCENE),
+        _ => panic!("expected_output_kind: kind {kind} is not an int8 kind"),
+    }
+    s
+}
+
+/// One prediction in the text format of `print_counters` and `print_agent` (`ffi_tests/c/common.h`).
+fn write_prediction(s: &mut String, id: i64, pred: &tpcn::Prediction<'_>) {
+    let c = &pred.counters;
+    let _ = writeln!(
+        s,
+        "scene {} agents {} used {} cropped {} instances {} voxels {} {} {} {} neighbours {} {} {} {}",
+        id,
+        pred.agents.len(),
+        c.points_used,
+        c.points_cropped,
+        c.instances,
+        c.voxels[0],
+        c.voxels[1],
+        c.voxels[2],
+        c.voxels[3],
+        c.neighbours[0],
+        c.neighbours[1],
+        c.neighbours[2],
+        c.neighbours[3]
+    );
+    for a in pred.agents {
+        let _ = write!(s, "agent {} {} {} disp", a.track, a.instance, a.modes);
+        for d in a.disp() {
+            let _ = write!(s, " {:08x}", d.to_bits());
+        }
+        s.push_str(" prob");
+        for p in a.prob() {
+            let _ = write!(s, " {:08x}", p.to_bits());
+        }
+        s.push_str(" world");
+        for v in a.world().iter().flatten().flatten() {
+            let _ = write!(s, " {:016x}", v.to_bits());
+        }
+        s.push('\n');
+    }
 }
 
 /// Extra compiler flags from `TPCN_FFI_CFLAGS`.

@@ -44,9 +44,18 @@ fn c_and_cpp_programs_match_the_rust_api() {
     let c_bin = work.join("test_api_c");
     compile("c", &[c_dir.join("test_api.c")], &[&work, &c_dir], &c_bin);
     let (views, copies) = (work.join("c_views.txt"), work.join("c_copies.txt"));
+    let (int8, small) = (work.join("c_int8.txt"), work.join("c_int8_small.txt"));
     let out = run_program(
         &c_bin,
-        &[os(&work.join("model.tpcn")), os(&work.join("scenes.txt")), os(&capacity), os(&views), os(&copies)],
+        &[
+            os(&work.join("model.tpcn")),
+            os(&work.join("scenes.txt")),
+            os(&capacity),
+            os(&views),
+            os(&copies),
+            os(&int8),
+            os(&small),
+        ],
     );
     println!("{out}");
     assert!(out.contains(" failed") && out.trim_end().ends_with(", 0 failed"), "{out}");
@@ -58,6 +67,28 @@ fn c_and_cpp_programs_match_the_rust_api() {
     let want_twice = want.clone() + &expected_output_of(&model, &reversed);
     compare("C, zero-copy views, two passes", &std::fs::read_to_string(&views).unwrap(), &want_twice);
     compare("C, copies (embedded blob, second engine)", &std::fs::read_to_string(&copies).unwrap(), &want);
+    // the int8 kinds: the Rust engines of their capacities, and on every scene they hold the all-precision
+    // engine's bits (the shipped model is int8)
+    assert!(tpcn::Model::from_bytes(&model).unwrap().is_int8(), "the C tests' model is the int8 one");
+    let int8_out = std::fs::read_to_string(&int8).unwrap();
+    compare("C, TPCN_ENGINE_INT8", &int8_out, &expected_output_kind(&model, &scenes, tpcn::ffi::TPCN_ENGINE_INT8));
+    compare("C, TPCN_ENGINE_INT8 = TPCN_ENGINE_ANY", &int8_out, &want);
+    let small_out = std::fs::read_to_string(&small).unwrap();
+    let small_want = expected_output_kind(&model, &scenes, tpcn::ffi::TPCN_ENGINE_INT8_SMALL);
+    compare("C, TPCN_ENGINE_INT8_SMALL", &small_out, &small_want);
+    let (mut held, mut rejected) = (0, 0);
+    for block in small_out.split("scene ").filter(|b| !b.is_empty()) {
+        if block.contains(" rejected at ") {
+            rejected += 1;
+        } else {
+            held += 1;
+            assert!(want.contains(&format!("scene {block}")), "TPCN_ENGINE_INT8_SMALL differs from TPCN_ENGINE_ANY");
+        }
+    }
+    println!(
+        "TPCN_ENGINE_INT8_SMALL: {held} fixture scenes predicted as TPCN_ENGINE_ANY, {rejected} over its capacity"
+    );
+    assert!(held > 0, "the small kind predicts some fixture scene");
 
     let cpp_bin = work.join("test_api_cpp");
     compile("c++", &[root.join("ffi_tests/cpp/test_api.cpp")], &[&c_dir], &cpp_bin);

@@ -62,8 +62,8 @@ pub(super) fn engine_info(e: &Error) -> TpcnErrorInfo {
                 Resource::Nsample => S::CapacityNsample,
                 Resource::Width => S::CapacityWidth,
                 Resource::HeadWidth => S::CapacityHeadWidth,
-                // only `Int8Engine` reports it; the C API's engine runs every precision
-                Resource::Precision => S::CapacityWidth,
+                // only the int8 kinds report it, and only for a float model
+                Resource::Precision => S::ModelPrecision,
             };
             TpcnErrorInfo { limit: *capacity as i64, value: *needed as i64, ..TpcnErrorInfo::new(status) }
                 .with_message(format_args!("{e}"))
@@ -121,10 +121,41 @@ pub(super) enum Fault {
     Scene(SceneError),
     Engine(Error),
     Model(ModelError),
-    LengthSum { sum: u64, n_points: usize },
-    Kind { instance: usize, kind: u32 },
-    Index { index: usize, len: usize },
-    Arg { status: TpcnStatus, name: &'static str, align: usize },
+    LengthSum {
+        sum: u64,
+        n_points: usize,
+    },
+    Kind {
+        instance: usize,
+        kind: u32,
+    },
+    Index {
+        index: usize,
+        len: usize,
+    },
+    Arg {
+        status: TpcnStatus,
+        name: &'static str,
+        align: usize,
+    },
+    /// An engine kind that is none of `TPCN_ENGINE_*`.
+    EngineKind {
+        kind: u32,
+    },
+    /// A float model for an int8 kind.
+    Precision {
+        kind: u32,
+    },
+}
+
+/// The C name of an engine kind, for messages.
+pub(super) fn kind_name(kind: u32) -> &'static str {
+    match kind {
+        super::TPCN_ENGINE_ANY => "TPCN_ENGINE_ANY",
+        super::TPCN_ENGINE_INT8 => "TPCN_ENGINE_INT8",
+        super::TPCN_ENGINE_INT8_SMALL => "TPCN_ENGINE_INT8_SMALL",
+        _ => "an unknown engine kind",
+    }
 }
 
 impl Fault {
@@ -152,6 +183,15 @@ impl Fault {
                 ..TpcnErrorInfo::new(TpcnStatus::IndexOutOfRange)
             }
             .with_message(format_args!("agent index {index}, the prediction has {len} agents")),
+            Fault::EngineKind { kind } => {
+                TpcnErrorInfo { value: kind as i64, ..TpcnErrorInfo::new(TpcnStatus::InvalidEngineKind) }
+                    .with_message(format_args!("engine kind {kind} is not one of TPCN_ENGINE_* (0, 1, 2)"))
+            }
+            Fault::Precision { kind } => {
+                TpcnErrorInfo { value: kind as i64, ..TpcnErrorInfo::new(TpcnStatus::ModelPrecision) }.with_message(
+                    format_args!("{} runs int8 models only; this model is a float (f32 or f16) one", kind_name(kind)),
+                )
+            }
             Fault::Arg { status, name, align } => {
                 let info = TpcnErrorInfo::new(status);
                 match status {

@@ -3,18 +3,20 @@
 //! of the header; `state` the engine state in the caller's memory and the checks of every pointer from C; `fault`
 //! every Rust error mapped to its status and details.
 //!
-//! An engine lives in memory the caller provides (`tpcn_engine_size` bytes aligned to `tpcn_engine_align`):
-//! `tpcn_engine_init` validates the model blob, zeroes that memory and places a `Engine`, a
-//! `Scene` and the model's weight views in it. The blob stays where it is (zero copy, e.g. in flash) and
+//! An engine lives in memory the caller provides (`tpcn_engine_size_of(kind)` bytes aligned to
+//! `tpcn_engine_align_of(kind)`): `tpcn_engine_init_kind` validates the model blob, zeroes that memory and places
+//! the state of that kind in it (`state::State`: a common part, which starts with the magic word and the kind, then
+//! the kind's `Scene` and engine: `Engine`, `Int8Engine` or the small `Int8Engine`). Every other function takes the
+//! same handle whatever its kind and dispatches on the kind (`state::state`). The blob stays where it is (zero copy, e.g. in flash) and
 //! must outlive the engine. Nothing is allocated, there is no global mutable state, and no function panics or
 //! unwinds: every fault of the arguments (null, misaligned, too small, unknown values, an engine that was never
 //! initialised) is a `TpcnStatus`, and so is every error of the Rust API, one status per error.
 //!
-//! Soundness rests on three facts checked here: the all-zero bit pattern is a valid `State` (proven at compile time
+//! Soundness rests on three facts checked here: the all-zero bit pattern is a valid state of every kind (proven at compile time
 //! by `ZERO_STATE_IS_VALID`: const evaluation rejects an invalid value), a handle is dereferenced only after its
-//! alignment and its magic word (written last by init) are checked, and every slice built from C pointers is first
+//! alignment, its magic word (written last by init) and its kind are checked, and every slice built from C pointers is first
 //! checked for null, alignment and a length whose byte size fits `isize`. What cannot be checked is documented as
-//! the caller's contract in `docs/C_API.md`: a handle points to `tpcn_engine_size()` bytes, arrays have the length
+//! the caller's contract in `docs/C_API.md`: a handle points to `tpcn_engine_size_of(kind)` bytes, arrays have the length
 //! passed, the blob is not modified or freed while an engine uses it, one thread uses an engine at a time.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 #![deny(unsafe_op_in_unsafe_fn, clippy::undocumented_unsafe_blocks)]
@@ -29,7 +31,9 @@ mod tests;
 mod types;
 
 pub use status::TpcnStatus;
-pub use types::{TpcnAgentView, TpcnCounters, TpcnEngine, TpcnErrorInfo, TpcnForecast, TpcnKind, TpcnSceneArrays};
+pub use types::{
+    TpcnAgentView, TpcnCounters, TpcnEngine, TpcnEngineInfo, TpcnErrorInfo, TpcnForecast, TpcnKind, TpcnSceneArrays,
+};
 
 use core::ffi::{c_char, c_void};
 use core::mem::{align_of, size_of};
@@ -37,11 +41,14 @@ use core::ptr;
 
 use crate::blob;
 use crate::config::{HISTORY, HORIZON, MAX_MODES};
-use crate::engine::DEFAULT_AGENTS;
+use crate::engine::{DEFAULT_AGENTS, INT8_DEFAULT_AGENTS};
 use crate::output::AgentForecast;
 use crate::{Kind, Model};
 use fault::{plain, Fault};
-use state::{arg_out, arg_slice, put, slice, state, with_state, CheckEngine, State, MAGIC};
+use state::{
+    arg_out, arg_slice, kind_info, put, slice, state, with_state, AnyState, Body, CheckEngine, Int8SmallState,
+    Int8State, KindState, MAGIC, SMALL_AGENTS,
+};
 use types::kind_of;
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -50,7 +57,7 @@ use types::kind_of;
 
 /// Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 /// layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-pub const TPCN_ABI_VERSION: u32 = 3;
+pub const TPCN_ABI_VERSION: u32 = 4;
 /// The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
 pub const TPCN_BLOB_FORMAT_VERSION: u32 = 3;
 /// The most modes (K) a forecast has.
@@ -59,20 +66,64 @@ pub const TPCN_MAX_MODES: usize = 6;
 pub const TPCN_HORIZON: usize = 30;
 /// Observed frames: agent points have frames `0..=19`, frame 19 is "now".
 pub const TPCN_HISTORY: usize = 20;
-/// The most points a scene may hold (all instances together).
+
+/// An engine kind (`tpcn_engine_init_kind`): one of `TPCN_ENGINE_*`, chosen at run time; every other value is
+/// rejected (`TPCN_STATUS_INVALID_ENGINE_KIND`). docs/C_API.md, "Which engine".
+pub type TpcnEngineKind = u32;
+/// The all-precision engine (`tpcn_engine_init`): f32, f16 and int8 models, the Argoverse capacities;
+/// `TPCN_ENGINE_SIZE` bytes.
+pub const TPCN_ENGINE_ANY: TpcnEngineKind = 0;
+/// The int8 engine: int8 models only (bit-identical results to `TPCN_ENGINE_ANY` on them), the Argoverse
+/// capacities with fewer agents (`TPCN_INT8_MAX_AGENTS`); `TPCN_INT8_ENGINE_SIZE` bytes.
+pub const TPCN_ENGINE_INT8: TpcnEngineKind = 1;
+/// The small int8 engine for microcontrollers: int8 models only, small capacities (`TPCN_INT8_SMALL_*`; the
+/// firmware's int8-small configuration, docs/EMBEDDED.md); `TPCN_INT8_SMALL_ENGINE_SIZE` bytes.
+pub const TPCN_ENGINE_INT8_SMALL: TpcnEngineKind = 2;
+
+/// The most points a scene may hold (all instances together), `TPCN_ENGINE_ANY`.
 pub const TPCN_SCENE_MAX_POINTS: usize = 8192;
-/// The most instances a scene may hold.
+/// The most instances a scene may hold, `TPCN_ENGINE_ANY`.
 pub const TPCN_SCENE_MAX_INSTANCES: usize = 1024;
-/// The most forecast agents (target included) of one prediction.
+/// The most forecast agents (target included) of one prediction, `TPCN_ENGINE_ANY`.
 pub const TPCN_MAX_AGENTS: usize = 256;
-/// Alignment of the engine memory, bytes (also `tpcn_engine_align`).
+/// Alignment of the engine memory, bytes, `TPCN_ENGINE_ANY` (also `tpcn_engine_align`).
 pub const TPCN_ENGINE_ALIGN: usize = 16;
-/// Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
+/// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 64-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_ENGINE_SIZE: usize = 16_279_616;
-/// Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
+pub const TPCN_ENGINE_SIZE: usize = 16_082_992;
+/// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 32-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_ENGINE_SIZE: usize = 16_276_176;
+pub const TPCN_ENGINE_SIZE: usize = 16_079_536;
+
+/// The most points a scene may hold, `TPCN_ENGINE_INT8`.
+pub const TPCN_INT8_SCENE_MAX_POINTS: usize = 8192;
+/// The most instances a scene may hold, `TPCN_ENGINE_INT8`.
+pub const TPCN_INT8_SCENE_MAX_INSTANCES: usize = 1024;
+/// The most forecast agents of one prediction, `TPCN_ENGINE_INT8`.
+pub const TPCN_INT8_MAX_AGENTS: usize = 55;
+/// Alignment of the engine memory of `TPCN_ENGINE_INT8`, bytes.
+pub const TPCN_INT8_ENGINE_ALIGN: usize = 16;
+/// Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 64-bit pointers.
+#[cfg(target_pointer_width = "64")]
+pub const TPCN_INT8_ENGINE_SIZE: usize = 2_264_896;
+/// Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 32-bit pointers.
+#[cfg(target_pointer_width = "32")]
+pub const TPCN_INT8_ENGINE_SIZE: usize = 2_261_440;
+
+/// The most points a scene may hold, `TPCN_ENGINE_INT8_SMALL`.
+pub const TPCN_INT8_SMALL_SCENE_MAX_POINTS: usize = 2048;
+/// The most instances a scene may hold, `TPCN_ENGINE_INT8_SMALL`.
+pub const TPCN_INT8_SMALL_SCENE_MAX_INSTANCES: usize = 128;
+/// The most forecast agents of one prediction, `TPCN_ENGINE_INT8_SMALL`.
+pub const TPCN_INT8_SMALL_MAX_AGENTS: usize = 16;
+/// Alignment of the engine memory of `TPCN_ENGINE_INT8_SMALL`, bytes.
+pub const TPCN_INT8_SMALL_ENGINE_ALIGN: usize = 16;
+/// Bytes of engine memory of `TPCN_ENGINE_INT8_SMALL` on targets with 64-bit pointers.
+#[cfg(target_pointer_width = "64")]
+pub const TPCN_INT8_SMALL_ENGINE_SIZE: usize = 390_064;
+/// Bytes of engine memory of `TPCN_ENGINE_INT8_SMALL` on targets with 32-bit pointers.
+#[cfg(target_pointer_width = "32")]
+pub const TPCN_INT8_SMALL_ENGINE_SIZE: usize = 386_608;
 
 const _: () = {
     assert!(TPCN_BLOB_FORMAT_VERSION == blob::FORMAT_VERSION);
@@ -80,14 +131,29 @@ const _: () = {
     assert!(TPCN_HORIZON == HORIZON);
     assert!(TPCN_HISTORY == HISTORY);
     assert!(TPCN_MAX_AGENTS == DEFAULT_AGENTS);
-    assert!(TPCN_ENGINE_ALIGN == align_of::<State>());
+    assert!(TPCN_ENGINE_ALIGN == align_of::<AnyState>());
+    assert!(TPCN_INT8_ENGINE_ALIGN == align_of::<Int8State>());
+    assert!(TPCN_INT8_SMALL_ENGINE_ALIGN == align_of::<Int8SmallState>());
+    assert!(TPCN_INT8_MAX_AGENTS == INT8_DEFAULT_AGENTS);
+    assert!(TPCN_INT8_SMALL_MAX_AGENTS == SMALL_AGENTS);
+    assert!(AnyState::INFO.max_agents == TPCN_MAX_AGENTS && AnyState::INFO.scene_max_points == TPCN_SCENE_MAX_POINTS);
+    assert!(Int8State::INFO.max_agents == TPCN_INT8_MAX_AGENTS);
+    assert!(Int8State::INFO.scene_max_points == TPCN_INT8_SCENE_MAX_POINTS);
+    assert!(Int8State::INFO.scene_max_instances == TPCN_INT8_SCENE_MAX_INSTANCES);
+    assert!(Int8SmallState::INFO.max_agents == TPCN_INT8_SMALL_MAX_AGENTS);
+    assert!(Int8SmallState::INFO.scene_max_points == TPCN_INT8_SMALL_SCENE_MAX_POINTS);
+    assert!(Int8SmallState::INFO.scene_max_instances == TPCN_INT8_SMALL_SCENE_MAX_INSTANCES);
+    // the small kind is the firmware's int8-small configuration (docs/EMBEDDED.md): under 400 KB
+    assert!(TPCN_INT8_SMALL_ENGINE_SIZE < 400_000);
 };
 
-// TPCN_ENGINE_SIZE is exact. If the engine's memory changes, this line fails to compile with "expected an array with
-// a size of <TPCN_ENGINE_SIZE>, found one with a size of <the new size>": set TPCN_ENGINE_SIZE above for this
-// pointer width to the new size (64-bit: this host; 32-bit: `cargo build -p tpcn --target thumbv7em-none-eabihf`),
-// bump TPCN_ABI_VERSION and regenerate include/tpcn.h (`TPCN_BLESS=1 cargo test -p tpcn-ffi-tests --test header`).
-const _: [(); TPCN_ENGINE_SIZE] = [(); size_of::<State>()];
+// The sizes are exact. If an engine's memory changes, its line fails to compile with "expected an array with a size
+// of <the constant>, found one with a size of <the new size>": set the constant above for this pointer width to the
+// new size (64-bit: this host; 32-bit: `cargo build -p tpcn --target thumbv7em-none-eabihf`), bump
+// TPCN_ABI_VERSION and regenerate include/tpcn.h (`TPCN_BLESS=1 cargo test -p tpcn-ffi-tests --test header`).
+const _: [(); TPCN_ENGINE_SIZE] = [(); size_of::<AnyState>()];
+const _: [(); TPCN_INT8_ENGINE_SIZE] = [(); size_of::<Int8State>()];
+const _: [(); TPCN_INT8_SMALL_ENGINE_SIZE] = [(); size_of::<Int8SmallState>()];
 
 // ---------------------------------------------------------------------------------------------------------------
 // Versions and memory
@@ -111,16 +177,59 @@ pub extern "C" fn tpcn_blob_format_version() -> u32 {
     blob::FORMAT_VERSION
 }
 
-/// Bytes of memory an engine needs (exact; `TPCN_ENGINE_SIZE`).
+/// Bytes of memory an all-precision engine (`TPCN_ENGINE_ANY`) needs (exact; `TPCN_ENGINE_SIZE`).
 #[no_mangle]
 pub extern "C" fn tpcn_engine_size() -> usize {
-    size_of::<State>()
+    size_of::<AnyState>()
 }
 
-/// Alignment the engine memory needs, bytes (`TPCN_ENGINE_ALIGN`).
+/// Alignment the memory of an all-precision engine needs, bytes (`TPCN_ENGINE_ALIGN`).
 #[no_mangle]
 pub extern "C" fn tpcn_engine_align() -> usize {
-    align_of::<State>()
+    align_of::<AnyState>()
+}
+
+/// Bytes of memory an engine of kind `kind` needs (exact: `TPCN_ENGINE_SIZE`, `TPCN_INT8_ENGINE_SIZE`,
+/// `TPCN_INT8_SMALL_ENGINE_SIZE`); 0 for a value that is no `TPCN_ENGINE_*`.
+#[no_mangle]
+pub extern "C" fn tpcn_engine_size_of(kind: TpcnEngineKind) -> usize {
+    kind_info(kind).map_or(0, |i| i.size)
+}
+
+/// Alignment the memory of an engine of kind `kind` needs, bytes (`TPCN_ENGINE_ALIGN`, `TPCN_INT8_ENGINE_ALIGN`,
+/// `TPCN_INT8_SMALL_ENGINE_ALIGN`); 0 for a value that is no `TPCN_ENGINE_*`.
+#[no_mangle]
+pub extern "C" fn tpcn_engine_align_of(kind: TpcnEngineKind) -> usize {
+    kind_info(kind).map_or(0, |i| i.align)
+}
+
+/// The description of engine kind `kind` (models it runs, memory, capacities) into `info`, without an engine.
+///
+/// # Safety
+/// `info` must be NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn tpcn_engine_kind_info(kind: TpcnEngineKind, info: *mut TpcnEngineInfo) -> TpcnStatus {
+    let Some(v) = kind_info(kind) else { return TpcnStatus::InvalidEngineKind };
+    // SAFETY: the caller's contract for `info`; `put` checks null and alignment.
+    match unsafe { put(info, v) } {
+        Ok(()) => TpcnStatus::Ok,
+        Err(s) => s,
+    }
+}
+
+/// The kind and capacities of an initialised engine into `info` (as `tpcn_engine_kind_info` of its kind).
+///
+/// # Safety
+/// `engine`: see `tpcn_engine_init_kind`; `info` writable.
+#[no_mangle]
+pub unsafe extern "C" fn tpcn_engine_get_info(engine: *mut TpcnEngine, info: *mut TpcnEngineInfo) -> TpcnStatus {
+    let f = |s: &mut dyn Body| {
+        arg_out("info", info)?;
+        // SAFETY: writable (caller's contract).
+        unsafe { put(info, s.info()) }.map_err(plain)
+    };
+    // SAFETY: forwarded contract.
+    unsafe { with_state(engine, f) }
 }
 
 /// The static message of a status ("unknown status" for a value that is none), NUL-terminated; never NULL.
@@ -141,12 +250,32 @@ pub unsafe extern "C" fn tpcn_model_check(
     model_len: usize,
     info: *mut TpcnErrorInfo,
 ) -> TpcnStatus {
+    // SAFETY: forwarded contract.
+    unsafe { tpcn_model_check_kind(TPCN_ENGINE_ANY, model, model_len, info) }
+}
+
+/// `tpcn_model_check` for an engine of kind `kind`: also that the kind runs the model's precision (the int8 kinds:
+/// `TPCN_STATUS_MODEL_PRECISION` for a float model). An unknown kind is `TPCN_STATUS_INVALID_ENGINE_KIND`.
+///
+/// # Safety
+/// As `tpcn_model_check`.
+#[no_mangle]
+pub unsafe extern "C" fn tpcn_model_check_kind(
+    kind: TpcnEngineKind,
+    model: *const c_void,
+    model_len: usize,
+    info: *mut TpcnErrorInfo,
+) -> TpcnStatus {
     let model = model.cast::<u8>();
-    // SAFETY: the caller's contract for `model`.
-    let result = match unsafe { slice(model, model_len) } {
-        Ok(_) if model.is_null() => Err(plain(TpcnStatus::NullPointer)),
-        Ok(bytes) => check_model(bytes).map(|_| ()),
-        Err(s) => Err(plain(s)),
+    let result = if kind_info(kind).is_none() {
+        Err(Fault::EngineKind { kind })
+    } else {
+        // SAFETY: the caller's contract for `model`.
+        match unsafe { slice(model, model_len) } {
+            Ok(_) if model.is_null() => Err(plain(TpcnStatus::NullPointer)),
+            Ok(bytes) => check_model(kind, bytes).map(|_| ()),
+            Err(s) => Err(plain(s)),
+        }
     };
     let out = match result {
         Ok(()) => TpcnErrorInfo::new(TpcnStatus::Ok),
@@ -161,16 +290,27 @@ pub unsafe extern "C" fn tpcn_model_check(
     out.status
 }
 
-fn check_model(bytes: &[u8]) -> Result<Model<'_>, Fault> {
+/// The model in `bytes`, validated, and checked against the capacities of engine kind `kind`.
+fn check_model(kind: TpcnEngineKind, bytes: &[u8]) -> Result<Model<'_>, Fault> {
     let model = Model::from_bytes(bytes).map_err(Fault::Model)?;
-    CheckEngine::new().check(&model).map_err(Fault::Engine)?;
+    let fits = match kind {
+        TPCN_ENGINE_INT8 => Int8State::fits(&model),
+        TPCN_ENGINE_INT8_SMALL => Int8SmallState::fits(&model),
+        TPCN_ENGINE_ANY => CheckEngine::fits(&model),
+        _ => return Err(Fault::EngineKind { kind }),
+    };
+    match fits {
+        Err(crate::Error::Capacity { resource: crate::Resource::Precision, .. }) => Err(Fault::Precision { kind }),
+        other => other.map_err(Fault::Engine),
+    }?;
     Ok(model)
 }
 
-/// Places an engine in `mem` (`mem_len >= tpcn_engine_size()` bytes aligned to `tpcn_engine_align()`), for the
-/// model blob `model` (validated here; it is read in place from then on). On success `*engine` is the handle (the
-/// address `mem`); on failure `*engine` is NULL, `mem` is untouched and `tpcn_model_check` gives the details of a
-/// model error. Initialising memory that holds an engine replaces it.
+/// Places an all-precision engine (`TPCN_ENGINE_ANY`) in `mem` (`mem_len >= tpcn_engine_size()` bytes aligned
+/// to `tpcn_engine_align()`), for the model blob `model` (validated here; it is read in place from then on). On
+/// success `*engine` is the handle (the address `mem`); on failure `*engine` is NULL, `mem` is untouched and
+/// `tpcn_model_check` gives the details of a model error. Initialising memory that holds an engine replaces it.
+/// Equals `tpcn_engine_init_kind(TPCN_ENGINE_ANY, ...)`.
 ///
 /// # Safety
 /// `mem` must be valid for `mem_len` bytes of reads and writes and used for nothing else while the engine lives;
@@ -178,6 +318,29 @@ fn check_model(bytes: &[u8]) -> Result<Model<'_>, Fault> {
 /// memory reused; `engine` must be writable.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_engine_init(
+    mem: *mut c_void,
+    mem_len: usize,
+    model: *const c_void,
+    model_len: usize,
+    engine: *mut *mut TpcnEngine,
+) -> TpcnStatus {
+    // SAFETY: forwarded contract.
+    unsafe { tpcn_engine_init_kind(TPCN_ENGINE_ANY, mem, mem_len, model, model_len, engine) }
+}
+
+/// Places an engine of kind `kind` (`TPCN_ENGINE_*`, docs/C_API.md "Which engine") in `mem` (`mem_len >=
+/// tpcn_engine_size_of(kind)` bytes aligned to `tpcn_engine_align_of(kind)`), for the model blob `model`
+/// (validated here, also that the kind runs its precision: `TPCN_STATUS_MODEL_PRECISION`; read in place from then
+/// on). On success `*engine` is the handle (the address `mem`), which every other function takes whatever its kind;
+/// on failure `*engine` is NULL, `mem` is untouched and `tpcn_model_check_kind` gives the details of a model
+/// error. An unknown kind is `TPCN_STATUS_INVALID_ENGINE_KIND`. Initialising memory that holds an engine replaces
+/// it.
+///
+/// # Safety
+/// As `tpcn_engine_init`, with `tpcn_engine_size_of(kind)` bytes.
+#[no_mangle]
+pub unsafe extern "C" fn tpcn_engine_init_kind(
+    kind: TpcnEngineKind,
     mem: *mut c_void,
     mem_len: usize,
     model: *const c_void,
@@ -193,8 +356,16 @@ pub unsafe extern "C" fn tpcn_engine_init(
     }
     // SAFETY: non-null, aligned, writable by the contract.
     unsafe { engine.write(ptr::null_mut()) };
-    // SAFETY: forwarded contract.
-    match unsafe { init(mem, mem_len, model, model_len) } {
+    let placed = match kind {
+        // SAFETY: forwarded contract.
+        TPCN_ENGINE_ANY => unsafe { init::<AnyState>(mem, mem_len, model, model_len) },
+        // SAFETY: forwarded contract.
+        TPCN_ENGINE_INT8 => unsafe { init::<Int8State>(mem, mem_len, model, model_len) },
+        // SAFETY: forwarded contract.
+        TPCN_ENGINE_INT8_SMALL => unsafe { init::<Int8SmallState>(mem, mem_len, model, model_len) },
+        _ => Err(TpcnStatus::InvalidEngineKind),
+    };
+    match placed {
         Ok(handle) => {
             // SAFETY: as above.
             unsafe { engine.write(handle) };
@@ -205,8 +376,8 @@ pub unsafe extern "C" fn tpcn_engine_init(
 }
 
 /// # Safety
-/// As `tpcn_engine_init`.
-unsafe fn init(
+/// As `tpcn_engine_init_kind`, with `size_of::<S>()` bytes.
+unsafe fn init<S: KindState>(
     mem: *mut u8,
     mem_len: usize,
     model: *const u8,
@@ -215,14 +386,14 @@ unsafe fn init(
     if mem.is_null() || model.is_null() {
         return Err(TpcnStatus::NullPointer);
     }
-    let p = mem.cast::<State>();
+    let p = mem.cast::<S>();
     if !p.is_aligned() {
         return Err(TpcnStatus::Misaligned);
     }
-    if mem_len < size_of::<State>() {
+    if mem_len < size_of::<S>() {
         return Err(TpcnStatus::MemoryTooSmall);
     }
-    let (m0, m1) = (mem as usize, (mem as usize).saturating_add(size_of::<State>()));
+    let (m0, m1) = (mem as usize, (mem as usize).saturating_add(size_of::<S>()));
     let (b0, b1) = (model as usize, (model as usize).saturating_add(model_len));
     if b0 < m1 && m0 < b1 {
         return Err(TpcnStatus::Overlap);
@@ -230,18 +401,20 @@ unsafe fn init(
     // SAFETY: non-null, byte pointer (always aligned), `model_len` bytes by the contract, which also keeps them
     // valid and unmodified for as long as the engine uses them: that is the `'static` the engine is given.
     let bytes: &'static [u8] = unsafe { slice(model, model_len) }?;
-    let model = check_model(bytes).map_err(|f| f.info().status)?;
-    // SAFETY: `p` is aligned and valid for `size_of::<State>()` bytes of writes (checked length, contract). After
-    // the zeroing the memory holds a valid `State` (ZERO_STATE_IS_VALID), so the reference is to a valid value, and
-    // it is the only one (contract: the memory is used for nothing else).
+    let model = check_model(S::KIND, bytes).map_err(|f| f.info().status)?;
+    // SAFETY: `p` is aligned and valid for `size_of::<S>()` bytes of writes (checked length, contract). After the
+    // zeroing the memory holds a valid `S` (ZERO_STATE_IS_VALID), so the reference is to a valid value, and it is
+    // the only one (contract: the memory is used for nothing else).
     let s = unsafe {
         ptr::write_bytes(p, 0, 1);
         &mut *p
     };
-    s.model.write(model);
-    s.last_error = TpcnErrorInfo::new(TpcnStatus::Ok);
+    let c = s.common();
+    c.kind = S::KIND;
+    c.model.write(model);
+    c.last_error = TpcnErrorInfo::new(TpcnStatus::Ok);
     // the magic last: a handle is trusted only once everything else is in place
-    s.magic = MAGIC;
+    c.magic = MAGIC;
     Ok(p.cast::<TpcnEngine>())
 }
 
@@ -260,8 +433,9 @@ pub unsafe extern "C" fn tpcn_engine_deinit(engine: *mut TpcnEngine) -> TpcnStat
     // SAFETY: forwarded contract.
     match unsafe { state(engine) } {
         Ok(s) => {
-            s.magic = 0;
-            s.has_result = false;
+            let c = s.common();
+            c.magic = 0;
+            c.has_result = false;
             TpcnStatus::Ok
         }
         Err(status) => status,
@@ -278,7 +452,7 @@ pub unsafe extern "C" fn tpcn_engine_last_error(engine: *mut TpcnEngine, info: *
     // SAFETY: forwarded contract.
     match unsafe { state(engine) } {
         // SAFETY: forwarded contract.
-        Ok(s) => match unsafe { put(info, s.last_error) } {
+        Ok(s) => match unsafe { put(info, s.common_ref().last_error) } {
             Ok(()) => TpcnStatus::Ok,
             Err(st) => st,
         },
@@ -294,11 +468,11 @@ pub unsafe extern "C" fn tpcn_engine_last_error(engine: *mut TpcnEngine, info: *
 /// `engine`: see `tpcn_engine_init`; `has` writable.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_engine_has_probabilities(engine: *mut TpcnEngine, has: *mut u32) -> TpcnStatus {
-    let f = |s: &mut State| {
+    let f = |s: &mut dyn Body| {
         arg_out("has", has)?;
-        // SAFETY: `model` is written by `tpcn_engine_init` before `magic`, and a `State` is only reached through
+        // SAFETY: `model` is written by `tpcn_engine_init_kind` before `magic`, and a state is only reached through
         // `state()`, which checked `magic`.
-        let model = unsafe { s.model.assume_init_ref() };
+        let model = unsafe { s.common_ref().model.assume_init_ref() };
         let v = u32::from(model.config().mode_scores);
         // SAFETY: writable (caller's contract).
         unsafe { put(has, v) }.map_err(plain)
@@ -317,8 +491,8 @@ pub unsafe extern "C" fn tpcn_engine_has_probabilities(engine: *mut TpcnEngine, 
 /// `engine`: see `tpcn_engine_init`.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_scene_clear(engine: *mut TpcnEngine) -> TpcnStatus {
-    let f = |s: &mut State| {
-        s.scene.clear();
+    let f = |s: &mut dyn Body| {
+        s.scene_clear();
         Ok(())
     };
     // SAFETY: forwarded contract.
@@ -342,8 +516,8 @@ pub unsafe extern "C" fn tpcn_scene_add(
     n: usize,
     index: *mut usize,
 ) -> TpcnStatus {
-    let f = |s: &mut State| {
-        let kind = kind_of(kind).ok_or(Fault::Kind { instance: s.scene.instance_count(), kind })?;
+    let f = |s: &mut dyn Body| {
+        let kind = kind_of(kind).ok_or(Fault::Kind { instance: s.scene_counts().0, kind })?;
         // SAFETY: `x`, `y`, `frame` point to `n` values each (caller's contract), read only during this call.
         let (xs, ys, fs) = unsafe { (arg_slice("x", x, n)?, arg_slice("y", y, n)?, arg_slice("frame", frame, n)?) };
         if !index.is_null() {
@@ -369,9 +543,9 @@ pub unsafe extern "C" fn tpcn_scene_add(
 /// states.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const TpcnSceneArrays) -> TpcnStatus {
-    let f = |s: &mut State| {
+    let f = |s: &mut dyn Body| {
         // first: whatever is rejected below, the scene is then empty (never the previous one)
-        s.scene.clear();
+        s.scene_clear();
         arg_out("scene", scene.cast_mut())?;
         // SAFETY: non-null, aligned, a readable `tpcn_scene_arrays` (caller's contract); all fields are plain data.
         let a = unsafe { scene.read() };
@@ -401,7 +575,7 @@ pub unsafe extern "C" fn tpcn_scene_set(engine: *mut TpcnEngine, scene: *const T
             let kind = kind_of(k as u32).unwrap_or(Kind::Agent);
             let r = s.add_instance(kind, track, px.unwrap_or(&[]), py.unwrap_or(&[]), pf.unwrap_or(&[]));
             if let Err(e) = r {
-                s.scene.clear();
+                s.scene_clear();
                 return Err(Fault::Scene(e));
             }
             start = end;
@@ -422,10 +596,9 @@ pub unsafe extern "C" fn tpcn_scene_count(
     instances: *mut usize,
     points: *mut usize,
 ) -> TpcnStatus {
-    let f = |s: &mut State| {
-        for (name, p, v) in
-            [("instances", instances, s.scene.instance_count()), ("points", points, s.scene.point_count())]
-        {
+    let f = |s: &mut dyn Body| {
+        let (ni, np) = s.scene_counts();
+        for (name, p, v) in [("instances", instances, ni), ("points", points, np)] {
             if !p.is_null() {
                 arg_out(name, p)?;
                 // SAFETY: writable (caller's contract).
@@ -450,21 +623,7 @@ pub unsafe extern "C" fn tpcn_scene_count(
 /// `engine`: see `tpcn_engine_init`.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_predict(engine: *mut TpcnEngine) -> TpcnStatus {
-    let f = |s: &mut State| {
-        s.has_result = false;
-        let base = (s as *const State) as usize;
-        // SAFETY: `model` is written by `tpcn_engine_init` before `magic`, and a `State` is only reached through
-        // `state()`, which checked `magic`.
-        let model = unsafe { s.model.assume_init_ref() };
-        let pred = s.engine.predict(model, &s.scene).map_err(Fault::Engine)?;
-        let offset = (pred.agents.as_ptr() as usize).wrapping_sub(base);
-        let (n, counters) = (pred.agents.len(), pred.counters);
-        s.agents_offset = offset;
-        s.n_agents = n;
-        s.counters = counters;
-        s.has_result = true;
-        Ok(())
-    };
+    let f = |s: &mut dyn Body| s.predict().map_err(Fault::Engine);
     // SAFETY: forwarded contract.
     unsafe { with_state(engine, f) }
 }
@@ -475,7 +634,7 @@ pub unsafe extern "C" fn tpcn_predict(engine: *mut TpcnEngine) -> TpcnStatus {
 /// `engine`: see `tpcn_engine_init`; `count` writable.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_count(engine: *mut TpcnEngine, count: *mut usize) -> TpcnStatus {
-    let f = |s: &mut State| {
+    let f = |s: &mut dyn Body| {
         arg_out("count", count)?;
         let n = s.agents().map_err(plain)?.len();
         // SAFETY: writable (caller's contract).
@@ -491,17 +650,17 @@ pub unsafe extern "C" fn tpcn_result_count(engine: *mut TpcnEngine, count: *mut 
 /// `engine`: see `tpcn_engine_init`; `counters` writable.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_counters(engine: *mut TpcnEngine, counters: *mut TpcnCounters) -> TpcnStatus {
-    let f = |s: &mut State| {
+    let f = |s: &mut dyn Body| {
         arg_out("counters", counters)?;
         s.agents().map_err(plain)?;
         // SAFETY: writable (caller's contract).
-        unsafe { put(counters, TpcnCounters::from(&s.counters)) }.map_err(plain)
+        unsafe { put(counters, TpcnCounters::from(&s.common_ref().counters)) }.map_err(plain)
     };
     // SAFETY: forwarded contract.
     unsafe { with_state(engine, f) }
 }
 
-fn agent_at(s: &State, index: usize) -> Result<&AgentForecast, Fault> {
+fn agent_at(s: &dyn Body, index: usize) -> Result<&AgentForecast, Fault> {
     let agents = s.agents().map_err(plain)?;
     agents.get(index).ok_or(Fault::Index { index, len: agents.len() })
 }
@@ -517,7 +676,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
     index: usize,
     view: *mut TpcnAgentView,
 ) -> TpcnStatus {
-    let f = |s: &mut State| {
+    let f = |s: &mut dyn Body| {
         arg_out("view", view)?;
         let a = agent_at(s, index)?;
         let v = TpcnAgentView {
@@ -542,7 +701,7 @@ pub unsafe extern "C" fn tpcn_result_agent(
 /// `engine`: see `tpcn_engine_init`; `out` writable.
 #[no_mangle]
 pub unsafe extern "C" fn tpcn_result_copy(engine: *mut TpcnEngine, index: usize, out: *mut TpcnForecast) -> TpcnStatus {
-    let f = |s: &mut State| {
+    let f = |s: &mut dyn Body| {
         arg_out("out", out)?;
         let a = agent_at(s, index)?;
         let mut fc = TpcnForecast {

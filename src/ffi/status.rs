@@ -50,10 +50,11 @@ statuses! {
         Ok = 0 => "ok",
         /// A required pointer argument is NULL.
         NullPointer = 1 => "a required pointer argument is NULL",
-        /// A pointer is not aligned for its type (engine memory: to `TPCN_ENGINE_ALIGN`).
-        Misaligned = 2 => "a pointer is not aligned for its type (engine memory: TPCN_ENGINE_ALIGN)",
-        /// The engine memory is smaller than `tpcn_engine_size()`.
-        MemoryTooSmall = 3 => "engine memory is smaller than tpcn_engine_size()",
+        /// A pointer is not aligned for its type (engine memory: to `tpcn_engine_align_of(kind)`, 16).
+        Misaligned = 2 => "a pointer is not aligned for its type (engine memory: tpcn_engine_align_of(kind))",
+        /// The engine memory is smaller than `tpcn_engine_size_of(kind)` (`tpcn_engine_size()` for
+        /// `tpcn_engine_init`).
+        MemoryTooSmall = 3 => "engine memory is smaller than tpcn_engine_size_of(kind)",
         /// The engine handle does not point to an initialised engine (never initialised, or released).
         NotInitialized = 4 => "not an initialised engine (never initialised, or released)",
         /// An instance kind is not one of `TPCN_KIND_*`.
@@ -125,10 +126,18 @@ statuses! {
         SceneTwoTargets = 56 => "scene has a second target",
         /// Scene: the target has no point at frame 19.
         SceneTargetNotObservedNow = 57 => "scene target not observed at frame 19",
-        /// Scene: more than `TPCN_SCENE_MAX_INSTANCES` instances.
-        SceneTooManyInstances = 58 => "scene has more than TPCN_SCENE_MAX_INSTANCES instances",
-        /// Scene: more than `TPCN_SCENE_MAX_POINTS` points.
-        SceneTooManyPoints = 59 => "scene has more than TPCN_SCENE_MAX_POINTS points",
+        /// Scene: more instances than the engine kind's scene holds (`TPCN_SCENE_MAX_INSTANCES`,
+        /// `TPCN_INT8_SCENE_MAX_INSTANCES`, `TPCN_INT8_SMALL_SCENE_MAX_INSTANCES`; `tpcn_error_info.limit`: the capacity).
+        SceneTooManyInstances = 58 => "scene has more instances than the engine kind's scene capacity",
+        /// Scene: more points than the engine kind's scene holds (`TPCN_SCENE_MAX_POINTS`,
+        /// `TPCN_INT8_SCENE_MAX_POINTS`, `TPCN_INT8_SMALL_SCENE_MAX_POINTS`; `tpcn_error_info.limit`: the capacity).
+        SceneTooManyPoints = 59 => "scene has more points than the engine kind's scene capacity",
+
+        /// The engine kind is not one of `TPCN_ENGINE_*` (`tpcn_error_info.value`: the kind given).
+        InvalidEngineKind = 60 => "engine kind is not one of TPCN_ENGINE_*",
+        /// The model's precision is not one the engine kind runs: the int8 kinds (`TPCN_ENGINE_INT8`,
+        /// `TPCN_ENGINE_INT8_SMALL`) run int8 models only (`tpcn_error_info.value`: the kind).
+        ModelPrecision = 61 => "model precision not run by this engine kind (the int8 kinds run int8 models only)",
 
         /// Engine capacity exceeded: points surviving the crop.
         CapacityPoints = 70 => "engine capacity exceeded: points after the crop",

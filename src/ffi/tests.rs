@@ -4,7 +4,7 @@
 #![allow(clippy::undocumented_unsafe_blocks)] // tests: every call passes live, correctly sized buffers
 
 use super::fault::scene_info;
-use super::state::FfiScene;
+use super::state::AnyState;
 use super::*;
 use crate::blob::{Precision, TensorSource};
 use crate::config::{Config, MAX_INTERVALS};
@@ -17,7 +17,7 @@ use std::vec::Vec;
 
 /// The Rust API side of the comparisons (static: 14 MB, too large for a test thread's stack).
 static ENGINE: Mutex<Engine> = Mutex::new(Engine::new());
-static SCENE: Mutex<FfiScene> = Mutex::new(Scene::new());
+static SCENE: Mutex<Scene> = Mutex::new(Scene::new());
 
 #[repr(C, align(16))]
 #[derive(Clone, Copy)]
@@ -27,7 +27,11 @@ struct Chunk([u8; 16]);
 struct Mem(Vec<Chunk>);
 impl Mem {
     fn new() -> Mem {
-        Mem(vec![Chunk([0xA5; 16]); tpcn_engine_size().div_ceil(16) + 1])
+        Mem::of(TPCN_ENGINE_ANY)
+    }
+    /// Memory for an engine of kind `kind`.
+    fn of(kind: TpcnEngineKind) -> Mem {
+        Mem(vec![Chunk([0xA5; 16]); tpcn_engine_size_of(kind).div_ceil(16) + 1])
     }
     fn ptr(&mut self) -> *mut c_void {
         self.0.as_mut_ptr().cast()
@@ -141,10 +145,10 @@ fn init(mem: &mut Mem, model: &[u8]) -> *mut TpcnEngine {
 
 #[test]
 fn engine_size_matches_the_header() {
-    std::println!("size_of::<State>() = {} (align {})", size_of::<State>(), align_of::<State>());
+    std::println!("size_of::<AnyState>() = {} (align {})", size_of::<AnyState>(), align_of::<AnyState>());
     assert_eq!(tpcn_engine_size(), TPCN_ENGINE_SIZE);
     assert_eq!(tpcn_engine_align(), TPCN_ENGINE_ALIGN);
-    assert!(tpcn_engine_size() >= size_of::<Engine>() + size_of::<FfiScene>());
+    assert!(tpcn_engine_size() >= size_of::<Engine>() + size_of::<Scene>());
     assert_eq!(tpcn_abi_version(), TPCN_ABI_VERSION);
     assert_eq!(tpcn_blob_format_version(), blob::FORMAT_VERSION);
     let v = unsafe { core::ffi::CStr::from_ptr(tpcn_version()) };
@@ -580,5 +584,236 @@ fn model_messages_fit_the_error_info() {
         let full = std::format!("{e}");
         let m = message(&super::fault::model_info(&e));
         assert_eq!(m, full, "{e:?}: the message is cut ({} bytes, room for 159)", full.len());
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------------------
+// Engine kinds
+// ---------------------------------------------------------------------------------------------------------------
+
+const KINDS: [TpcnEngineKind; 3] = [TPCN_ENGINE_ANY, TPCN_ENGINE_INT8, TPCN_ENGINE_INT8_SMALL];
+
+/// The shipped int8 model.
+fn int8_blob() -> Vec<u8> {
+    std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.tpcn")).unwrap()
+}
+
+fn init_kind(kind: TpcnEngineKind, mem: &mut Mem, model: &[u8]) -> (TpcnStatus, *mut TpcnEngine) {
+    let mut e = mem.ptr().cast::<TpcnEngine>(); // not NULL: a failed init must write NULL
+    let s = unsafe { tpcn_engine_init_kind(kind, mem.ptr(), mem.len(), model.as_ptr().cast(), model.len(), &mut e) };
+    (s, e)
+}
+
+#[test]
+fn kinds_have_their_sizes_and_capacities() {
+    use crate::Int8Engine;
+    // the sizes and capacities, stated independently of the state types
+    let want = [
+        (TPCN_ENGINE_ANY, TPCN_ENGINE_SIZE, 1, 8192, 1024, 8192, 1024, 8192, 256),
+        (TPCN_ENGINE_INT8, TPCN_INT8_ENGINE_SIZE, 0, 8192, 1024, 8192, 1024, 4096, 55),
+        (TPCN_ENGINE_INT8_SMALL, TPCN_INT8_SMALL_ENGINE_SIZE, 0, 2048, 128, 1024, 128, 1024, 16),
+    ];
+    for (kind, size, float, sp, si, p, i, v, a) in want {
+        assert_eq!(tpcn_engine_size_of(kind), size, "kind {kind}");
+        assert_eq!(tpcn_engine_align_of(kind), 16, "kind {kind}");
+        let mut info = core::mem::MaybeUninit::<TpcnEngineInfo>::uninit();
+        assert_eq!(unsafe { tpcn_engine_kind_info(kind, info.as_mut_ptr()) }, TpcnStatus::Ok);
+        let info = unsafe { info.assume_init() };
+        assert_eq!((info.kind, info.size, info.align, info.runs_float), (kind, size, 16, float));
+        assert_eq!((info.scene_max_points, info.scene_max_instances), (sp, si), "kind {kind}");
+        assert_eq!((info.max_points, info.max_instances, info.max_voxels, info.max_agents), (p, i, v, a));
+        assert_eq!((info.max_nsample, info.max_width, info.max_head), (32, 64, 512));
+    }
+    assert_eq!(tpcn_engine_size_of(TPCN_ENGINE_ANY), tpcn_engine_size());
+    assert_eq!(tpcn_engine_align_of(TPCN_ENGINE_ANY), tpcn_engine_align());
+    // each state is its engine and its scene plus a common part (the model's weight views, errors: < 8 KiB)
+    let parts = [
+        size_of::<Engine>() + size_of::<Scene<8192, 1024>>(),
+        size_of::<Int8Engine>() + size_of::<Scene<8192, 1024>>(),
+        size_of::<Int8Engine<1024, 128, 1024, 16>>() + size_of::<Scene<2048, 128>>(),
+    ];
+    for (kind, part) in KINDS.into_iter().zip(parts) {
+        let size = tpcn_engine_size_of(kind);
+        assert!(size > part && size < part + 8192, "kind {kind}: {size} vs {part}");
+    }
+    for bad in [3, 4, 0xFFFF_FFFF, 0x8000_0000] {
+        assert_eq!(tpcn_engine_size_of(bad), 0);
+        assert_eq!(tpcn_engine_align_of(bad), 0);
+        let mut info = core::mem::MaybeUninit::<TpcnEngineInfo>::uninit();
+        assert_eq!(unsafe { tpcn_engine_kind_info(bad, info.as_mut_ptr()) }, TpcnStatus::InvalidEngineKind);
+    }
+    assert_eq!(unsafe { tpcn_engine_kind_info(TPCN_ENGINE_INT8, ptr::null_mut()) }, TpcnStatus::NullPointer);
+}
+
+#[test]
+fn bad_kinds_are_rejected() {
+    let model = blob();
+    let mut mem = Mem::of(TPCN_ENGINE_INT8_SMALL);
+    for bad in [3, 7, u32::MAX] {
+        let (s, e) = init_kind(bad, &mut mem, &model);
+        assert_eq!((s, e), (TpcnStatus::InvalidEngineKind, ptr::null_mut()));
+        assert!(mem.0.iter().all(|c| c.0 == [0xA5; 16]), "memory untouched");
+        let mut info = TpcnErrorInfo::new(TpcnStatus::Ok);
+        let st = unsafe { tpcn_model_check_kind(bad, model.as_ptr().cast(), model.len(), &mut info) };
+        assert_eq!((st, info.status, info.value), (TpcnStatus::InvalidEngineKind, st, bad as i64));
+        assert!(message(&info).contains("not one of TPCN_ENGINE_*"), "{}", message(&info));
+    }
+    // a valid magic with a kind no init writes is not an engine
+    let mut raw = Mem(vec![Chunk([0; 16]); 4]);
+    let head = raw.ptr().cast::<u64>();
+    unsafe {
+        head.write(state::MAGIC);
+        head.add(1).write(9);
+    }
+    assert_eq!(unsafe { tpcn_scene_clear(raw.ptr().cast()) }, TpcnStatus::NotInitialized);
+    assert_eq!(unsafe { tpcn_engine_deinit(raw.ptr().cast()) }, TpcnStatus::NotInitialized);
+}
+
+#[test]
+#[cfg_attr(miri, ignore)] // places 2 MB engines
+fn int8_kinds_reject_a_float_model() {
+    let model = blob();
+    assert!(!Model::from_bytes(&model).unwrap().is_int8());
+    for kind in [TPCN_ENGINE_INT8, TPCN_ENGINE_INT8_SMALL] {
+        let mut mem = Mem::of(kind);
+        let (s, e) = init_kind(kind, &mut mem, &model);
+        assert_eq!((s, e), (TpcnStatus::ModelPrecision, ptr::null_mut()), "kind {kind}");
+        assert!(mem.0.iter().all(|c| c.0 == [0xA5; 16]), "memory untouched");
+        let mut info = TpcnErrorInfo::new(TpcnStatus::Ok);
+        let st = unsafe { tpcn_model_check_kind(kind, model.as_ptr().cast(), model.len(), &mut info) };
+        assert_eq!((st, info.value), (TpcnStatus::ModelPrecision, kind as i64));
+        let name = if kind == TPCN_ENGINE_INT8 { "TPCN_ENGINE_INT8 runs" } else { "TPCN_ENGINE_INT8_SMALL runs" };
+        assert!(message(&info).starts_with(name) && message(&info).contains("int8 models only"), "{}", message(&info));
+    }
+    // the all-precision kind takes it
+    let st = unsafe { tpcn_model_check_kind(TPCN_ENGINE_ANY, model.as_ptr().cast(), model.len(), ptr::null_mut()) };
+    assert_eq!(st, TpcnStatus::Ok);
+    // a memory too small for the kind
+    let mut mem = Mem::of(TPCN_ENGINE_INT8_SMALL);
+    let int8 = int8_blob();
+    let mut e = ptr::null_mut();
+    let s = unsafe {
+        tpcn_engine_init_kind(TPCN_ENGINE_INT8, mem.ptr(), mem.len(), int8.as_ptr().cast(), int8.len(), &mut e)
+    };
+    assert_eq!(s, TpcnStatus::MemoryTooSmall);
+    let s = unsafe {
+        tpcn_engine_init_kind(
+            TPCN_ENGINE_INT8_SMALL,
+            mem.ptr(),
+            TPCN_INT8_SMALL_ENGINE_SIZE - 1,
+            int8.as_ptr().cast(),
+            int8.len(),
+            &mut e,
+        )
+    };
+    assert_eq!(s, TpcnStatus::MemoryTooSmall);
+}
+
+#[test]
+#[cfg_attr(miri, ignore)] // fills a scene of 2048 points
+fn small_kind_rejects_a_scene_over_its_capacity() {
+    let model = int8_blob();
+    let mut mem = Mem::of(TPCN_ENGINE_INT8_SMALL);
+    let (s, e) = init_kind(TPCN_ENGINE_INT8_SMALL, &mut mem, &model);
+    assert_eq!(s, TpcnStatus::Ok);
+    let mut info = core::mem::MaybeUninit::<TpcnEngineInfo>::uninit();
+    assert_eq!(unsafe { tpcn_engine_get_info(e, info.as_mut_ptr()) }, TpcnStatus::Ok);
+    assert_eq!(unsafe { info.assume_init() }.kind, TPCN_ENGINE_INT8_SMALL);
+    // points: 2000 fit, then 49 more do not (2048 is the capacity; the first that does not fit is point 48)
+    let lane = |n: usize| (0..n).map(|k| (k as f64 * 0.01, 0.0, 0)).collect::<Vec<_>>();
+    assert_eq!(add(e, 2, 1, &lane(2000)), TpcnStatus::Ok);
+    assert_eq!(add(e, 2, 2, &lane(49)), TpcnStatus::SceneTooManyPoints);
+    let err = last_error(e);
+    assert_eq!((err.instance, err.point, err.limit), (1, 48, 2048));
+    assert!(message(&err).contains("more than 2048 points"), "{}", message(&err));
+    assert_eq!(add(e, 2, 2, &lane(48)), TpcnStatus::Ok);
+    // instances: 128
+    assert_eq!(unsafe { tpcn_scene_clear(e) }, TpcnStatus::Ok);
+    for k in 0..128 {
+        assert_eq!(add(e, 2, k, &lane(1)), TpcnStatus::Ok);
+    }
+    assert_eq!(add(e, 2, 128, &lane(1)), TpcnStatus::SceneTooManyInstances);
+    let err = last_error(e);
+    assert_eq!((err.instance, err.limit), (128, 128));
+    // the same through tpcn_scene_set: 2049 points in one instance
+    let insts: Vec<Inst> = vec![(2, 1, lane(2049))];
+    assert_eq!(set(e, &arrays(&insts)), TpcnStatus::SceneTooManyPoints);
+    assert_eq!((last_error(e).instance, last_error(e).point, last_error(e).limit), (0, 2048, 2048));
+    let mut n = 99;
+    assert_eq!(unsafe { tpcn_scene_count(e, &mut n, ptr::null_mut()) }, TpcnStatus::Ok);
+    assert_eq!(n, 0, "a failed set leaves the scene empty");
+    assert_eq!(unsafe { tpcn_engine_deinit(e) }, TpcnStatus::Ok);
+    assert_eq!(unsafe { tpcn_engine_get_info(e, ptr::null_mut()) }, TpcnStatus::NotInitialized);
+}
+
+/// Every kind predicts the same scenes with the shipped int8 model bit for bit as the Rust `Engine` (whose
+/// int8 path the Rust `Int8Engine` matches: ffi_tests), and a scene with more agents than the small kind holds
+/// fails with its capacity.
+#[test]
+#[cfg_attr(miri, ignore)] // whole scenes through three engines
+fn every_kind_predicts_as_the_rust_api() {
+    let model_bytes = int8_blob();
+    let model = Model::from_bytes(&model_bytes).unwrap();
+    let mut rust_engine = ENGINE.lock().unwrap();
+    let mut rust = SCENE.lock().unwrap();
+    let mut mems: Vec<Mem> = KINDS.iter().map(|&k| Mem::of(k)).collect();
+    let engines: Vec<*mut TpcnEngine> = KINDS
+        .iter()
+        .zip(&mut mems)
+        .map(|(&k, m)| {
+            let (s, e) = init_kind(k, m, &model_bytes);
+            assert_eq!(s, TpcnStatus::Ok, "kind {k}");
+            e
+        })
+        .collect();
+    for seed in 0..3u64 {
+        let insts = scene(seed);
+        rust.clear();
+        for (k, t, p) in &insts {
+            let pts: Vec<Point> = p.iter().map(|q| Point::new(q.0, q.1, q.2)).collect();
+            rust.add(kind(*k), *t, &pts).unwrap();
+        }
+        let want = rust_engine.predict(&model, &*rust).unwrap();
+        for (&kind, &e) in KINDS.iter().zip(&engines) {
+            assert_eq!(set(e, &arrays(&insts)), TpcnStatus::Ok);
+            assert_eq!(unsafe { tpcn_predict(e) }, TpcnStatus::Ok, "kind {kind}");
+            let mut n = 0usize;
+            assert_eq!(unsafe { tpcn_result_count(e, &mut n) }, TpcnStatus::Ok);
+            assert_eq!(n, want.agents.len());
+            let mut c = TpcnCounters::default();
+            assert_eq!(unsafe { tpcn_result_counters(e, &mut c) }, TpcnStatus::Ok);
+            assert_eq!(c, TpcnCounters::from(&want.counters));
+            for (i, a) in want.agents.iter().enumerate() {
+                let mut fc = core::mem::MaybeUninit::<TpcnForecast>::uninit();
+                assert_eq!(unsafe { tpcn_result_copy(e, i, fc.as_mut_ptr()) }, TpcnStatus::Ok);
+                let fc = unsafe { fc.assume_init() };
+                let bits = |w: &[[[f64; 2]; 30]]| w.iter().flatten().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fc.world[..a.modes]), bits(a.world()), "kind {kind} agent {i}");
+                let fb = |p: &[f32]| p.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(fb(&fc.disp[..a.modes]), fb(a.disp()));
+                assert_eq!(fb(&fc.prob[..a.modes]), fb(a.prob()));
+            }
+        }
+    }
+    // 17 agents: over the small kind's 16, within the others'
+    let mut insts: Vec<Inst> = vec![(0, 7, (0..20).map(|t| (100.0 + t as f64 * 0.5, 50.0, t)).collect())];
+    for k in 0..16 {
+        insts.push((1, 100 + k, (15..20).map(|t| (95.0 + k as f64, 45.0 + t as f64 * 0.1, t)).collect()));
+    }
+    for (&kind, &e) in KINDS.iter().zip(&engines) {
+        assert_eq!(set(e, &arrays(&insts)), TpcnStatus::Ok);
+        let s = unsafe { tpcn_predict(e) };
+        if kind == TPCN_ENGINE_INT8_SMALL {
+            assert_eq!(s, TpcnStatus::CapacityAgents);
+            assert_eq!((last_error(e).limit, last_error(e).value), (16, 17));
+        } else {
+            assert_eq!(s, TpcnStatus::Ok, "kind {kind}");
+            let mut n = 0usize;
+            assert_eq!(unsafe { tpcn_result_count(e, &mut n) }, TpcnStatus::Ok);
+            assert_eq!(n, 17);
+        }
+    }
+    for e in engines {
+        assert_eq!(unsafe { tpcn_engine_deinit(e) }, TpcnStatus::Ok);
     }
 }

@@ -239,3 +239,36 @@ pub struct TpcnForecast {
 pub struct TpcnEngine {
     _opaque: [u8; 0],
 }
+
+/// What an engine kind is (`tpcn_engine_kind_info`) or an initialised engine is (`tpcn_engine_get_info`): its kind,
+/// the models it runs, its memory and its capacities.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TpcnEngineInfo {
+    /// The `TPCN_ENGINE_*` kind.
+    pub kind: super::TpcnEngineKind,
+    /// 1 if the kind runs f32 and f16 models as well as int8 ones (`TPCN_ENGINE_ANY`), 0 if int8 models only.
+    pub runs_float: u32,
+    /// Bytes of engine memory (`tpcn_engine_size_of(kind)`).
+    pub size: usize,
+    /// Alignment of the engine memory, bytes (`tpcn_engine_align_of(kind)`).
+    pub align: usize,
+    /// The most points a scene may hold (`tpcn_scene_add` / `tpcn_scene_set`: `TPCN_STATUS_SCENE_TOO_MANY_POINTS`).
+    pub scene_max_points: usize,
+    /// The most instances a scene may hold (`TPCN_STATUS_SCENE_TOO_MANY_INSTANCES`).
+    pub scene_max_instances: usize,
+    /// The most points surviving the crop (`tpcn_predict`: `TPCN_STATUS_CAPACITY_POINTS`).
+    pub max_points: usize,
+    /// The most instances surviving the crop (`TPCN_STATUS_CAPACITY_INSTANCES`).
+    pub max_instances: usize,
+    /// The most distinct voxels of one block (`TPCN_STATUS_CAPACITY_VOXELS`).
+    pub max_voxels: usize,
+    /// The most forecast agents, target included (`TPCN_STATUS_CAPACITY_AGENTS`).
+    pub max_agents: usize,
+    /// The largest model nsample (`TPCN_STATUS_CAPACITY_NSAMPLE`).
+    pub max_nsample: usize,
+    /// The widest model row, max(8, C, Cb, 2Cm) (`TPCN_STATUS_CAPACITY_WIDTH`).
+    pub max_width: usize,
+    /// The widest model head (`TPCN_STATUS_CAPACITY_HEAD_WIDTH`).
+    pub max_head: usize,
+}
