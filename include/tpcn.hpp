@@ -1,8 +1,10 @@
 // tpcn.hpp: a small header-only C++17 wrapper of the tpcn C API (include/tpcn.h). Reference: docs/C_API.md.
 //
-// - tpcn::engine: RAII owner of an engine placed in caller memory (a tpcn::storage in static storage, or any
-//   TPCN_ENGINE_ALIGN-aligned buffer of TPCN_ENGINE_SIZE bytes); releases it (tpcn_engine_deinit) on destruction.
-//   Movable, not copyable. The memory and the model blob must outlive it.
+// - tpcn::engine: RAII owner of an engine of any kind (tpcn::engine_kind: any, int8, int8_small; docs/C_API.md
+//   "Which engine") placed in caller memory (a tpcn::storage, tpcn::int8_storage or tpcn::int8_small_storage in
+//   static storage, whose type picks the kind, or any buffer of tpcn::size_of(kind) bytes aligned to
+//   tpcn::align_of(kind)); releases it (tpcn_engine_deinit) on destruction. Movable, not copyable. The memory and
+//   the model blob must outlive it.
 // - tpcn::result<T>: expected-style result (status + value); value() throws tpcn::error when exceptions are
 //   enabled and aborts otherwise, so the wrapper works with -fno-exceptions too.
 // - tpcn::span<T>, tpcn::agent, tpcn::prediction: non-owning views of the engine's outputs (no copy), valid until
@@ -127,10 +129,65 @@ struct point {
     double y;
 };
 
-/// Memory for one engine, e.g. `static tpcn::storage mem;` (.bss, no heap).
-struct storage {
-    alignas(TPCN_ENGINE_ALIGN) unsigned char bytes[TPCN_ENGINE_SIZE];
+/// Engine kinds (the `TPCN_ENGINE_*` values): `any` runs f32, f16 and int8 models; `int8` and `int8_small` run
+/// int8 models only, in far less memory (docs/C_API.md, "Which engine").
+enum class engine_kind : tpcn_engine_kind {
+    any = TPCN_ENGINE_ANY,
+    int8 = TPCN_ENGINE_INT8,
+    int8_small = TPCN_ENGINE_INT8_SMALL,
 };
+
+/// The memory of engine kind `K`: size and alignment (the header's constants).
+template <engine_kind K>
+struct kind_traits;
+template <>
+struct kind_traits<engine_kind::any> {
+    static constexpr std::size_t size = TPCN_ENGINE_SIZE;
+    static constexpr std::size_t align = TPCN_ENGINE_ALIGN;
+};
+template <>
+struct kind_traits<engine_kind::int8> {
+    static constexpr std::size_t size = TPCN_INT8_ENGINE_SIZE;
+    static constexpr std::size_t align = TPCN_INT8_ENGINE_ALIGN;
+};
+template <>
+struct kind_traits<engine_kind::int8_small> {
+    static constexpr std::size_t size = TPCN_INT8_SMALL_ENGINE_SIZE;
+    static constexpr std::size_t align = TPCN_INT8_SMALL_ENGINE_ALIGN;
+};
+
+/// Memory for one engine of kind `K`, e.g. `static tpcn::int8_small_storage mem;` (.bss, no heap).
+template <engine_kind K>
+struct basic_storage {
+    static constexpr engine_kind kind = K;
+    alignas(kind_traits<K>::align) unsigned char bytes[kind_traits<K>::size];
+};
+/// Memory for an all-precision engine (engine_kind::any).
+using storage = basic_storage<engine_kind::any>;
+/// Memory for an int8 engine (engine_kind::int8).
+using int8_storage = basic_storage<engine_kind::int8>;
+/// Memory for a small int8 engine (engine_kind::int8_small).
+using int8_small_storage = basic_storage<engine_kind::int8_small>;
+static_assert(sizeof(storage) == TPCN_ENGINE_SIZE && alignof(storage) == TPCN_ENGINE_ALIGN, "storage");
+static_assert(sizeof(int8_storage) == TPCN_INT8_ENGINE_SIZE && alignof(int8_storage) == TPCN_INT8_ENGINE_ALIGN,
+              "int8_storage");
+static_assert(sizeof(int8_small_storage) == TPCN_INT8_SMALL_ENGINE_SIZE &&
+                  alignof(int8_small_storage) == TPCN_INT8_SMALL_ENGINE_ALIGN,
+              "int8_small_storage");
+
+/// Bytes of memory an engine of kind `k` needs (0 for a value that is no kind).
+inline std::size_t size_of(engine_kind k) noexcept { return tpcn_engine_size_of(static_cast<tpcn_engine_kind>(k)); }
+/// Alignment the memory of an engine of kind `k` needs (0 for a value that is no kind).
+inline std::size_t align_of(engine_kind k) noexcept {
+    return tpcn_engine_align_of(static_cast<tpcn_engine_kind>(k));
+}
+/// What kind `k` is: models it runs, memory, capacities (TPCN_STATUS_INVALID_ENGINE_KIND for no kind).
+inline result<tpcn_engine_info> kind_info(engine_kind k) noexcept {
+    tpcn_engine_info info{};
+    tpcn_status s = tpcn_engine_kind_info(static_cast<tpcn_engine_kind>(k), &info);
+    if (s != TPCN_STATUS_OK) return s;
+    return info;
+}
 
 /// One forecast agent of a prediction (a view into the engine).
 class agent {
@@ -209,17 +266,24 @@ class engine {
         return *this;
     }
 
-    /// Places an engine in `mem` (`len` bytes, aligned to TPCN_ENGINE_ALIGN) for the blob `model` (validated;
-    /// read in place for the engine's life).
-    static result<engine> create(void *mem, std::size_t len, const void *model, std::size_t model_len) noexcept {
+    /// Places an engine of kind `k` in `mem` (`len` bytes, aligned to align_of(k)) for the blob `model`
+    /// (validated, also that the kind runs its precision: TPCN_STATUS_MODEL_PRECISION; read in place for the
+    /// engine's life).
+    static result<engine> create(engine_kind k, void *mem, std::size_t len, const void *model,
+                                 std::size_t model_len) noexcept {
         tpcn_engine *h = nullptr;
-        tpcn_status s = tpcn_engine_init(mem, len, model, model_len, &h);
+        tpcn_status s = tpcn_engine_init_kind(static_cast<tpcn_engine_kind>(k), mem, len, model, model_len, &h);
         if (s != TPCN_STATUS_OK) return s;
         return engine(h);
     }
-    /// As above, in a tpcn::storage.
-    static result<engine> create(storage &mem, const void *model, std::size_t model_len) noexcept {
-        return create(mem.bytes, sizeof mem.bytes, model, model_len);
+    /// An all-precision engine (engine_kind::any) in `mem` (`len` bytes, aligned to TPCN_ENGINE_ALIGN).
+    static result<engine> create(void *mem, std::size_t len, const void *model, std::size_t model_len) noexcept {
+        return create(engine_kind::any, mem, len, model, model_len);
+    }
+    /// An engine of the storage's kind (tpcn::storage, tpcn::int8_storage, tpcn::int8_small_storage).
+    template <engine_kind K>
+    static result<engine> create(basic_storage<K> &mem, const void *model, std::size_t model_len) noexcept {
+        return create(K, mem.bytes, sizeof mem.bytes, model, model_len);
     }
 
     /// True if this object holds an engine.
@@ -260,6 +324,19 @@ class engine {
         tpcn_status s = tpcn_engine_has_probabilities(h_, &has);
         if (s != TPCN_STATUS_OK) return s;
         return has != 0;
+    }
+    /// The engine's kind, memory and capacities.
+    result<tpcn_engine_info> info() const noexcept {
+        tpcn_engine_info i{};
+        tpcn_status s = tpcn_engine_get_info(h_, &i);
+        if (s != TPCN_STATUS_OK) return s;
+        return i;
+    }
+    /// The engine's kind.
+    result<engine_kind> kind_of() const noexcept {
+        auto i = info();
+        if (!i) return i.status();
+        return static_cast<engine_kind>(i->kind);
     }
     /// Details of the last failed call (status TPCN_STATUS_NULL_POINTER if there is no engine).
     tpcn_error_info last_error() const noexcept {

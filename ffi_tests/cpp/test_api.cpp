@@ -1,10 +1,12 @@
 // C++17 test of include/tpcn.hpp over the real static library (-ltpcn -lm).
 //
-// usage: test_api_cpp MODEL.tpcn SCENES.txt OUT.txt
+// usage: test_api_cpp MODEL.tpcn SCENES.txt OUT.txt OUT_INT8.txt OUT_INT8_SMALL.txt
 //
 // One tpcn::engine in static storage (tpcn::storage) predicts every fixture scene, added instance by instance
 // through the wrapper; the results are printed from the wrapper's views (OUT.txt, compared bit for bit with the
-// Rust API by ffi_tests/tests/c_api.rs). Also: result<> and exceptions on errors, RAII release, moves.
+// Rust API by ffi_tests/tests/c_api.rs). The same for the int8 kinds (tpcn::int8_storage,
+// tpcn::int8_small_storage: OUT_INT8.txt, OUT_INT8_SMALL.txt; a scene a kind cannot hold is a `rejected` line).
+// Also: result<> and exceptions on errors, RAII release, moves, the kinds' sizes and bad kinds.
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -15,6 +17,8 @@
 
 static tpcn::storage g_mem;
 static tpcn::storage g_mem2;
+static tpcn::int8_storage g_int8;
+static tpcn::int8_small_storage g_small;
 
 static void print(FILE *out, int64_t id, const tpcn::prediction &p, bool has_prob) {
     print_counters(out, id, p.size(), &p.counters());
@@ -98,9 +102,74 @@ static void test_errors(const unsigned char *model, std::size_t len) {
     CHECK(tpcn_scene_count(raw, &n, nullptr) == TPCN_STATUS_NOT_INITIALIZED);
 }
 
+// Adds a scene instance by instance; the first failing status.
+static tpcn_status add_all(tpcn::engine &engine, const test_scene &sc) {
+    if (!engine.clear()) return TPCN_STATUS_NOT_INITIALIZED;
+    std::size_t start = 0;
+    for (std::size_t k = 0; k < sc.n_instances; k++) {
+        auto index = engine.add(static_cast<tpcn::kind>(sc.kinds[k]), sc.tracks[k], sc.x + start, sc.y + start,
+                                sc.frames + start, sc.lengths[k]);
+        if (!index) return index.status();
+        CHECK(*index == k);
+        start += sc.lengths[k];
+    }
+    return TPCN_STATUS_OK;
+}
+
+// The kinds: sizes (storage types, the library, kind_info agree), bad kinds, and each int8 kind predicts every
+// scene into its file.
+template <tpcn::engine_kind K>
+static void run_kind(tpcn::basic_storage<K> &mem, const unsigned char *model, std::size_t len,
+                     const test_scenes &scenes, const char *path, bool has_prob) {
+    CHECK(tpcn::size_of(K) == sizeof mem && tpcn::align_of(K) == alignof(tpcn::basic_storage<K>));
+    auto ki = tpcn::kind_info(K);
+    CHECK(ki.ok() && ki->size == sizeof mem && ki->kind == static_cast<tpcn_engine_kind>(K));
+    FILE *out = std::fopen(path, "w");
+    CHECK(out != nullptr);
+    if (!out) return;
+    {
+        auto created = tpcn::engine::create(mem, model, len);
+        CHECK(created.ok());
+        if (!created) {
+            std::fclose(out);
+            return;
+        }
+        tpcn::engine engine = std::move(created).value();
+        auto kind = engine.kind_of();
+        CHECK(kind.ok() && *kind == K);
+        auto info = engine.info();
+        CHECK(info.ok() && info->scene_max_points == ki->scene_max_points && info->max_agents == ki->max_agents);
+        for (std::size_t i = 0; i < scenes.n; i++) {
+            const test_scene &sc = scenes.scenes[i];
+            if (add_all(engine, sc) != TPCN_STATUS_OK) {
+                std::fprintf(out, "scene %" PRId64 " rejected at scene_set\n", sc.id);
+                continue;
+            }
+            auto p = engine.predict();
+            if (!p) {
+                std::fprintf(out, "scene %" PRId64 " rejected at predict\n", sc.id);
+                continue;
+            }
+            print(out, sc.id, *p, has_prob);
+        }
+    }
+    std::fclose(out);
+}
+
+static void test_bad_kinds(const unsigned char *model, std::size_t len) {
+    const auto bad = static_cast<tpcn::engine_kind>(7);
+    CHECK(tpcn::size_of(bad) == 0 && tpcn::align_of(bad) == 0);
+    CHECK(tpcn::kind_info(bad).status() == TPCN_STATUS_INVALID_ENGINE_KIND);
+    auto e = tpcn::engine::create(bad, g_small.bytes, sizeof g_small.bytes, model, len);
+    CHECK(e.status() == TPCN_STATUS_INVALID_ENGINE_KIND);
+    // an int8 kind's storage too small for the all-precision kind
+    auto any = tpcn::engine::create(tpcn::engine_kind::any, g_small.bytes, sizeof g_small.bytes, model, len);
+    CHECK(any.status() == TPCN_STATUS_MEMORY_TOO_SMALL);
+}
+
 int main(int argc, char **argv) {
-    if (argc != 4) {
-        std::fprintf(stderr, "usage: %s MODEL.tpcn SCENES.txt OUT.txt\n", argv[0]);
+    if (argc != 6) {
+        std::fprintf(stderr, "usage: %s MODEL.tpcn SCENES.txt OUT.txt OUT_INT8.txt OUT_INT8_SMALL.txt\n", argv[0]);
         return 2;
     }
     std::size_t len = 0;
@@ -111,6 +180,7 @@ int main(int argc, char **argv) {
     if (!out) return 2;
 
     test_errors(model, len);
+    test_bad_kinds(model, len);
 
     auto created = tpcn::engine::create(g_mem, model, len);
     CHECK(created.ok());
@@ -133,6 +203,8 @@ int main(int argc, char **argv) {
         if (p) print(out, sc.id, *p, has_prob.ok() && *has_prob);
     }
     std::fclose(out);
+    run_kind(g_int8, model, len, scenes, argv[4], has_prob.ok() && *has_prob);
+    run_kind(g_small, model, len, scenes, argv[5], has_prob.ok() && *has_prob);
     std::free(model);
     free_scenes(&scenes);
     std::printf("cpp_api: %d passed, %d failed\n", g_passed, g_failed);

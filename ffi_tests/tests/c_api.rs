@@ -93,10 +93,16 @@ fn c_and_cpp_programs_match_the_rust_api() {
     let cpp_bin = work.join("test_api_cpp");
     compile("c++", &[root.join("ffi_tests/cpp/test_api.cpp")], &[&c_dir], &cpp_bin);
     let cpp_out = work.join("cpp.txt");
-    let out = run_program(&cpp_bin, &[os(&work.join("model.tpcn")), os(&work.join("scenes.txt")), os(&cpp_out)]);
+    let (cpp_int8, cpp_small) = (work.join("cpp_int8.txt"), work.join("cpp_int8_small.txt"));
+    let out = run_program(
+        &cpp_bin,
+        &[os(&work.join("model.tpcn")), os(&work.join("scenes.txt")), os(&cpp_out), os(&cpp_int8), os(&cpp_small)],
+    );
     println!("{out}");
     assert!(out.trim_end().ends_with(", 0 failed"), "{out}");
     compare("C++ wrapper", &std::fs::read_to_string(&cpp_out).unwrap(), &want);
+    compare("C++ wrapper, tpcn::int8_storage", &std::fs::read_to_string(&cpp_int8).unwrap(), &want);
+    compare("C++ wrapper, tpcn::int8_small_storage", &std::fs::read_to_string(&cpp_small).unwrap(), &small_want);
 }
 
 /// The header alone, as C99 and as C++11/C++17, every warning an error; the wrapper as C++17.
