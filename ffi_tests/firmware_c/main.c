@@ -2,7 +2,8 @@
  * Bare-metal C firmware (docs/EMBEDDED.md, "The C firmware"): the job of ffi_tests/firmware through the C API
  * (include/tpcn.h) and the thumbv7em libtpcn.a, on a Cortex-M4F (QEMU mps2-an386).
  *
- * It initialises the engine on the linked-in model, forecasts every scene of the linked-in scene dump
+ * It initialises an engine (the small int8 engine, TPCN_ENGINE_INT8_SMALL; built with -DTPCN_FW_ENGINE_ANY, the
+ * all-precision one) on the linked-in model, forecasts every scene of the linked-in scene dump
  * (docs/EMBEDDED.md, "Scene dump"), then a scene filled to the engine's capacities, and prints the report of the
  * Rust firmware's C API view over semihosting: per scene the counters, an `api` hash (what tpcn_result_counters
  * and tpcn_result_agent return: counters, per agent track, instance, modes, disp, prob and world trajectories, as
@@ -18,17 +19,23 @@
 
 #include "tpcn.h"
 
-/* ---- configuration: the engine's capacities (the report's counters must reach them on the capacity scene) ---- */
+/* ---- configuration: the engine kind (the capacities come from tpcn_engine_get_info) ---- */
 
-/* The all-precision engine of tpcn_engine_init: the Rust `tpcn::Engine` at its default capacities (docs/C_API.md,
- * docs/EMBEDDED.md "Configurations", float-default): points, instances, voxels per block, agents. */
+#if defined(TPCN_FW_ENGINE_ANY)
+/* The all-precision engine (tpcn_engine_init): the Rust `tpcn::Engine` at its default capacities, 16 MB; the host
+ * checker's float-default configuration (docs/EMBEDDED.md, "Configurations"). */
+#define FW_KIND TPCN_ENGINE_ANY
 #define FW_CONFIG "float-default"
-#define FW_POINTS TPCN_SCENE_MAX_POINTS
-#define FW_INSTANCES TPCN_SCENE_MAX_INSTANCES
-#define FW_VOXELS 8192u
-#define FW_AGENTS TPCN_MAX_AGENTS
 #define FW_MEMORY_SIZE TPCN_ENGINE_SIZE
 #define FW_MEMORY_ALIGN TPCN_ENGINE_ALIGN
+#else
+/* The small int8 engine: Int8Engine<1024, 128, 1024, 16> and Scene<2048, 128>, under 400 KB; the host checker's
+ * int8-small configuration. */
+#define FW_KIND TPCN_ENGINE_INT8_SMALL
+#define FW_CONFIG "int8-small"
+#define FW_MEMORY_SIZE TPCN_INT8_SMALL_ENGINE_SIZE
+#define FW_MEMORY_ALIGN TPCN_INT8_SMALL_ENGINE_ALIGN
+#endif
 
 /* Most points of one dumped instance (the Rust reader's MAX_INSTANCE_POINTS). */
 #define MAX_INSTANCE_POINTS 512u
@@ -394,17 +401,17 @@ static int is_capacity(tpcn_status s) {
 
 static int run(void) {
     size_t model_len = (size_t)(tpcn_fw_model_end - tpcn_fw_model);
-    if (tpcn_abi_version() != TPCN_ABI_VERSION || tpcn_engine_size() != FW_MEMORY_SIZE) {
+    if (tpcn_abi_version() != TPCN_ABI_VERSION || tpcn_engine_size_of(FW_KIND) != FW_MEMORY_SIZE) {
         put_str("error: the library's ABI or engine size is not the header's\n");
         return 0;
     }
     tpcn_engine *e = NULL;
-    tpcn_status s = tpcn_engine_init(engine_mem, sizeof engine_mem, tpcn_fw_model, model_len, &e);
+    tpcn_status s = tpcn_engine_init_kind(FW_KIND, engine_mem, sizeof engine_mem, tpcn_fw_model, model_len, &e);
     if (s != TPCN_STATUS_OK) {
         tpcn_error_info info;
         put_str("error: engine init: ");
         put_str(tpcn_status_str(s));
-        if (tpcn_model_check(tpcn_fw_model, model_len, &info) != TPCN_STATUS_OK) {
+        if (tpcn_model_check_kind(FW_KIND, tpcn_fw_model, model_len, &info) != TPCN_STATUS_OK) {
             put_str(" (");
             put_str(info.message);
             put_str(")");
@@ -412,16 +419,28 @@ static int run(void) {
         put_char('\n');
         return 0;
     }
+    tpcn_engine_info cap;
+    s = tpcn_engine_get_info(e, &cap);
+    if (s != TPCN_STATUS_OK) {
+        put_str("error: engine info: ");
+        put_status(e, s);
+        put_char('\n');
+        return 0;
+    }
     put_str("config " FW_CONFIG " P ");
-    put_u64(FW_POINTS);
+    put_u64(cap.max_points);
     put_str(" I ");
-    put_u64(FW_INSTANCES);
+    put_u64(cap.max_instances);
     put_str(" V ");
-    put_u64(FW_VOXELS);
+    put_u64(cap.max_voxels);
     put_str(" A ");
-    put_u64(FW_AGENTS);
+    put_u64(cap.max_agents);
+    put_str(" scene ");
+    put_u64(cap.scene_max_points);
+    put_char(' ');
+    put_u64(cap.scene_max_instances);
     put_str(" engine_bytes ");
-    put_u64(tpcn_engine_size());
+    put_u64(cap.size);
     put_str(" model_bytes ");
     put_u64(model_len);
     put_char('\n');
@@ -561,7 +580,7 @@ static int run(void) {
     put_char('\n');
 
     double spacing = 1.25 * (double)max_voxel_size(tpcn_fw_model);
-    s = fill_capacity(e, FW_POINTS, FW_INSTANCES, FW_AGENTS, FW_VOXELS, spacing);
+    s = fill_capacity(e, cap.max_points, cap.max_instances, cap.max_agents, cap.max_voxels, spacing);
     if (s != TPCN_STATUS_OK) {
         put_str("error: capacity scene: ");
         put_status(e, s);
@@ -583,8 +602,8 @@ static int run(void) {
         put_char('\n');
         return 0;
     }
-    size_t full_voxels = FW_VOXELS < FW_POINTS ? FW_VOXELS : FW_POINTS;
-    int full = c.points_used == FW_POINTS && c.instances == FW_INSTANCES && c.agents == FW_AGENTS;
+    size_t full_voxels = cap.max_voxels < cap.max_points ? cap.max_voxels : cap.max_points;
+    int full = c.points_used == cap.max_points && c.instances == cap.max_instances && c.agents == cap.max_agents;
     for (unsigned b = 0; b < 4; b++) {
         full = full && c.voxels[b] == full_voxels;
     }

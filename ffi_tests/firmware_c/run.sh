@@ -3,23 +3,37 @@
 # runs it in QEMU mps2-an386 (Cortex-M4F), compares its report with the hosted Rust checker's (the same engine
 # capacities, on the x86_64 host) and with the golden int8 outputs, and prints its flash, RAM and stack.
 #
-# Usage: ffi_tests/firmware_c/run.sh [MODEL.tpcn]     (default: models/default.tpcn, an int8 model)
+# Usage: ffi_tests/firmware_c/run.sh [MODEL.tpcn] [--any]     (default: models/default.tpcn, an int8 model)
+#   default  the small int8 engine (TPCN_ENGINE_INT8_SMALL) in the memory of a Cortex-M4F microcontroller with
+#            2 MiB of flash and 640 KiB of SRAM (mps2-an386-640k.ld; the link fails if it does not fit)
+#   --any    the all-precision engine (tpcn_engine_init, 16 MB) in the board's 16 MiB PSRAM
+#            (ffi_tests/firmware/link/mps2-an386.ld)
 # Needs: arm-none-eabi-gcc (Debian package gcc-arm-none-eabi; no newlib: -nostdlib, the mem* functions come from
 # libtpcn.a and the soft double arithmetic from libgcc), qemu-system-arm, the rustup target thumbv7em-none-eabihf,
 # python3. Logs land in $TPCN_FW_OUT (default /tmp/tpcn-firmware-c).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
-model="$(realpath "${1:-$root/models/default.tpcn}")"
+model="$root/models/default.tpcn" any=""
+for arg in "$@"; do
+  case "$arg" in
+    --any) any=1 ;;
+    -*) echo "unknown argument $arg" >&2; exit 2 ;;
+    *) model="$arg" ;;
+  esac
+done
+model="$(realpath "$model")"
 out="${TPCN_FW_OUT:-/tmp/tpcn-firmware-c}"
 mkdir -p "$out"
 export CARGO_TERM_COLOR=never
 start=$SECONDS
 
 # The engine of main.c and the hosted checker's configuration with the same capacities (ffi_tests/firmware/src/lib.rs).
-features=std,float
-config=float-default
-script=mps2-an386.ld
+if [ -n "$any" ]; then
+  features=std,float config=float-default script=mps2-an386.ld define=-DTPCN_FW_ENGINE_ANY
+else
+  features=std,small config=int8-small script=mps2-an386-640k.ld define=-DTPCN_FW_ENGINE_INT8_SMALL
+fi
 
 # libtpcn.a for Cortex-M4F: the crate's staticlib, default features (its panic handler); the same command as the
 # workspace's embedded build, so an existing build is reused.
@@ -35,14 +49,14 @@ host="$out/host-$config.txt"
 "$root/target/firmware/x86_64-unknown-linux-gnu/release/check" "$model" "$here/../firmware/scenes.bin" >"$host"
 
 # The firmware: C11, freestanding, every warning an error; no FMA contraction (the core uses none either).
-elf="$out/firmware-c.elf"
+elf="$out/firmware-c-$config.elf"
 arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -std=c11 -O2 -Wall -Wextra -Werror \
   -pedantic -ffreestanding -nostdlib -ffp-contract=off -ffunction-sections -fdata-sections -I "$root/include" \
-  -DTPCN_FW_MODEL="\"$model\"" -DTPCN_FW_SCENES="\"$here/../firmware/scenes.bin\"" \
+  "$define" -DTPCN_FW_MODEL="\"$model\"" -DTPCN_FW_SCENES="\"$here/../firmware/scenes.bin\"" \
   "$here/main.c" "$here/startup.S" "$here/blobs.S" "$lib" -lgcc \
   -L "$here" -L "$here/../firmware/link" -T "$script" -Wl,--gc-sections -Wl,-z,noexecstack -o "$elf"
 
-log="$out/firmware-c.txt"
+log="$out/firmware-c-$config.txt"
 status=0
 timeout 300 qemu-system-arm -M mps2-an386 -nographic -semihosting-config enable=on,target=native -kernel "$elf" \
   >"$log" 2>&1 || status=$?
@@ -55,12 +69,12 @@ python3 "$here/../firmware/compare.py" "$host" "$log" --exact --golden "$root/te
 
 # Sizes (bytes): flash = code and constants + the model (+ the initial .data); RAM = .data + .bss; the stack is
 # the painted peak of tpcn_predict (the scene dump, test data, is counted nowhere).
-arm-none-eabi-size -A "$elf" | awk -v logf="$log" -v secs="$((SECONDS - start))" '
+arm-none-eabi-size -A "$elf" | awk -v logf="$log" -v secs="$((SECONDS - start))" -v cfg="$config" '
   { s[$1] = $2 }
   END {
     text = s[".vector_table"] + s[".text"] + s[".rodata"] + s[".ARM.exidx"]
     while ((getline l < logf) > 0) if (l ~ /^stack_peak /) { split(l, w, " "); stack = w[2] }
-    printf "C firmware (Cortex-M4F): text %d, model %d, data %d, bss %d; flash %d, RAM %d, stack %d (of %d reserved); %d s\n",
-      text, s[".model"], s[".data"], s[".bss"], text + s[".data"] + s[".model"], s[".data"] + s[".bss"], stack,
+    printf "C firmware (Cortex-M4F, %s): text %d, model %d, data %d, bss %d; flash %d, RAM %d, stack %d (of %d reserved); %d s\n",
+      cfg, text, s[".model"], s[".data"], s[".bss"], text + s[".data"] + s[".model"], s[".data"] + s[".bss"], stack,
       s[".stack"], secs
   }'
