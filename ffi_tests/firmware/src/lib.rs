@@ -384,9 +384,58 @@ pub fn golden_hash(p: &Prediction<'_>) -> u64 {
     h.0
 }
 
+/// The hash of what the C API returns of one forecast (`tpcn_result_counters`, `tpcn_result_agent`; the C firmware
+/// of `ffi_tests/firmware_c/` computes the same): FNV-1a 64 over, little-endian, the counters as in
+/// [`hash_prediction`], then per agent its track (i64), instance (u64), modes (u64) and, per used mode, `disp` (f32
+/// bits), `prob` (f32 bits) and the world trajectory (f64 bits, `[t][xy]`).
+pub fn api_hash(p: &Prediction<'_>) -> u64 {
+    let mut h = Fnv::default();
+    let c = &p.counters;
+    for v in [c.points_used, c.points_cropped, c.instances, c.agents] {
+        h.u64(v as u64);
+    }
+    for v in c.voxels.iter().chain(c.neighbours.iter()) {
+        h.u64(*v as u64);
+    }
+    for a in p.agents {
+        h.u64(a.track as u64);
+        h.u64(u64::from(a.instance));
+        h.u64(a.modes as u64);
+        for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
+            h.bytes(&a.disp.get(m).copied().unwrap_or(0.0).to_bits().to_le_bytes());
+            h.bytes(&a.prob.get(m).copied().unwrap_or(0.0).to_bits().to_le_bytes());
+            for xy in a.world.get(m).iter().flat_map(|t| t.iter()) {
+                h.bytes(&xy[0].to_bits().to_le_bytes());
+                h.bytes(&xy[1].to_bits().to_le_bytes());
+            }
+        }
+    }
+    h.0
+}
+
+/// The report lines of one forecast as the C API sees it (what the C firmware prints too): an `api scene` line
+/// ([`api_hash`]) and one `wval` line per agent and mode (`disp` and `prob` as f32 bits, then the world trajectory
+/// as f64 bits, in hex). Returns the hash.
+pub fn report_api<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Result<u64, fmt::Error> {
+    let h = api_hash(p);
+    writeln!(out, "api scene {scene} {h:016x}")?;
+    for (ai, a) in p.agents.iter().enumerate() {
+        for m in 0..a.modes.min(tpcn::config::MAX_MODES) {
+            let (d, pr) = (a.disp.get(m).copied().unwrap_or(0.0), a.prob.get(m).copied().unwrap_or(0.0));
+            write!(out, "wval {scene} {ai} {m} {:08x} {:08x}", d.to_bits(), pr.to_bits())?;
+            for xy in a.world.get(m).iter().flat_map(|t| t.iter()) {
+                write!(out, " {:016x} {:016x}", xy[0].to_bits(), xy[1].to_bits())?;
+            }
+            writeln!(out)?;
+        }
+    }
+    Ok(h)
+}
+
 /// Writes the report lines of one forecast: a `scene` line (counters and hash), a `golden` line (agents, the
 /// [`golden_hash`], the best mode's local endpoint bits: the fields of a `tests/golden/int8` line), a `target`
 /// line (a few values), and one `val` line per agent and mode (disp, then the local trajectory, f32 bits in hex).
+/// The C API view's lines ([`report_api`]) are written by [`run`].
 pub fn report<Wr: Write>(out: &mut Wr, scene: usize, p: &Prediction<'_>) -> Result<u64, fmt::Error> {
     let c = &p.counters;
     let h = hash_prediction(p);
@@ -508,6 +557,7 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
     let mut dump = Dump::new(dump).map_err(RunError::Dump)?;
     let mut sum = Summary::default();
     let mut total = Fnv::default();
+    let mut api_total = Fnv::default();
     while let Some((s, status)) = dump.next_into(scene, buf).map_err(RunError::Dump)? {
         match status {
             Err(e @ (SceneError::TooManyPoints { .. } | SceneError::TooManyInstances { .. })) => {
@@ -524,6 +574,7 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
             Ok(p) => {
                 let h = report(out, s, &p)?;
                 total.u64(h);
+                api_total.u64(report_api(out, s, &p)?);
                 sum.ok += 1;
                 sum.stack_peak = sum.stack_peak.max(stack);
                 writeln!(out, "stack {s} {stack}")?;
@@ -536,12 +587,14 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
         }
     }
     writeln!(out, "total {} scenes {} rejected {} hash {:016x}", caps::NAME, sum.ok, sum.rejected, total.0)?;
+    writeln!(out, "api total {:016x}", api_total.0)?;
     let voxel = model.config().voxel_sizes.iter().fold(0.0f32, |a, &b| a.max(b));
     let spacing = 1.25 * f64::from(voxel);
     fill_capacity(scene, buf, caps::P, caps::I, caps::A, caps::V, spacing).map_err(RunError::FillScene)?;
     let (e, sc, m) = (&mut *engine, &*scene, &model);
-    let (result, stack) = probe.measure(move || e.predict(m, sc).map(|p| (p.counters, hash_prediction(&p))));
-    let (c, h) = result.map_err(RunError::Fill)?;
+    let (result, stack) =
+        probe.measure(move || e.predict(m, sc).map(|p| (p.counters, hash_prediction(&p), api_hash(&p))));
+    let (c, h, api) = result.map_err(RunError::Fill)?;
     let full = c.points_used == caps::P
         && c.instances == caps::I
         && c.agents == caps::A
@@ -551,6 +604,7 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
         "capacity points {} instances {} agents {} voxels {:?} neighbours {:?} hash {h:016x} stack {stack}",
         c.points_used, c.instances, c.agents, c.voxels, c.neighbours
     )?;
+    writeln!(out, "api capacity {api:016x}")?;
     if !full {
         return Err(RunError::FillCounters);
     }
@@ -738,6 +792,67 @@ mod tests {
         distinct.sort_unstable();
         distinct.dedup();
         assert_eq!(distinct.len(), 45);
+    }
+
+    #[test]
+    fn api_hash_covers_what_the_c_api_returns() {
+        let mut a = tpcn::AgentForecast::ZERO;
+        a.track = -7;
+        a.instance = 3;
+        a.modes = 2;
+        a.disp = [1.5, 2.25, 9.0, 9.0, 9.0, 9.0];
+        a.prob = [0.75, 0.25, 0.0, 0.0, 0.0, 0.0];
+        for (m, t) in a.world.iter_mut().enumerate() {
+            for (i, xy) in t.iter_mut().enumerate() {
+                *xy = [100.0 + (m * 30 + i) as f64, -0.5 * i as f64];
+            }
+        }
+        let counters = tpcn::Counters {
+            points_used: 11,
+            points_cropped: 2,
+            instances: 4,
+            agents: 1,
+            voxels: [5, 6, 7, 8],
+            neighbours: [9, 10, 11, 12],
+        };
+        let frame = tpcn::preprocess::Frame { origin: [0.0; 2], c: 1.0, s: 0.0 };
+        let agents = [a];
+        let p = Prediction { agents: &agents, counters, frame };
+        // the bytes of docs/EMBEDDED.md's C API view, written out here: 12 counters, track, instance, modes, then
+        // per used mode disp, prob and the 30 world points
+        let mut bytes = Vec::new();
+        for v in [11u64, 2, 4, 1, 5, 6, 7, 8, 9, 10, 11, 12] {
+            bytes.extend(v.to_le_bytes());
+        }
+        bytes.extend((-7i64).to_le_bytes());
+        bytes.extend(3u64.to_le_bytes());
+        bytes.extend(2u64.to_le_bytes());
+        for m in 0..2 {
+            bytes.extend([1.5f32, 2.25][m].to_le_bytes());
+            bytes.extend([0.75f32, 0.25][m].to_le_bytes());
+            for i in 0..HORIZON {
+                bytes.extend((100.0 + (m * 30 + i) as f64).to_le_bytes());
+                bytes.extend((-0.5 * i as f64).to_le_bytes());
+            }
+        }
+        let mut want = Fnv::default();
+        want.bytes(&bytes);
+        assert_eq!(api_hash(&p), want.0);
+        // the local trajectories, the mode order and the unused modes are not part of it
+        let mut b = a;
+        b.local[0][0] = [1.0, 2.0];
+        b.order = [1, 0, 2, 3, 4, 5];
+        b.world[2][0] = [5.0, 5.0];
+        let agents_b = [b];
+        assert_eq!(api_hash(&Prediction { agents: &agents_b, counters, frame }), want.0);
+        let mut out = String::new();
+        assert_eq!(report_api(&mut out, 4, &p).unwrap(), want.0);
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(lines.len(), 3);
+        assert_eq!(lines[0], format!("api scene 4 {:016x}", want.0));
+        // 1.5 = 0x3fc00000, 0.75 = 0x3f400000; 100.0 = 0x4059000000000000, -0.5 * 0 = -0.0 = 0x8000000000000000
+        assert!(lines[1].starts_with("wval 4 0 0 3fc00000 3f400000 4059000000000000 8000000000000000 "));
+        assert_eq!(lines[2].split(' ').count(), 6 + 2 * HORIZON);
     }
 
     #[test]
