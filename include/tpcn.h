@@ -21,7 +21,7 @@
 
 // Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 // layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-#define TPCN_ABI_VERSION 3
+#define TPCN_ABI_VERSION 4
 
 // The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
 #define TPCN_BLOB_FORMAT_VERSION 3
@@ -41,6 +41,13 @@
 // The most instances a scene may hold.
 #define TPCN_SCENE_MAX_INSTANCES 1024
 
+// The largest accepted `|x|` and `|y|` of a scene point, metres (`TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE`).
+#define TPCN_MAX_COORDINATE 1e7
+
+// The largest accepted distance between consecutive points of one agent, metres per frame of gap
+// (`TPCN_STATUS_SCENE_TOO_FAST`).
+#define TPCN_MAX_STEP 100.0
+
 // The most forecast agents (target included) of one prediction.
 #define TPCN_MAX_AGENTS 256
 
@@ -49,7 +56,7 @@
 
 #if defined(TPCN_POINTER_64)
 // Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16279616
+#define TPCN_ENGINE_SIZE 16279632
 #endif
 
 #if defined(TPCN_POINTER_32)
@@ -159,6 +166,14 @@ enum tpcn_status
     TPCN_STATUS_CAPACITY_WIDTH = 75,
     // Engine capacity exceeded: the model's head width.
     TPCN_STATUS_CAPACITY_HEAD_WIDTH = 76,
+    // Scene: a coordinate beyond `TPCN_MAX_COORDINATE` (`|x|` or `|y|` > 1e7 m).
+    TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE = 80,
+    // Scene: an agent's (or the target's) point farther than `TPCN_MAX_STEP` (100 m) per frame of gap from
+    // its previous point.
+    TPCN_STATUS_SCENE_TOO_FAST = 81,
+    // Scene: two agents (target included) with the same track id (`tpcn_error_info.value`: the first one's
+    // instance). Lanes may share ids.
+    TPCN_STATUS_SCENE_DUPLICATE_TRACK = 82,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -208,7 +223,7 @@ typedef struct tpcn_error_info {
     // A limit: capacity (capacity, too many instances/points), length in the header (`MODEL_LENGTH`), header size
     // (`MODEL_TOO_SHORT`), supported version (`MODEL_VERSION`), stored CRC (`MODEL_CHECKSUM`).
     int64_t limit;
-    // A value: needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
+    // A value: the first instance (`SCENE_TWO_TARGETS`, `SCENE_DUPLICATE_TRACK`), needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
     // dtype code (`MODEL_TENSOR_DTYPE`), offset of the byte (`MODEL_PADDING`).
     int64_t value;
     // The Rust API's message, NUL-terminated, ASCII (e.g. "scene: instance 3 point 7: frame 25 out of range").
@@ -250,6 +265,9 @@ typedef struct tpcn_counters {
     uint64_t voxels[4];
     // Ball-query neighbours kept, summed over points, per block.
     uint64_t neighbours[4];
+    // Agents of the scene not forecast: every point of theirs was cropped (ABI 4; last, so the fields before
+    // keep their offsets).
+    uint64_t agents_not_forecast;
 } tpcn_counters;
 
 // A zero-copy view of one forecast agent, valid until the next `tpcn_predict`, `tpcn_engine_deinit` or

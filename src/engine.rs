@@ -161,6 +161,8 @@ fn pipeline<
     let (pos, _, kt) = geo.points();
     let agents = Agents { pos, kt, inst: geo.instances(&counts), frame: &frame, out };
     counters.agents = t.head(kernel, model, agents, obs)?;
+    let in_scene = scene.instances().iter().filter(|i| i.kind.is_agent()).count();
+    counters.agents_not_forecast = in_scene.saturating_sub(counters.agents);
     Ok((counters, frame))
 }
 

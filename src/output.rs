@@ -79,6 +79,9 @@ pub struct Counters {
     pub instances: usize,
     /// Forecast agents (target included).
     pub agents: usize,
+    /// Agents of the scene (kind agent) not forecast: every point of theirs was cropped (MODEL.md 2.5). With
+    /// `agents`, the scene's agent count, target included.
+    pub agents_not_forecast: usize,
     /// Distinct voxels per block.
     pub voxels: [usize; BLOCKS],
     /// Ball-query neighbours kept, summed over points, per block.

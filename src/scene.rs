@@ -5,6 +5,15 @@ use core::fmt;
 
 use crate::config::NOW;
 
+/// The largest accepted `|x|` and `|y|` of a point, metres (docs/ENGINE.md, "Input contract"): 10,000 km, so UTM
+/// (northings below 1e7 m) and earth-centred coordinates pass, and f64 keeps better than 2e-9 m at this magnitude.
+pub const MAX_COORDINATE: f64 = 1e7;
+
+/// The largest accepted distance between consecutive observed points of one agent (target included), metres per
+/// frame of gap (docs/ENGINE.md, "Input contract"): 100 m per frame, 1000 m/s at 10 Hz, 5.5 times the largest step
+/// of the 3,000 shared Argoverse 1 sequences (18.1 m in one frame, a tracking glitch).
+pub const MAX_STEP: f64 = 100.0;
+
 /// What an instance is (MODEL.md section 1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u8)]
@@ -51,6 +60,30 @@ pub enum SceneError {
         instance: usize,
         /// Point index within the instance.
         point: usize,
+    },
+    /// A coordinate beyond [`MAX_COORDINATE`] (`|x|` or `|y|` > 1e7 m).
+    CoordinateOutOfRange {
+        /// Instance index.
+        instance: usize,
+        /// Point index within the instance.
+        point: usize,
+    },
+    /// An agent's (or the target's) point farther than [`MAX_STEP`] times the frame gap from its previous point.
+    TooFast {
+        /// Instance index.
+        instance: usize,
+        /// Point index within the instance (the later of the two points).
+        point: usize,
+    },
+    /// Two agents (target included) with the same track id; lanes may share ids (docs/ENGINE.md, "Input
+    /// contract").
+    DuplicateTrack {
+        /// The instance index of the first agent with this id.
+        first: usize,
+        /// The instance index of the second.
+        second: usize,
+        /// The track id.
+        track: i64,
     },
     /// A frame outside 0..=19 (agents) or not 0 (lanes).
     FrameOutOfRange {
@@ -117,6 +150,15 @@ impl fmt::Display for SceneError {
         match *self {
             SceneError::NonFinite { instance, point } => {
                 write!(f, "instance {instance} point {point}: coordinate not finite")
+            }
+            SceneError::CoordinateOutOfRange { instance, point } => {
+                write!(f, "instance {instance} point {point}: coordinate beyond 1e7 m")
+            }
+            SceneError::TooFast { instance, point } => {
+                write!(f, "instance {instance} point {point}: more than 100 m per frame from the previous point")
+            }
+            SceneError::DuplicateTrack { first, second, track } => {
+                write!(f, "instances {first} and {second} are agents with the same track id {track}")
             }
             SceneError::FrameOutOfRange { instance, point, frame } => {
                 write!(f, "instance {instance} point {point}: frame {frame} out of range")
@@ -193,7 +235,11 @@ impl<const P: usize, const I: usize> Scene<P, I> {
         self.target = None;
     }
 
-    /// Adds an instance; returns its index. Errors name the instance (its would-be index) and point.
+    /// Adds an instance; returns its index. Errors name the instance (its would-be index) and point. The checks,
+    /// in this order (the first fault wins): instance capacity, no point, a second target, an agent track id
+    /// already used by an agent, then per point: not finite, beyond [`MAX_COORDINATE`], frame out of range, out
+    /// of order, duplicated, farther than [`MAX_STEP`] per frame from the previous point (agents); then the point
+    /// capacity.
     pub fn add(&mut self, kind: Kind, track: i64, points: &[Point]) -> Result<usize, SceneError> {
         let instance = self.n_inst;
         if instance >= I {
@@ -207,23 +253,39 @@ impl<const P: usize, const I: usize> Scene<P, I> {
                 return Err(SceneError::TwoTargets { first, second: instance });
             }
         }
-        let mut prev: Option<i32> = None;
+        if kind.is_agent() {
+            let same = self.instances().iter().position(|i| i.kind.is_agent() && i.track == track);
+            if let Some(first) = same {
+                return Err(SceneError::DuplicateTrack { first, second: instance, track });
+            }
+        }
+        let mut prev: Option<&Point> = None;
         for (point, p) in points.iter().enumerate() {
             if !(p.x.is_finite() && p.y.is_finite()) {
                 return Err(SceneError::NonFinite { instance, point });
+            }
+            if !(libm::fabs(p.x) <= MAX_COORDINATE && libm::fabs(p.y) <= MAX_COORDINATE) {
+                return Err(SceneError::CoordinateOutOfRange { instance, point });
             }
             let ok = if kind.is_agent() { (0..=NOW as i32).contains(&p.frame) } else { p.frame == 0 };
             if !ok {
                 return Err(SceneError::FrameOutOfRange { instance, point, frame: p.frame });
             }
-            if kind.is_agent() {
-                match prev {
-                    Some(q) if p.frame < q => return Err(SceneError::FrameOutOfOrder { instance, point }),
-                    Some(q) if p.frame == q => return Err(SceneError::FrameDuplicated { instance, point }),
-                    _ => {}
+            if let (true, Some(q)) = (kind.is_agent(), prev) {
+                if p.frame < q.frame {
+                    return Err(SceneError::FrameOutOfOrder { instance, point });
+                }
+                if p.frame == q.frame {
+                    return Err(SceneError::FrameDuplicated { instance, point });
+                }
+                // |x|, |y| <= 1e7 and frames 0..=19: every value here is exact or far from overflow
+                let (dx, dy) = (p.x - q.x, p.y - q.y);
+                let reach = MAX_STEP * f64::from(p.frame - q.frame);
+                if dx * dx + dy * dy > reach * reach {
+                    return Err(SceneError::TooFast { instance, point });
                 }
             }
-            prev = Some(p.frame);
+            prev = Some(p);
         }
         let start = self.n_points;
         if points.len() > P - start {
@@ -344,5 +406,59 @@ mod tests {
         assert_eq!(s.validate(), Ok(0));
         assert_eq!(s.frames(&s.instances()[0]), &[18, 19]);
         assert_eq!(s.xy(&s.instances()[0]), &[[18.0, 0.0], [19.0, 0.0]]);
+    }
+
+    #[test]
+    fn coordinates_beyond_1e7_m_are_refused() {
+        let mut s: Scene<16, 4> = Scene::new();
+        let edge = MAX_COORDINATE; // exactly 1e7 m is accepted
+        let beyond = f64::from_bits(edge.to_bits() + 1); // the next f64 above 1e7
+        let t = [Point::new(edge, -edge, 18), Point::new(edge, -edge + 50.0, 19)];
+        assert_eq!(s.add(Kind::Target, 1, &t), Ok(0));
+        let bad = [Point::new(0.0, 0.0, 0), Point::new(0.0, 0.0, 0), Point::new(-beyond, 0.0, 0)];
+        assert_eq!(s.add(Kind::Lane, 2, &bad), Err(SceneError::CoordinateOutOfRange { instance: 1, point: 2 }));
+        let bad = [Point::new(0.0, 1e300, 4)];
+        assert_eq!(s.add(Kind::Agent, 3, &bad), Err(SceneError::CoordinateOutOfRange { instance: 1, point: 0 }));
+        // finiteness is checked first
+        let bad = [Point::new(1e300, f64::NAN, 4)];
+        assert_eq!(s.add(Kind::Agent, 3, &bad), Err(SceneError::NonFinite { instance: 1, point: 0 }));
+        assert_eq!((s.instance_count(), s.point_count()), (1, 2));
+        let msg = std::format!("{}", SceneError::CoordinateOutOfRange { instance: 1, point: 2 });
+        assert_eq!(msg, "instance 1 point 2: coordinate beyond 1e7 m");
+    }
+
+    #[test]
+    fn steps_beyond_100_m_per_frame_are_refused() {
+        let mut s: Scene<16, 4> = Scene::new();
+        // frames 3 and 5 (gap 2): (120, 160) is exactly 200 m away, accepted; 1 mm more is refused
+        let ok = [Point::new(0.0, 0.0, 3), Point::new(120.0, 160.0, 5)];
+        assert_eq!(s.add(Kind::Agent, 1, &ok), Ok(0));
+        let bad =
+            [Point::new(0.0, 0.0, 1), Point::new(1.0, 0.0, 2), Point::new(1.0, 0.0, 3), Point::new(1.0, 200.001, 5)];
+        assert_eq!(s.add(Kind::Agent, 2, &bad), Err(SceneError::TooFast { instance: 1, point: 3 }));
+        // the target too: 1e6 m in one frame
+        let bad = [Point::new(0.0, 0.0, 18), Point::new(1e6, 0.0, 19)];
+        assert_eq!(s.add(Kind::Target, 3, &bad), Err(SceneError::TooFast { instance: 1, point: 1 }));
+        // lanes have no speed: points 5 km apart are fine
+        assert_eq!(s.add(Kind::Lane, 4, &[Point::new(0.0, 0.0, 0), Point::new(5000.0, 0.0, 0)]), Ok(1));
+        assert_eq!((s.instance_count(), s.point_count()), (2, 4));
+        let msg = std::format!("{}", SceneError::TooFast { instance: 1, point: 3 });
+        assert_eq!(msg, "instance 1 point 3: more than 100 m per frame from the previous point");
+    }
+
+    #[test]
+    fn duplicate_agent_track_ids_are_refused_lanes_may_share() {
+        let mut s: Scene<16, 8> = Scene::new();
+        let one = |f: i32| [Point::new(0.0, 0.0, f)];
+        assert_eq!(s.add(Kind::Agent, 7, &one(3)), Ok(0));
+        assert_eq!(s.add(Kind::Lane, 7, &one(0)), Ok(1)); // a lane may reuse an agent's id
+        assert_eq!(s.add(Kind::Lane, 7, &one(0)), Ok(2)); // and another lane's
+        assert_eq!(s.add(Kind::Agent, 7, &one(4)), Err(SceneError::DuplicateTrack { first: 0, second: 3, track: 7 }));
+        assert_eq!(s.add(Kind::Target, 7, &one(19)), Err(SceneError::DuplicateTrack { first: 0, second: 3, track: 7 }));
+        assert_eq!(s.add(Kind::Target, -7, &one(19)), Ok(3));
+        assert_eq!(s.add(Kind::Agent, -7, &one(5)), Err(SceneError::DuplicateTrack { first: 3, second: 4, track: -7 }));
+        assert_eq!((s.instance_count(), s.point_count()), (4, 4));
+        let msg = std::format!("{}", SceneError::DuplicateTrack { first: 3, second: 4, track: -7 });
+        assert_eq!(msg, "instances 3 and 4 are agents with the same track id -7");
     }
 }

@@ -839,3 +839,32 @@ fn observer_sees_every_activation_once_per_row() {
         assert_eq!(widths.iter().copied().collect::<Vec<_>>(), [width], "{tap:?}");
     }
 }
+
+#[test]
+fn agents_cropped_away_are_counted_not_forecast() {
+    // crop 20 m around the target at the origin heading +x: agent 11 is inside, agent 12 has one point inside
+    // (x = 19) and is forecast, agents 13 and 14 lie wholly outside (x = 25..27 and y = -40): 2 not forecast.
+    // The lane outside is no agent and not counted.
+    let cfg = small_config();
+    let bytes = blob_of(&cfg, &random_weights(&cfg, 4, 1.0), Precision::F32);
+    let model = Model::from_bytes(&bytes).unwrap();
+    let mut scene: Box<Scene<1024, 64>> = Box::default();
+    scene.add(Kind::Target, 1, &[Point::new(-1.0, 0.0, 18), Point::new(0.0, 0.0, 19)]).unwrap();
+    scene.add(Kind::Agent, 11, &[Point::new(5.0, 5.0, 18), Point::new(6.0, 5.0, 19)]).unwrap();
+    scene.add(Kind::Agent, 12, &[Point::new(19.0, 0.0, 17), Point::new(21.0, 0.0, 19)]).unwrap();
+    scene.add(Kind::Agent, 13, &[Point::new(25.0, 0.0, 0), Point::new(27.0, 0.0, 2)]).unwrap();
+    scene.add(Kind::Agent, 14, &[Point::new(0.0, -40.0, 19)]).unwrap();
+    scene.add(Kind::Lane, 15, &[Point::new(0.0, 30.0, 0), Point::new(5.0, 30.0, 0)]).unwrap();
+    let mut e: Box<SmallEngine> = Box::default();
+    let p = e.predict(&model, &scene).unwrap();
+    let tracks: Vec<i64> = p.agents.iter().map(|a| a.track).collect();
+    assert_eq!(tracks, [1, 11, 12]);
+    assert_eq!((p.counters.agents, p.counters.agents_not_forecast), (3, 2));
+    // cropped points: agent 12's x = 21, agents 13 and 14 (3 points), the lane (2)
+    assert_eq!(p.counters.points_cropped, 6);
+    // a scene whose agents are all inside: 0
+    scene.clear();
+    scene.add(Kind::Target, 1, &[Point::new(0.0, 0.0, 19)]).unwrap();
+    scene.add(Kind::Agent, 2, &[Point::new(1.0, 0.0, 19)]).unwrap();
+    assert_eq!(e.predict(&model, &scene).unwrap().counters.agents_not_forecast, 0);
+}

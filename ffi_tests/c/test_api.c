@@ -347,6 +347,74 @@ static void test_scene_errors(tpcn_engine *e) {
     CHECK_STATUS(tpcn_result_agent(e, 0, &v), TPCN_STATUS_NO_RESULT);
 }
 
+/* Issue #20: the input contract. Coordinates beyond TPCN_MAX_COORDINATE, a step beyond TPCN_MAX_STEP per frame and
+ * a second agent with a used track id each have their status, naming the instance and point (the message too); agents
+ * cropped away are counted in tpcn_counters.agents_not_forecast. */
+static void test_input_contract(tpcn_engine *e) {
+    double x[3] = {0, 1, 2}, y[3] = {0, 0, 0}, far_x[3] = {0, 1, 1e300}, fast_x[2] = {0, 1e6};
+    int32_t f[3] = {17, 18, 19}, lane_f[3] = {0, 0, 0};
+    uint8_t kinds[2] = {TPCN_KIND_TARGET, TPCN_KIND_LANE};
+    int64_t tracks[2] = {1, 2};
+    uint32_t lengths[2] = {3, 3};
+    double set_x[6] = {0, 1, 2, 0, 5, -2e7}, set_y[6] = {0};
+    int32_t set_f[6] = {17, 18, 19, 0, 0, 0};
+    tpcn_scene_arrays a;
+    tpcn_error_info info;
+    tpcn_counters c;
+    size_t n = 99, i;
+
+    CHECK(TPCN_MAX_COORDINATE == 1e7 && TPCN_MAX_STEP == 100.0);
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 3, far_x, y, f, 3, NULL), TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.status == TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE && info.instance == 0 && info.point == 2);
+    CHECK(strcmp(info.message, "scene: instance 0 point 2: coordinate beyond 1e7 m") == 0);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_TARGET, 3, fast_x, y, f + 1, 2, NULL), TPCN_STATUS_SCENE_TOO_FAST);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.status == TPCN_STATUS_SCENE_TOO_FAST && info.instance == 0 && info.point == 1);
+    CHECK(strcmp(info.message, "scene: instance 0 point 1: more than 100 m per frame from the previous point") == 0);
+    CHECK_STATUS(tpcn_scene_count(e, &n, NULL), TPCN_STATUS_OK);
+    CHECK(n == 0);
+
+    /* the same agent track twice (the target counts); a lane may reuse it */
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_TARGET, 5, x, y, f, 3, NULL), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_LANE, 5, x, y, lane_f, 3, NULL), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 5, x, y, f, 3, NULL), TPCN_STATUS_SCENE_DUPLICATE_TRACK);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.status == TPCN_STATUS_SCENE_DUPLICATE_TRACK && info.instance == 2 && info.value == 0);
+    CHECK(strcmp(info.message, "scene: instances 0 and 2 are agents with the same track id 5") == 0);
+
+    /* the flat arrays: instance 1 point 2 (x = -2e7) is out of range */
+    a.n_instances = 2;
+    a.kinds = kinds;
+    a.tracks = tracks;
+    a.lengths = lengths;
+    a.n_points = 6;
+    a.x = set_x;
+    a.y = set_y;
+    a.frames = set_f;
+    CHECK_STATUS(tpcn_scene_set(e, &a), TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE);
+    CHECK_STATUS(tpcn_engine_last_error(e, &info), TPCN_STATUS_OK);
+    CHECK(info.instance == 1 && info.point == 2);
+    CHECK(strcmp(info.message, "scene: instance 1 point 2: coordinate beyond 1e7 m") == 0);
+
+    /* 300 agents outside the crop (100 m ahead) and one inside: 2 forecast, 300 counted as not forecast */
+    CHECK_STATUS(tpcn_scene_clear(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_TARGET, 7, x, y, f, 3, NULL), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 8, x, y, f, 2, NULL), TPCN_STATUS_OK);
+    for (i = 0; i < 300; i++) {
+        double ax[1] = {100.0 + (double)i}, ay[1] = {0.0};
+        int32_t af[1] = {19};
+        CHECK_STATUS(tpcn_scene_add(e, TPCN_KIND_AGENT, 100 + (int64_t)i, ax, ay, af, 1, NULL), TPCN_STATUS_OK);
+    }
+    CHECK_STATUS(tpcn_predict(e), TPCN_STATUS_OK);
+    CHECK_STATUS(tpcn_result_counters(e, &c), TPCN_STATUS_OK);
+    CHECK(c.agents == 2 && c.agents_not_forecast == 300 && c.points_cropped == 300);
+    if (c.agents != 2 || c.agents_not_forecast != 300)
+        fprintf(stderr, "  (agents %llu, not forecast %llu)\n", (unsigned long long)c.agents,
+                (unsigned long long)c.agents_not_forecast);
+}
+
 static void test_handles(const unsigned char *model, size_t len) {
     unsigned char *mem = (unsigned char *)aligned_alloc(TPCN_ENGINE_ALIGN, TPCN_ENGINE_SIZE);
     tpcn_engine *e = NULL;
@@ -741,6 +809,7 @@ int main(int argc, char **argv) {
     test_scene_errors(a);
     test_scene_set_error_empties_scene(a);
     test_misaligned_message_names_argument(a);
+    test_input_contract(a);
     if (scenes.n > 0) test_probabilities(argv[3], &scenes.scenes[0]);
     {
         tpcn_scene_arrays arrays = scene_arrays(&scenes.scenes[0]);

@@ -13,6 +13,15 @@ pub(super) fn scene_info(e: &SceneError) -> TpcnErrorInfo {
         SceneError::NonFinite { instance, point } => {
             TpcnErrorInfo { instance: i(instance), point: i(point), ..TpcnErrorInfo::new(S::SceneNonFinite) }
         }
+        SceneError::CoordinateOutOfRange { instance, point } => {
+            TpcnErrorInfo { instance: i(instance), point: i(point), ..TpcnErrorInfo::new(S::SceneCoordinateOutOfRange) }
+        }
+        SceneError::TooFast { instance, point } => {
+            TpcnErrorInfo { instance: i(instance), point: i(point), ..TpcnErrorInfo::new(S::SceneTooFast) }
+        }
+        SceneError::DuplicateTrack { first, second, .. } => {
+            TpcnErrorInfo { instance: i(second), value: i(first), ..TpcnErrorInfo::new(S::SceneDuplicateTrack) }
+        }
         SceneError::FrameOutOfRange { instance, point, frame } => TpcnErrorInfo {
             instance: i(instance),
             point: i(point),

@@ -50,7 +50,7 @@ use types::kind_of;
 
 /// Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 /// layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-pub const TPCN_ABI_VERSION: u32 = 3;
+pub const TPCN_ABI_VERSION: u32 = 4;
 /// The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
 pub const TPCN_BLOB_FORMAT_VERSION: u32 = 3;
 /// The most modes (K) a forecast has.
@@ -63,13 +63,20 @@ pub const TPCN_HISTORY: usize = 20;
 pub const TPCN_SCENE_MAX_POINTS: usize = 8192;
 /// The most instances a scene may hold.
 pub const TPCN_SCENE_MAX_INSTANCES: usize = 1024;
+/// The largest accepted `|x|` and `|y|` of a scene point, metres (`TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE`).
+pub const TPCN_MAX_COORDINATE: f64 = 1e7;
+/// The largest accepted distance between consecutive points of one agent, metres per frame of gap
+/// (`TPCN_STATUS_SCENE_TOO_FAST`).
+pub const TPCN_MAX_STEP: f64 = 100.0;
+// the header's limits are the core's
+const _: () = assert!(TPCN_MAX_COORDINATE == crate::scene::MAX_COORDINATE && TPCN_MAX_STEP == crate::scene::MAX_STEP);
 /// The most forecast agents (target included) of one prediction.
 pub const TPCN_MAX_AGENTS: usize = 256;
 /// Alignment of the engine memory, bytes (also `tpcn_engine_align`).
 pub const TPCN_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory on targets with 64-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_ENGINE_SIZE: usize = 16_279_616;
+pub const TPCN_ENGINE_SIZE: usize = 16_279_632;
 /// Bytes of engine memory on targets with 32-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "32")]
 pub const TPCN_ENGINE_SIZE: usize = 16_276_176;

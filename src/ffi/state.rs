@@ -203,6 +203,10 @@ impl State {
                             SceneError::FrameDuplicated { point, .. } => {
                                 SceneError::FrameDuplicated { instance, point: p(point) }
                             }
+                            SceneError::CoordinateOutOfRange { point, .. } => {
+                                SceneError::CoordinateOutOfRange { instance, point: p(point) }
+                            }
+                            SceneError::TooFast { point, .. } => SceneError::TooFast { instance, point: p(point) },
                             other => other,
                         });
                     }

@@ -144,6 +144,15 @@ statuses! {
         CapacityWidth = 75 => "engine capacity exceeded: model row width",
         /// Engine capacity exceeded: the model's head width.
         CapacityHeadWidth = 76 => "engine capacity exceeded: model head width",
+
+        /// Scene: a coordinate beyond `TPCN_MAX_COORDINATE` (`|x|` or `|y|` > 1e7 m).
+        SceneCoordinateOutOfRange = 80 => "scene coordinate beyond TPCN_MAX_COORDINATE (1e7 m)",
+        /// Scene: an agent's (or the target's) point farther than `TPCN_MAX_STEP` (100 m) per frame of gap from
+        /// its previous point.
+        SceneTooFast = 81 => "scene agent moves more than TPCN_MAX_STEP (100 m) per frame",
+        /// Scene: two agents (target included) with the same track id (`tpcn_error_info.value`: the first one's
+        /// instance). Lanes may share ids.
+        SceneDuplicateTrack = 82 => "scene has two agents with the same track id",
     }
 }
 

@@ -50,8 +50,9 @@ pub struct TpcnErrorInfo {
     /// A limit: capacity (capacity, too many instances/points), length in the header (`MODEL_LENGTH`), header size
     /// (`MODEL_TOO_SHORT`), supported version (`MODEL_VERSION`), stored CRC (`MODEL_CHECKSUM`).
     pub limit: i64,
-    /// A value: needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
-    /// dtype code (`MODEL_TENSOR_DTYPE`), offset of the byte (`MODEL_PADDING`).
+    /// A value: the first instance (`SCENE_TWO_TARGETS`, `SCENE_DUPLICATE_TRACK`), needed (capacity), bytes given
+    /// (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC, dtype code (`MODEL_TENSOR_DTYPE`), offset
+    /// of the byte (`MODEL_PADDING`).
     pub value: i64,
     /// The Rust API's message, NUL-terminated, ASCII (e.g. "scene: instance 3 point 7: frame 25 out of range").
     pub message: [c_char; 160],
@@ -174,6 +175,9 @@ pub struct TpcnCounters {
     pub voxels: [u64; 4],
     /// Ball-query neighbours kept, summed over points, per block.
     pub neighbours: [u64; 4],
+    /// Agents of the scene not forecast: every point of theirs was cropped (ABI 4; last, so the fields before
+    /// keep their offsets).
+    pub agents_not_forecast: u64,
 }
 
 impl From<&Counters> for TpcnCounters {
@@ -186,6 +190,7 @@ impl From<&Counters> for TpcnCounters {
             agents: w(c.agents),
             voxels: c.voxels.map(w),
             neighbours: c.neighbours.map(w),
+            agents_not_forecast: w(c.agents_not_forecast),
         }
     }
 }
