@@ -80,6 +80,11 @@ pub use observer::{NoObserver, Observer, Tap};
 pub use output::{AgentForecast, Counters, Prediction};
 pub use scene::{Kind, Point, Scene, SceneError};
 
+/// The README's Rust program, compiled and run by `cargo test --doc -p tpcn`.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;
+
 /// Crate version, from `Cargo.toml`.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 

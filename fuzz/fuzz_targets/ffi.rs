@@ -35,6 +35,9 @@ fn scene_status(e: &SceneError) -> TpcnStatus {
     use TpcnStatus as S;
     match e {
         SceneError::NonFinite { .. } => S::SceneNonFinite,
+        SceneError::CoordinateOutOfRange { .. } => S::SceneCoordinateOutOfRange,
+        SceneError::TooFast { .. } => S::SceneTooFast,
+        SceneError::DuplicateTrack { .. } => S::SceneDuplicateTrack,
         SceneError::FrameOutOfRange { .. } => S::SceneFrameOutOfRange,
         SceneError::FrameOutOfOrder { .. } => S::SceneFrameOutOfOrder,
         SceneError::FrameDuplicated { .. } => S::SceneFrameDuplicated,
@@ -51,6 +54,7 @@ fn engine_status(e: &Error) -> TpcnStatus {
     use TpcnStatus as S;
     match e {
         Error::Scene(s) => scene_status(s),
+        Error::Model(m) => panic!("predict returned a model error ({m}): only `?` on Model::from_bytes makes one"),
         Error::Capacity { resource, .. } => match resource {
             Resource::Points => S::CapacityPoints,
             Resource::Instances => S::CapacityInstances,

@@ -28,10 +28,13 @@ static SCENE_B: Mutex<Scene> = Mutex::new(Scene::new());
 static OTHER: Mutex<SmallScene> = Mutex::new(Scene::new());
 
 /// The error `Scene::add` must return, restated from the documented rules (None: accepted).
+#[allow(clippy::too_many_arguments)]
 fn expected(
     n_inst: usize,
     n_points: usize,
     has_target: Option<usize>,
+    agent_tracks: &[(usize, i64)],
+    track: i64,
     cap: (usize, usize),
     kind: Kind,
     pts: &[Point],
@@ -46,9 +49,17 @@ fn expected(
     if let (Kind::Target, Some(first)) = (kind, has_target) {
         return Some(SceneError::TwoTargets { first, second: instance });
     }
+    if kind != Kind::Lane {
+        if let Some(&(first, _)) = agent_tracks.iter().find(|a| a.1 == track) {
+            return Some(SceneError::DuplicateTrack { first, second: instance, track });
+        }
+    }
     for (point, p) in pts.iter().enumerate() {
         if p.x.is_nan() || p.y.is_nan() || p.x.is_infinite() || p.y.is_infinite() {
             return Some(SceneError::NonFinite { instance, point });
+        }
+        if p.x.abs() > 1e7 || p.y.abs() > 1e7 {
+            return Some(SceneError::CoordinateOutOfRange { instance, point });
         }
         let in_range = if kind == Kind::Lane { p.frame == 0 } else { p.frame >= 0 && p.frame <= 19 };
         if !in_range {
@@ -62,6 +73,11 @@ fn expected(
             if p.frame == q {
                 return Some(SceneError::FrameDuplicated { instance, point });
             }
+            // docs/ENGINE.md: dx^2 + dy^2 <= (100 m * frame gap)^2, in f64
+            let (o, g) = (pts[point - 1], f64::from(p.frame - q) * 100.0);
+            if (p.x - o.x) * (p.x - o.x) + (p.y - o.y) * (p.y - o.y) > g * g {
+                return Some(SceneError::TooFast { instance, point });
+            }
         }
     }
     if n_points + pts.len() > cap.0 {
@@ -73,9 +89,10 @@ fn expected(
 fn build<const P: usize, const I: usize>(scene: &mut Scene<P, I>, raw: &[tpcn_fuzz::RawInstance]) {
     scene.clear();
     let mut target = None;
+    let mut agent_tracks = Vec::new();
     for r in raw {
         let before = (scene.instance_count(), scene.point_count());
-        let want = expected(before.0, before.1, target, (P, I), r.kind, &r.points);
+        let want = expected(before.0, before.1, target, &agent_tracks, r.track, (P, I), r.kind, &r.points);
         let got = scene.add(r.kind, r.track, &r.points);
         match (got, want) {
             (Ok(i), None) => {
@@ -83,6 +100,9 @@ fn build<const P: usize, const I: usize>(scene: &mut Scene<P, I>, raw: &[tpcn_fu
                 assert_eq!((scene.instance_count(), scene.point_count()), (before.0 + 1, before.1 + r.points.len()));
                 if r.kind == Kind::Target {
                     target = Some(i);
+                }
+                if r.kind != Kind::Lane {
+                    agent_tracks.push((i, r.track));
                 }
             }
             (Err(e), Some(w)) => {

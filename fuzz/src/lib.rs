@@ -134,7 +134,15 @@ pub fn instances(r: &mut Reader<'_>, max_points: usize) -> Vec<RawInstance> {
             1 => Kind::Agent,
             _ => Kind::Lane,
         };
-        let track = if head & 0x80 != 0 { r.i64() } else { i64::from(r.u8() % 8) };
+        // a small id: mostly new (unique in the scene), one in 16 the previous instance's (a duplicate)
+        let track = if head & 0x80 != 0 {
+            r.i64()
+        } else {
+            match (r.u8() % 16, out.last()) {
+                (15, Some(prev)) => prev.track,
+                (b, _) => out.len() as i64 * 16 + i64::from(b),
+            }
+        };
         let n = (r.u8() as usize) % (max_points + 1);
         let ordered = head & 0x40 != 0;
         let mut frame = i32::from(r.u8() % 20);
@@ -196,6 +204,8 @@ pub fn check_prediction<const SP: usize, const SI: usize>(
     let c = &p.counters;
     assert_eq!(c.points_used + c.points_cropped, scene.point_count(), "every point is used or cropped");
     assert_eq!(c.agents, p.agents.len());
+    let scene_agents = inst.iter().filter(|i| i.kind != Kind::Lane).count();
+    assert_eq!(c.agents + c.agents_not_forecast, scene_agents, "every agent is forecast or counted as not");
     assert!(c.instances <= inst.len() && c.points_used >= 1);
     let first = p.agents.first().expect("a forecast has the target");
     let target = inst.iter().position(|i| i.kind == Kind::Target).expect("a scene that predicts has a target");

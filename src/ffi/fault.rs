@@ -62,6 +62,7 @@ pub(super) fn engine_info(e: &Error) -> TpcnErrorInfo {
     use TpcnStatus as S;
     match e {
         Error::Scene(s) => scene_info(s),
+        Error::Model(m) => model_info(m),
         Error::Capacity { resource, capacity, needed } => {
             let status = match resource {
                 Resource::Points => S::CapacityPoints,

@@ -123,7 +123,7 @@ fn default_scene_and_engine_full_to_capacity() {
     scene.clear();
     scene.add(Kind::Target, 1, &[Point::new(0.0, 0.0, 19)]).unwrap();
     for k in 1..1024 {
-        scene.add(Kind::Agent, k, &[Point::new(k as f64 * 0.001, 1.0, 19)]).unwrap();
+        scene.add(Kind::Agent, 1000 + k, &[Point::new(k as f64 * 0.001, 1.0, 19)]).unwrap();
     }
     assert_eq!(
         scene.add(Kind::Lane, 0, &two[..1]),
@@ -220,7 +220,7 @@ fn one_point_target_and_everything_else_cropped() {
     let far = |dx: f64, dy: f64, t: i32| Point::new(100.0 + dx, 200.0 + dy, t);
     let insts: Vec<Inst> = vec![
         (Kind::Agent, 5, vec![far(48.0001, 0.0, 18), far(60.0, 0.0, 19)]),
-        (Kind::Target, 4, vec![far(-300.0, 0.0, 17), far(0.0, 0.0, 19)]),
+        (Kind::Target, 4, vec![far(-150.0, 0.0, 17), far(0.0, 0.0, 19)]),
         (Kind::Lane, 6, vec![far(0.0, -49.0, 0), far(0.0, 49.0, 0), far(1e6, 1e6, 0)]),
     ];
     fill(&mut *scene, &insts);
@@ -228,22 +228,28 @@ fn one_point_target_and_everything_else_cropped() {
     assert_valid(&p, 1);
     assert_eq!((p.agents.len(), p.counters.instances), (1, 1));
     assert_eq!((p.counters.points_used, p.counters.points_cropped), (1, 6));
-    // exactly on the crop border (inclusive) survives
+    assert_eq!(p.counters.agents_not_forecast, 1); // agent 5, cropped away
+                                                   // exactly on the crop border (inclusive) survives
     fill(&mut *scene, &[(Kind::Target, 4, vec![far(0.0, 0.0, 19)]), (Kind::Agent, 5, vec![far(48.0, -48.0, 19)])]);
     let p = engine.predict(&m, &scene).unwrap();
     assert_eq!((p.agents.len(), p.counters.points_cropped), (2, 0));
 }
 
 #[test]
-fn duplicate_track_ids_are_separate_instances() {
-    // documented (RELIABILITY.md): a track id is a label carried to the output, not a key; two instances with the
-    // same id are two instances, each forecast, told apart by their instance index
+fn duplicate_agent_track_ids_are_refused_lanes_may_share() {
+    // docs/ENGINE.md, "Input contract": agent track ids (target included) are unique, the error names both
+    // instances; lanes may reuse any id
     let mut s = street([5.0, 5.0]);
     for i in &mut s {
         i.1 = 42;
     }
+    let e = SceneError::DuplicateTrack { first: 0, second: 1, track: 42 };
+    assert_eq!(predict(&s).err(), Some(Error::Scene(e)));
+    let mut s = street([5.0, 5.0]);
+    s[2].1 = 7; // lane 100 takes agent 7's id, lane 101 the target's
+    s[4].1 = 1;
     let agents = predict(&s).unwrap();
-    assert_eq!(agents.iter().map(|a| (a.track, a.instance)).collect::<Vec<_>>(), [(42, 1), (42, 0), (42, 3)]);
+    assert_eq!(agents.iter().map(|a| (a.track, a.instance)).collect::<Vec<_>>(), [(1, 1), (7, 0), (8, 3)]);
     // and any i64 is a valid id
     let mut s = street([5.0, 5.0]);
     s[0].1 = i64::MIN;
@@ -253,11 +259,11 @@ fn duplicate_track_ids_are_separate_instances() {
 }
 
 #[test]
-fn extreme_but_finite_coordinates_give_a_valid_forecast() {
-    // far from the world origin (UTM-like and beyond): where `p - origin` is exact, the local forecast is
-    // bit-identical and the world one is the same shifted
+fn coordinates_within_1e7_m_give_the_same_forecast_beyond_are_refused() {
+    // far from the world origin (UTM-like, up to the 1e7 m bound of docs/ENGINE.md "Input contract"): where
+    // `p - origin` is exact, the local forecast is bit-identical and the world one is the same shifted
     let near = predict(&street([0.0, 0.0])).unwrap();
-    for origin in [[4.5e6, -3.2e6], [-6.0e8, 1.0e8]] {
+    for origin in [[4.5e6, -3.2e6], [-9.9e6, 9.9e6]] {
         let far = predict(&street(origin)).unwrap();
         for (a, b) in near.iter().zip(&far) {
             assert!(a.local == b.local, "local forecast at {origin:?}");
@@ -266,22 +272,51 @@ fn extreme_but_finite_coordinates_give_a_valid_forecast() {
             }
         }
     }
-    // coordinates whose differences overflow f64, or whose local f32 positions overflow: still a valid forecast
-    // of the target (such points are cropped; the heading falls back to the world axes)
-    let cases: Vec<Vec<Inst>> = vec![
-        vec![(Kind::Target, 1, vec![Point::new(-1e308, 0.0, 18), Point::new(1e308, 0.0, 19)])],
-        vec![(Kind::Target, 1, vec![Point::new(f64::MIN, f64::MIN, 18), Point::new(f64::MAX, f64::MAX, 19)])],
-        vec![(Kind::Target, 1, vec![Point::new(0.0, 1e200, 18), Point::new(0.0, -1e200, 19)])],
-        vec![(Kind::Target, 1, vec![Point::new(1e39, 0.0, 17), Point::new(0.0, 0.0, 19)])],
-        vec![
-            (Kind::Target, 1, vec![Point::new(0.0, 0.0, 18), Point::new(1.0, 0.0, 19)]),
-            (Kind::Agent, 2, vec![Point::new(5e300, 0.0, 3), Point::new(2.0, 2.0, 19)]),
-            (Kind::Lane, 3, vec![Point::new(f64::MAX, 0.0, 0), Point::new(3.0, 3.0, 0)]),
-        ],
+    // beyond 1e7 m (what used to reach the overflow fallbacks of RELIABILITY.md F1): refused, naming the point
+    let out = |instance, point| Some(Error::Scene(SceneError::CoordinateOutOfRange { instance, point }));
+    let cases: Vec<(Vec<Inst>, Option<Error>)> = vec![
+        (vec![(Kind::Target, 1, vec![Point::new(-1e308, 0.0, 18), Point::new(1e308, 0.0, 19)])], out(0, 0)),
+        (vec![(Kind::Target, 1, vec![Point::new(0.0, 0.0, 18), Point::new(f64::MAX, f64::MAX, 19)])], out(0, 1)),
+        (vec![(Kind::Target, 1, vec![Point::new(0.0, 1e200, 18), Point::new(0.0, -1e200, 19)])], out(0, 0)),
+        (vec![(Kind::Target, 1, vec![Point::new(1e39, 0.0, 17), Point::new(0.0, 0.0, 19)])], out(0, 0)),
+        (
+            vec![
+                (Kind::Target, 1, vec![Point::new(0.0, 0.0, 18), Point::new(1.0, 0.0, 19)]),
+                (Kind::Agent, 2, vec![Point::new(2.0, 2.0, 3), Point::new(2.0, 2.0, 19)]),
+                (Kind::Lane, 3, vec![Point::new(3.0, 3.0, 0), Point::new(1.0000001e7, 0.0, 0)]),
+            ],
+            out(2, 1),
+        ),
+    ];
+    for (k, (c, want)) in cases.iter().enumerate() {
+        assert_eq!(&predict(c).err(), want, "case {k}");
+    }
+    // the bound itself and subnormals: valid forecasts
+    let ok: Vec<Vec<Inst>> = vec![
+        vec![(Kind::Target, 1, vec![Point::new(1e7, -1e7, 18), Point::new(1e7, -1e7 + 1.0, 19)])],
         vec![(Kind::Target, 1, vec![Point::new(5e-324, -5e-324, 18), Point::new(0.0, 0.0, 19)])],
     ];
-    for (k, c) in cases.iter().enumerate() {
+    for (k, c) in ok.iter().enumerate() {
         let r = predict(c);
         assert!(r.is_ok(), "case {k}: {:?}", r.err());
     }
+}
+
+#[test]
+fn a_step_beyond_100_m_per_frame_is_refused() {
+    // docs/ENGINE.md, "Input contract": agent 8 of the street jumps 1e300 m, then 250 m in 2 frames (over 200);
+    // 200 m in 2 frames is accepted
+    let with_step = |dx: f64| {
+        let mut s = street([0.0, 0.0]);
+        let p = &mut s[3].2; // agent 8: frames 3, 7, 12, 19
+        p[2].x = p[1].x + dx; // frames 7 -> 12: 5 frames, 500 m allowed
+        s
+    };
+    let too_fast = Some(Error::Scene(SceneError::TooFast { instance: 3, point: 2 }));
+    assert_eq!(
+        predict(&with_step(1e300)).err(),
+        Some(Error::Scene(SceneError::CoordinateOutOfRange { instance: 3, point: 2 }))
+    );
+    assert_eq!(predict(&with_step(500.001)).err(), too_fast);
+    assert!(predict(&with_step(480.0)).is_ok()); // the next step (12 -> 19, 7 frames) is 480 m back: within 700 m
 }
