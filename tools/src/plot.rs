@@ -135,6 +135,9 @@ impl Pen<'_, '_> {
 
 /// Write the picture of `scene` with `forecast` to `path` (PNG).
 pub fn draw(path: &Path, scene: &Scene, forecast: &SceneForecast) -> anyhow::Result<()> {
+    // the PNG writer reports an unwritable path as a Debug dump of its error: open the file first for a plain
+    // `path: cannot write: <OS reason>`
+    std::fs::File::create(path).map_err(|e| anyhow::anyhow!("{}: cannot write: {e}", path.display()))?;
     draw_inner(path, scene, forecast).map_err(|e| anyhow::anyhow!("{}: cannot draw: {e}", path.display()))
 }
 

@@ -3,6 +3,7 @@
 //!
 //! [`Forecaster`] is the one place that turns a scene into forecasts; `eval` uses it too.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -162,17 +163,28 @@ impl Forecaster {
 /// Read the scene to forecast: scene `index` of a dataset file, an Argoverse 1 CSV file (`*.csv`), or an
 /// Argoverse 2 scenario folder (a directory).
 pub fn load_scene(path: &Path, index: usize) -> anyhow::Result<Scene> {
+    load_scene_ids(path, index).map(|(s, _)| s)
+}
+
+/// [`load_scene`], with the original `TRACK_ID` of each track number for an Argoverse 1 CSV file (of any name;
+/// the scene id is the file's number, or 0 for a name that is not one).
+pub fn load_scene_ids(path: &Path, index: usize) -> anyhow::Result<(Scene, Option<Vec<String>>)> {
+    if path.is_file() && path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
+        let (scene, ids) = crate::import::av1::read_any_name(path).map_err(flat)?;
+        if index != 0 {
+            anyhow::bail!("{}: --index {index} is out of range: the CSV file has 1 scene(s)", path.display());
+        }
+        return Ok((scene, Some(ids)));
+    }
     let (mut scenes, what) = if path.is_dir() {
         (crate::import::import_av2(&[path.to_path_buf()]).map_err(flat)?.scenes, "scenario folder")
-    } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
-        (vec![crate::import::av1::read_file(path).map_err(flat)?], "CSV file")
     } else {
         (dataset::read(path).map_err(flat)?.scenes, "dataset")
     };
     if index >= scenes.len() {
         anyhow::bail!("{}: --index {index} is out of range: the {what} has {} scene(s)", path.display(), scenes.len());
     }
-    Ok(scenes.swap_remove(index))
+    Ok((scenes.swap_remove(index), None))
 }
 
 /// One agent of the JSON output.
@@ -180,6 +192,10 @@ pub fn load_scene(path: &Path, index: usize) -> anyhow::Result<Scene> {
 struct JsonAgent<'a> {
     #[serde(flatten)]
     forecast: &'a AgentForecast,
+    /// The original `TRACK_ID` of an Argoverse 1 CSV file (`track` is its number in the file: the order of
+    /// first appearance); absent for other scenes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    track_id: Option<&'a str>,
     /// Ground-truth future (frame, x, y) where the scene has it.
     ground_truth: Vec<(i32, f64, f64)>,
 }
@@ -196,18 +212,22 @@ struct JsonOut<'a> {
     /// Frames of the trajectory points.
     frames: [i32; 2],
     agents: Vec<JsonAgent<'a>>,
+    /// Agents of the scene not forecast: every point of theirs outside the crop (docs/ENGINE.md).
+    agents_not_forecast: usize,
 }
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let scene = load_scene(&args.scene, args.index)?;
+    let (scene, ids) = load_scene_ids(&args.scene, args.index)?;
+    let id_of = |track: i64| ids.as_ref().and_then(|v| usize::try_from(track).ok().and_then(|t| v.get(t)));
     let mut fc = Forecaster::open(args.model.as_deref(), args.baseline)?;
     let forecast = fc
         .forecast(&scene)
         .map_err(|e| anyhow::anyhow!("{}: scene {} (id {}): {e}", args.scene.display(), args.index, scene.id))?;
     if let Some(png) = &args.plot {
-        crate::plot::draw(png, &scene, &forecast)?;
+        crate::plot::draw(png, &scene, &forecast).map_err(|e| anyhow::anyhow!("--plot {e}"))?;
     }
+    let not_forecast = scene.instances.iter().filter(|i| i.kind != Kind::Lane).count() - forecast.agents.len();
     if args.json {
         let out = JsonOut {
             model: fc.name(),
@@ -222,6 +242,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .iter()
                 .map(|a| JsonAgent {
                     forecast: a,
+                    track_id: id_of(a.track).map(String::as_str),
                     ground_truth: scene
                         .instances
                         .get(a.instance)
@@ -229,12 +250,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         .unwrap_or_default(),
                 })
                 .collect(),
+            agents_not_forecast: not_forecast,
         };
-        println!("{}", serde_json::to_string(&out)?);
+        let json = serde_json::to_string(&out)?;
+        writeln!(std::io::stdout().lock(), "{json}")
+            .map_err(|e| anyhow::anyhow!("stdout: cannot write the JSON: {e}"))?;
         return Ok(());
     }
     println!(
-        "{} scene {} (id {}{}): {} agents forecast by {}",
+        "{} scene {} (id {}{}): {} agents forecast by {}, {not_forecast} not (outside the crop)",
         args.scene.display(),
         args.index,
         scene.id,
@@ -242,8 +266,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         forecast.agents.len(),
         fc.name()
     );
+    // an AV1 CSV's TRACK_IDs are 36 characters
+    let w = ids.as_ref().map_or(10, |v| v.iter().map(String::len).max().unwrap_or(10).max(10));
     println!(
-        "{:>10}  {:<6}  {:>14}  {:>14}  {:>12}  {:>7}",
+        "{:>w$}  {:<6}  {:>14}  {:>14}  {:>12}  {:>7}",
         "track", "kind", "end x (m)", "end y (m)", "displ. (m)", "prob."
     );
     for a in &forecast.agents {
@@ -252,7 +278,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let disp = best.displacement.map(|d| format!("{d:.3}")).unwrap_or_else(|| "-".into());
         let prob = best.probability.map(|p| format!("{p:.3}")).unwrap_or_else(|| "-".into());
         let kind = if a.kind == Kind::Target { "target" } else { "agent" };
-        println!("{:>10}  {kind:<6}  {:>14.3}  {:>14.3}  {disp:>12}  {prob:>7}", a.track, end[0], end[1]);
+        let track = id_of(a.track).cloned().unwrap_or_else(|| a.track.to_string());
+        println!("{track:>w$}  {kind:<6}  {:>14.3}  {:>14.3}  {disp:>12}  {prob:>7}", end[0], end[1]);
     }
     if let Some(png) = &args.plot {
         eprintln!("wrote {}", png.display());

@@ -155,6 +155,18 @@ pub fn read_file(path: &Path) -> Result<Scene, ImportError> {
 
 /// Read one Argoverse 1 CSV file into a scene, with what the import counted.
 pub fn read_file_stats(path: &Path) -> Result<(Scene, FileStats), ImportError> {
+    let (shown, text) = read_text(path)?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let id = file_number(path).ok_or_else(|| ImportError::File {
+        path: shown.clone(),
+        kind: ErrorKind::Name,
+        msg: "file name is not `<number>.csv` (the number is the scene id)".into(),
+    })?;
+    parse(&shown, id, &name, &text)
+}
+
+/// The file's text and its name as shown in errors.
+fn read_text(path: &Path) -> Result<(String, String), ImportError> {
     let shown = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|error| ImportError::Io { path: shown.clone(), error })?;
     let text = String::from_utf8(bytes).map_err(|e| {
@@ -166,13 +178,17 @@ pub fn read_file_stats(path: &Path) -> Result<(Scene, FileStats), ImportError> {
             msg: format!("not UTF-8 (byte {})", valid.len()),
         }
     })?;
+    Ok((shown, text))
+}
+
+/// Read one Argoverse 1 CSV file of any name into a scene for `predict`, with each track's original `TRACK_ID`
+/// (`ids[track]`, for the scene's track numbers). The scene id is the file's number for a file named `<n>.csv`,
+/// else 0; the name is the file name.
+pub fn read_any_name(path: &Path) -> Result<(Scene, Vec<String>), ImportError> {
+    let (shown, text) = read_text(path)?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let id = file_number(path).ok_or_else(|| ImportError::File {
-        path: shown.clone(),
-        kind: ErrorKind::Name,
-        msg: "file name is not `<number>.csv` (the number is the scene id)".into(),
-    })?;
-    parse(&shown, id, &name, &text)
+    let (scene, _, ids) = parse_ids(&shown, file_number(path).unwrap_or(0), &name, &text)?;
+    Ok((scene, ids))
 }
 
 /// The number `n` of a file named `<n>.csv`.
@@ -198,6 +214,11 @@ struct Row {
 /// Parse the text of one file (a leading byte-order mark is ignored). `path` is used in error messages only; `id`
 /// and `name` become the scene's.
 pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, FileStats), ImportError> {
+    parse_ids(path, id, name, text).map(|(s, f, _)| (s, f))
+}
+
+/// [`parse`], also giving the `TRACK_ID` of each track number (the order of first appearance).
+fn parse_ids(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, FileStats, Vec<String>), ImportError> {
     let at = |line: usize, kind: ErrorKind, msg: String| ImportError::Line { path: path.to_string(), line, kind, msg };
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate().map(|(k, l)| (k + 1, l.strip_suffix('\r').unwrap_or(l)));
@@ -211,6 +232,7 @@ pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, File
     let mut ids: HashMap<&str, usize> = HashMap::new();
     // Per track: object type and first line.
     let mut tracks: Vec<(&str, usize)> = Vec::new();
+    let mut names: Vec<&str> = Vec::new();
     let mut rows = Vec::new();
     let mut city: Option<&str> = None;
     let mut agent: Option<usize> = None;
@@ -266,6 +288,7 @@ pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, File
         let track = *ids.entry(track_id).or_insert(next);
         if track == next {
             tracks.push((obj, line));
+            names.push(track_id);
             if obj == "AGENT" {
                 if let Some(a) = agent {
                     return Err(at(
@@ -342,7 +365,7 @@ pub fn parse(path: &str, id: i64, name: &str, text: &str) -> Result<(Scene, File
         let kind = if t == agent { Kind::Target } else { Kind::Agent };
         instances.push(Instance { kind, track: t as i64, points, future });
     }
-    Ok((Scene { id, name: name.to_string(), instances }, stats))
+    Ok((Scene { id, name: name.to_string(), instances }, stats, names.into_iter().map(String::from).collect()))
 }
 
 /// Rank of `ts` among `stamps` (sorted), exact or within [`SNAP_TOLERANCE_S`]; `(rank, snapped)`.
