@@ -126,7 +126,7 @@ pub struct RawInstance {
 /// Decodes instances until the input ends: per instance a kind byte, a track id, a point count and the points. A
 /// flag bit makes the frames of an agent increase so that most scenes validate; without it they are arbitrary.
 pub fn instances(r: &mut Reader<'_>, max_points: usize) -> Vec<RawInstance> {
-    let mut out = Vec::new();
+    let mut out: Vec<RawInstance> = Vec::new();
     while !r.is_empty() {
         let head = r.u8();
         let kind = match head % 3 {

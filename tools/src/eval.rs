@@ -89,6 +89,8 @@ pub struct Evaluation {
     /// How often the top-ranked mode is the best, and the calibration of the mode probabilities
     /// ([`crate::reliability`]).
     pub calibration: Calibration,
+    /// Agents not forecast, summed over the scenes: every point of theirs outside the crop (docs/ENGINE.md).
+    pub agents_not_forecast: usize,
 }
 
 /// Forecast every scene and compute the metrics. `progress` is called after each scene.
@@ -103,11 +105,14 @@ pub fn evaluate(
     let mut acc = Accumulator::default();
     let mut rel = Reliability::default();
     let mut min_fde6 = Vec::with_capacity(scenes.len());
+    let mut agents_not_forecast = 0;
     for (si, scene) in scenes.iter().enumerate() {
         let at = || format!("{label}: scene {si} (id {})", scene.id);
         let target = scene.target().ok_or_else(|| anyhow::anyhow!("{}: no single target", at()))?;
         let forecast = fc.forecast(scene).map_err(|e| anyhow::anyhow!("{}: {e}", at()))?;
         let t = forecast.target().ok_or_else(|| anyhow::anyhow!("{}: the forecast has no target", at()))?;
+        let in_scene = scene.instances.iter().filter(|i| i.kind != dataset::Kind::Lane).count();
+        agents_not_forecast += in_scene.saturating_sub(forecast.agents.len());
         let modes: Vec<&[[f64; 2]]> = t.modes.iter().map(|m| m.trajectory.as_slice()).collect();
         let m = metrics::scene_metrics(&modes, target).map_err(|e| anyhow::anyhow!("{}: {e}", at()))?;
         acc.add(&m);
@@ -119,7 +124,7 @@ pub fn evaluate(
     }
     let metrics = acc.finish().ok_or_else(|| anyhow::anyhow!("{label}: no scene to evaluate"))?;
     let calibration = rel.finish().ok_or_else(|| anyhow::anyhow!("{label}: no scene to evaluate"))?;
-    Ok(Evaluation { metrics, min_fde6, calibration })
+    Ok(Evaluation { metrics, min_fde6, calibration, agents_not_forecast })
 }
 
 /// One picture of `eval --plot-dir`.
@@ -188,6 +193,8 @@ struct JsonOut {
     split: &'static str,
     precision: &'static str,
     skipped_files: usize,
+    /// Agents not forecast (outside the crop), summed over the scenes.
+    agents_not_forecast: usize,
     /// The top mode's hit rate and the probabilities' calibration (`ece` null without mode scores).
     calibration: Calibration,
     /// The pictures of `--plot-dir` (absent without it).
@@ -233,6 +240,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             split: args.split.name(),
             precision: fc.precision(),
             skipped_files: data.skipped,
+            agents_not_forecast: ev.agents_not_forecast,
             calibration: ev.calibration.clone(),
             plots,
             stability,

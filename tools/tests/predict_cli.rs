@@ -130,3 +130,20 @@ fn the_readmes_output_file_is_git_ignored() {
     let ignore = std::fs::read_to_string(root().join(".gitignore")).unwrap();
     assert!(ignore.lines().any(|l| l == out || l == format!("/{out}")), "{out} is not in .gitignore");
 }
+
+#[test]
+fn eval_counts_the_agents_predict_does_not_forecast() {
+    // eval --json's agents_not_forecast is the sum of predict's over the dataset's scenes
+    let data = "tests/fixtures/av1_val.tpcnd";
+    let per_scene: u64 = ["0", "1"]
+        .iter()
+        .map(|i| {
+            let v = json(&run(&["predict", "--model", MODEL, "--scene", data, "--index", i, "--json"]));
+            v["agents_not_forecast"].as_u64().unwrap()
+        })
+        .sum();
+    let v = json(&run(&["eval", "--model", MODEL, "--data", data, "--json"]));
+    assert_eq!(v["scenes"], 2);
+    assert_eq!(v["agents_not_forecast"].as_u64(), Some(per_scene));
+    assert!(per_scene > 0, "3463.csv has an agent outside the crop");
+}
