@@ -223,8 +223,9 @@ typedef struct tpcn_error_info {
     // A limit: capacity (capacity, too many instances/points), length in the header (`MODEL_LENGTH`), header size
     // (`MODEL_TOO_SHORT`), supported version (`MODEL_VERSION`), stored CRC (`MODEL_CHECKSUM`).
     int64_t limit;
-    // A value: the first instance (`SCENE_TWO_TARGETS`, `SCENE_DUPLICATE_TRACK`), needed (capacity), bytes given (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC,
-    // dtype code (`MODEL_TENSOR_DTYPE`), offset of the byte (`MODEL_PADDING`).
+    // A value: the first instance (`SCENE_TWO_TARGETS`, `SCENE_DUPLICATE_TRACK`), needed (capacity), bytes given
+    // (`MODEL_LENGTH`, `MODEL_TOO_SHORT`), version found, computed CRC, dtype code (`MODEL_TENSOR_DTYPE`), offset
+    // of the byte (`MODEL_PADDING`).
     int64_t value;
     // The Rust API's message, NUL-terminated, ASCII (e.g. "scene: instance 3 point 7: frame 25 out of range").
     char message[160];
