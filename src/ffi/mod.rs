@@ -84,16 +84,23 @@ pub const TPCN_ENGINE_INT8_SMALL: TpcnEngineKind = 2;
 pub const TPCN_SCENE_MAX_POINTS: usize = 8192;
 /// The most instances a scene may hold, `TPCN_ENGINE_ANY`.
 pub const TPCN_SCENE_MAX_INSTANCES: usize = 1024;
+/// The largest accepted `|x|` and `|y|` of a scene point, metres (`TPCN_STATUS_SCENE_COORDINATE_OUT_OF_RANGE`).
+pub const TPCN_MAX_COORDINATE: f64 = 1e7;
+/// The largest accepted distance between consecutive points of one agent, metres per frame of gap
+/// (`TPCN_STATUS_SCENE_TOO_FAST`).
+pub const TPCN_MAX_STEP: f64 = 100.0;
+// the header's limits are the core's
+const _: () = assert!(TPCN_MAX_COORDINATE == crate::scene::MAX_COORDINATE && TPCN_MAX_STEP == crate::scene::MAX_STEP);
 /// The most forecast agents (target included) of one prediction, `TPCN_ENGINE_ANY`.
 pub const TPCN_MAX_AGENTS: usize = 256;
 /// Alignment of the engine memory, bytes, `TPCN_ENGINE_ANY` (also `tpcn_engine_align`).
 pub const TPCN_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 64-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_ENGINE_SIZE: usize = 16_082_992;
+pub const TPCN_ENGINE_SIZE: usize = 16_083_008;
 /// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 32-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_ENGINE_SIZE: usize = 16_079_536;
+pub const TPCN_ENGINE_SIZE: usize = 16_079_552;
 
 /// The most points a scene may hold, `TPCN_ENGINE_INT8`.
 pub const TPCN_INT8_SCENE_MAX_POINTS: usize = 8192;
@@ -120,10 +127,10 @@ pub const TPCN_INT8_SMALL_MAX_AGENTS: usize = 16;
 pub const TPCN_INT8_SMALL_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory of `TPCN_ENGINE_INT8_SMALL` on targets with 64-bit pointers.
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_INT8_SMALL_ENGINE_SIZE: usize = 390_064;
+pub const TPCN_INT8_SMALL_ENGINE_SIZE: usize = 390_080;
 /// Bytes of engine memory of `TPCN_ENGINE_INT8_SMALL` on targets with 32-bit pointers.
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_INT8_SMALL_ENGINE_SIZE: usize = 386_608;
+pub const TPCN_INT8_SMALL_ENGINE_SIZE: usize = 386_624;
 
 const _: () = {
     assert!(TPCN_BLOB_FORMAT_VERSION == blob::FORMAT_VERSION);
