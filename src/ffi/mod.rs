@@ -232,6 +232,30 @@ pub unsafe extern "C" fn tpcn_engine_get_info(engine: *mut TpcnEngine, info: *mu
     unsafe { with_state(engine, f) }
 }
 
+/// The C ABI's engine kinds as Rust sees them (for tools that report them; C uses `tpcn_engine_kind_info`): the
+/// description of `kind`, if it is one of `TPCN_ENGINE_*`.
+pub fn engine_kind_info(kind: TpcnEngineKind) -> Option<TpcnEngineInfo> {
+    kind_info(kind)
+}
+
+/// The C name of engine kind `kind` (`"TPCN_ENGINE_INT8"`), if it is one.
+pub fn engine_kind_name(kind: TpcnEngineKind) -> Option<&'static str> {
+    kind_info(kind).map(|_| fault::kind_name(kind))
+}
+
+/// `tpcn_model_check_kind` for Rust callers (tools): the details it gives for the blob `bytes` and an engine of
+/// kind `kind` (status `TpcnStatus::Ok` if that engine runs it).
+pub fn model_check_kind(kind: TpcnEngineKind, bytes: &[u8]) -> TpcnErrorInfo {
+    let result = match kind_info(kind) {
+        None => Err(Fault::EngineKind { kind }),
+        Some(_) => check_model(kind, bytes).map(|_| ()),
+    };
+    match result {
+        Ok(()) => TpcnErrorInfo::new(TpcnStatus::Ok),
+        Err(f) => f.info(),
+    }
+}
+
 /// The static message of a status ("unknown status" for a value that is none), NUL-terminated; never NULL.
 #[no_mangle]
 pub extern "C" fn tpcn_status_str(status: i32) -> *const c_char {

@@ -76,6 +76,15 @@ impl TpcnErrorInfo {
         info
     }
 
+    /// The message as text (up to its NUL; ASCII by construction).
+    pub fn message_text(&self) -> &str {
+        let n = self.message.iter().position(|&c| c == 0).unwrap_or(self.message.len());
+        // SAFETY: `c_char` (i8 or u8) and `u8` have the same size and alignment and every bit pattern is valid
+        // for both; `n <= 160`, inside the array.
+        let bytes = unsafe { core::slice::from_raw_parts(self.message.as_ptr().cast::<u8>(), n) };
+        core::str::from_utf8(bytes).unwrap_or("")
+    }
+
     pub(super) fn with_message(mut self, args: fmt::Arguments<'_>) -> TpcnErrorInfo {
         self.message = [0; 160];
         let mut buf = MessageBuf::new(&mut self.message);

@@ -280,8 +280,30 @@ pub struct Report {
     pub int8_engine_bytes: usize,
     /// Bytes of the core `Scene` buffer.
     pub scene_bytes: usize,
+    /// The engine memory of each engine kind of the C ABI (`tpcn_engine_size_of`, this host: engine, scene and
+    /// model views): what a C program provides to `tpcn_engine_init_kind`.
+    pub c_engine_bytes: Vec<CEngineBytes>,
     /// Bytes of the model blob.
     pub model_bytes: usize,
+}
+
+/// One engine kind of the C ABI and its memory.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CEngineBytes {
+    /// The C name (`TPCN_ENGINE_INT8_SMALL`).
+    pub kind: String,
+    /// `tpcn_engine_size_of(kind)`.
+    pub bytes: usize,
+    /// Whether it runs the benchmarked model (`tpcn_model_check_kind`).
+    pub runs_model: bool,
+}
+
+/// The C ABI's engine kinds, their memory and whether they run `model_bytes`.
+fn c_engine_bytes(model_bytes: &[u8]) -> Vec<CEngineBytes> {
+    crate::inspect::c_engines(model_bytes)
+        .into_iter()
+        .map(|e| CEngineBytes { kind: e.kind, bytes: e.memory_bytes, runs_model: e.refuses.is_none() })
+        .collect()
 }
 
 /// Mean MACs per scene by stage.
@@ -500,6 +522,7 @@ pub fn bench(args: &Args, show_bar: bool) -> Result<Report> {
         engine_bytes: DefaultEngine::MEMORY_BYTES,
         int8_engine_bytes: DefaultInt8Engine::MEMORY_BYTES,
         scene_bytes: std::mem::size_of::<tpcn::Scene>(),
+        c_engine_bytes: c_engine_bytes(&model_bytes),
         model_bytes: model_bytes.len(),
     })
 }
@@ -546,6 +569,15 @@ pub fn run(args: Args) -> Result<()> {
         r.scene_bytes,
         r.model_bytes
     );
+    let kinds: Vec<String> = r
+        .c_engine_bytes
+        .iter()
+        .map(|e| {
+            let runs = if e.runs_model { "" } else { ", not this model" };
+            format!("{} {} bytes ({:.2} MiB{runs})", e.kind, e.bytes, e.bytes as f64 / (1u64 << 20) as f64)
+        })
+        .collect();
+    println!("C engines   {} (tpcn_engine_size_of: engine, scene, model views)", kinds.join("; "));
     Ok(())
 }
 

@@ -143,6 +143,52 @@ pub struct EngineFit {
     pub refuses: Option<String>,
 }
 
+/// One engine kind of the C ABI (`tpcn_engine_init_kind`, docs/C_API.md "Which engine") and whether it runs
+/// the model.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CEngineFit {
+    /// The C name, `TPCN_ENGINE_ANY`, `TPCN_ENGINE_INT8` or `TPCN_ENGINE_INT8_SMALL`.
+    pub kind: String,
+    /// Its value.
+    pub value: u32,
+    /// `tpcn_engine_size_of(kind)` on this host: the engine memory a C program provides (engine, scene, model views).
+    pub memory_bytes: usize,
+    /// The precisions it runs: `f32, f16, int8` or `int8`.
+    pub runs: String,
+    /// The most points of a scene.
+    pub scene_max_points: usize,
+    /// The most instances of a scene.
+    pub scene_max_instances: usize,
+    /// The most forecast agents.
+    pub max_agents: usize,
+    /// `null` if it runs this model, else `tpcn_model_check_kind`'s message.
+    pub refuses: Option<String>,
+}
+
+/// The C ABI's engine kinds for `bytes`.
+pub fn c_engines(bytes: &[u8]) -> Vec<CEngineFit> {
+    use tpcn::ffi;
+    [ffi::TPCN_ENGINE_ANY, ffi::TPCN_ENGINE_INT8, ffi::TPCN_ENGINE_INT8_SMALL]
+        .into_iter()
+        .filter_map(|k| {
+            let info = ffi::engine_kind_info(k)?;
+            Some(CEngineFit {
+                kind: ffi::engine_kind_name(k)?.to_string(),
+                value: k,
+                memory_bytes: info.size,
+                runs: if info.runs_float == 1 { "f32, f16, int8" } else { "int8" }.to_string(),
+                scene_max_points: info.scene_max_points,
+                scene_max_instances: info.scene_max_instances,
+                max_agents: info.max_agents,
+                refuses: {
+                    let check = ffi::model_check_kind(k, bytes);
+                    (check.status != ffi::TpcnStatus::Ok).then(|| check.message_text().to_string())
+                },
+            })
+        })
+        .collect()
+}
+
 /// Multiply-accumulates by unit of work, from [`Counters::macs`] (docs/PERFORMANCE.md, "MAC count").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct MacsPerUnit {
@@ -221,6 +267,8 @@ pub struct Report {
     pub needs: Needs,
     /// The engines that can run it, with their memory.
     pub engines: Vec<EngineFit>,
+    /// The engine kinds of the C ABI, with their memory, and whether each runs it.
+    pub c_engines: Vec<CEngineFit>,
     /// MACs per unit of work (absent if the config is invalid).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub macs: Option<MacsPerUnit>,
@@ -388,6 +436,7 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> anyhow::Result<Report> {
         tensors,
         needs,
         engines,
+        c_engines: c_engines(bytes),
         macs: cfg.validate().is_ok().then(|| macs_per_unit(&cfg)),
         config,
     })
@@ -471,6 +520,19 @@ fn print_text(r: &Report) {
     for e in &r.engines {
         let verdict = e.refuses.as_ref().map_or("runs this model".to_string(), |why| format!("refuses: {why}"));
         println!("  {:<40} {}  {verdict}", e.engine, mib(e.memory_bytes));
+    }
+    println!("C ABI engines   tpcn_engine_init_kind (docs/C_API.md, \"Which engine\"), this host's sizes");
+    for e in &r.c_engines {
+        let verdict = e.refuses.as_ref().map_or("runs this model".to_string(), |why| format!("refuses: {why}"));
+        println!(
+            "  {:<24} {}  {} models, scene {} points / {} instances, {} agents  {verdict}",
+            e.kind,
+            mib(e.memory_bytes),
+            e.runs,
+            e.scene_max_points,
+            e.scene_max_instances,
+            e.max_agents
+        );
     }
     match &r.macs {
         Some(m) => {
@@ -618,6 +680,12 @@ mod tests {
         let fc1 = r.tensors.iter().find(|t| t.name == "head.fc1.weight").unwrap();
         assert_eq!((fc1.shape.clone(), fc1.bytes, fc1.dtype.as_str()), (vec![16, 16], 16 * 16 * 2, "f16"));
         assert!(r.engines.iter().all(|e| e.refuses.is_none()), "{:?}", r.engines);
+        // an f16 model: only the all-precision C engine kind runs it
+        let kinds: Vec<(&str, bool)> = r.c_engines.iter().map(|e| (e.kind.as_str(), e.refuses.is_none())).collect();
+        assert_eq!(kinds, [("TPCN_ENGINE_ANY", true), ("TPCN_ENGINE_INT8", false), ("TPCN_ENGINE_INT8_SMALL", false)]);
+        assert!(r.c_engines[1].refuses.as_deref().unwrap().contains("int8 models only"), "{:?}", r.c_engines);
+        assert_eq!(r.c_engines[2].memory_bytes, tpcn::ffi::TPCN_INT8_SMALL_ENGINE_SIZE);
+        assert_eq!((r.c_engines[2].scene_max_points, r.c_engines[2].max_agents), (2048, 16));
         let last = buf.len() - 1;
         buf[last] ^= 0x01;
         let r = inspect(Path::new("m.tpcn"), &buf).unwrap();
