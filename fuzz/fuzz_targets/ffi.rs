@@ -1,8 +1,9 @@
 //! The C ABI driven by a byte script: random call sequences, NULL and misaligned pointers, zero lengths, calls
-//! before init and after deinit, out-of-range kinds, indices and statuses, overlapping memory, corrupted blobs;
-//! every argument the C contract (include/tpcn.h, docs/C_API.md) allows a caller to pass. Oracle: a shadow of the
-//! same calls on the Rust API predicts every returned status, the last-error record, the scene counts, and every
-//! bit of every copied and zero-copy result.
+//! before init and after deinit, out-of-range kinds, indices and statuses, overlapping memory, corrupted blobs,
+//! every engine kind (`TPCN_ENGINE_ANY`, `_INT8`, `_INT8_SMALL`, and values that are none); every argument the C
+//! contract (include/tpcn.h, docs/C_API.md) allows a caller to pass. Oracle: a shadow of the same calls on the Rust
+//! API (the engine and scene of the kind initialised) predicts every returned status, the last-error record, the
+//! scene counts, and every bit of every copied and zero-copy result.
 #![no_main]
 
 use std::ffi::{c_char, c_void, CStr};
@@ -11,7 +12,7 @@ use std::sync::Mutex;
 
 use libfuzzer_sys::fuzz_target;
 use tpcn::ffi::*;
-use tpcn::{Engine, Error, Kind, Model, Point, Resource, Scene, SceneError};
+use tpcn::{Engine, Error, Int8Engine, Kind, Model, Point, Resource, Scene, SceneError};
 use tpcn_fuzz::{model, model_blob, Reader};
 
 #[repr(C, align(16))]
@@ -24,12 +25,60 @@ struct Buffers {
     blank: Vec<Chunk>,
 }
 static BUF: Mutex<Option<Buffers>> = Mutex::new(None);
-/// The shadow: the Rust API on the same calls (statics: megabytes, never on the stack).
+/// The engine and scene of `TPCN_ENGINE_INT8_SMALL` (docs/C_API.md, "Which engine").
+type SmallEngine = Int8Engine<1024, 128, 1024, 16>;
+type SmallScene = Scene<2048, 128>;
+
+/// The shadow: the Rust API on the same calls (statics: megabytes, never on the stack), the engine and scene of
+/// the kind last initialised (`kind`).
 struct ShadowApi {
+    kind: TpcnEngineKind,
     engine: Engine,
+    int8: Int8Engine,
     scene: Scene,
+    small: SmallEngine,
+    small_scene: SmallScene,
 }
-static API: Mutex<ShadowApi> = Mutex::new(ShadowApi { engine: Engine::new(), scene: Scene::new() });
+static API: Mutex<ShadowApi> = Mutex::new(ShadowApi {
+    kind: TPCN_ENGINE_ANY,
+    engine: Engine::new(),
+    int8: Int8Engine::new(),
+    scene: Scene::new(),
+    small: SmallEngine::new(),
+    small_scene: SmallScene::new(),
+});
+
+impl ShadowApi {
+    fn small(&self) -> bool {
+        self.kind == TPCN_ENGINE_INT8_SMALL
+    }
+    fn clear(&mut self) {
+        self.scene.clear();
+        self.small_scene.clear();
+    }
+    fn add(&mut self, kind: Kind, track: i64, points: &[Point]) -> Result<usize, SceneError> {
+        if self.small() {
+            self.small_scene.add(kind, track, points)
+        } else {
+            self.scene.add(kind, track, points)
+        }
+    }
+    fn counts(&self) -> (usize, usize) {
+        if self.small() {
+            (self.small_scene.instance_count(), self.small_scene.point_count())
+        } else {
+            (self.scene.instance_count(), self.scene.point_count())
+        }
+    }
+    fn predict(&mut self, model: &Model<'_>) -> Result<Vec<TpcnForecastBits>, Error> {
+        let bits = |p: tpcn::Prediction<'_>| p.agents.iter().map(rust_bits).collect();
+        match self.kind {
+            TPCN_ENGINE_INT8 => self.int8.predict(model, &self.scene).map(bits),
+            TPCN_ENGINE_INT8_SMALL => self.small.predict(model, &self.small_scene).map(bits),
+            _ => self.engine.predict(model, &self.scene).map(bits),
+        }
+    }
+}
 
 fn scene_status(e: &SceneError) -> TpcnStatus {
     use TpcnStatus as S;
@@ -59,8 +108,8 @@ fn engine_status(e: &Error) -> TpcnStatus {
             Resource::Nsample => S::CapacityNsample,
             Resource::Width => S::CapacityWidth,
             Resource::HeadWidth => S::CapacityHeadWidth,
-            // the C API's engine (and this shadow) is `Engine`, which runs every precision
-            Resource::Precision => panic!("Engine reported a precision capacity error: only Int8Engine does"),
+            // the model is int8: every kind runs it
+            Resource::Precision => panic!("a precision error on the int8 model"),
         },
     }
 }
@@ -127,7 +176,6 @@ fuzz_target!(|data: &[u8]| {
     let b = &mut *api;
     let mem = bufs.mem.as_mut_ptr().cast::<u8>();
     let blank = bufs.blank.as_mut_ptr().cast::<u8>();
-    let size = tpcn_engine_size();
     // every input starts from released memory
     unsafe { tpcn_engine_deinit(mem.cast()) };
     let mut sh = Shadow::default();
@@ -154,8 +202,18 @@ fuzz_target!(|data: &[u8]| {
         let on_mem = sel % 8 >= 3;
         match op % 14 {
             0 => {
-                // tpcn_engine_init with one argument fault (or none)
+                // tpcn_engine_init (or _init_kind, of any kind or none) with one argument fault (or none)
                 let fault = r.u8() % 10;
+                let ksel = r.u8();
+                let kind: TpcnEngineKind = match ksel % 8 {
+                    0..=2 => TPCN_ENGINE_ANY,
+                    3 | 4 => TPCN_ENGINE_INT8,
+                    5 | 6 => TPCN_ENGINE_INT8_SMALL,
+                    _ => (u32::from(ksel) << 24) | 3,
+                };
+                let known = tpcn_engine_size_of(kind) != 0;
+                // the memory holds the largest kind; an unknown kind is offered all of it
+                let size = if known { tpcn_engine_size_of(kind) } else { tpcn_engine_size() };
                 let mut out: *mut TpcnEngine = blank.cast();
                 let mut out_buf = [0usize; 2];
                 let outp: *mut *mut TpcnEngine = match fault {
@@ -173,14 +231,22 @@ fuzz_target!(|data: &[u8]| {
                     _ => (mem, size + 16 * (r.u8() as usize % 8), model_bytes.as_ptr(), model_bytes.len()),
                 };
                 let want = match fault {
-                    1 | 3 | 7 => TpcnStatus::NullPointer,
-                    2 | 4 => TpcnStatus::Misaligned,
+                    1 => TpcnStatus::NullPointer,
+                    2 => TpcnStatus::Misaligned,
+                    // the kind is checked after the out pointer, before everything else
+                    _ if !known => TpcnStatus::InvalidEngineKind,
+                    3 | 7 => TpcnStatus::NullPointer,
+                    4 => TpcnStatus::Misaligned,
                     5 => TpcnStatus::MemoryTooSmall,
                     6 => TpcnStatus::Overlap,
                     8 => TpcnStatus::ModelLength,
                     _ => TpcnStatus::Ok,
                 };
-                let got = unsafe { tpcn_engine_init(m.cast(), ml, bp.cast(), bl, outp) };
+                let got = if kind == TPCN_ENGINE_ANY && ksel & 0x80 != 0 {
+                    unsafe { tpcn_engine_init(m.cast(), ml, bp.cast(), bl, outp) }
+                } else {
+                    unsafe { tpcn_engine_init_kind(kind, m.cast(), ml, bp.cast(), bl, outp) }
+                };
                 assert_eq!(got, want, "init fault {fault}");
                 if fault != 1 && fault != 2 {
                     let exp: *mut TpcnEngine = if want == TpcnStatus::Ok { mem.cast() } else { ptr::null_mut() };
@@ -188,7 +254,8 @@ fuzz_target!(|data: &[u8]| {
                 }
                 if want == TpcnStatus::Ok {
                     sh = Shadow { live: true, result: None, last: None };
-                    b.scene.clear();
+                    b.kind = kind;
+                    b.clear();
                 }
             }
             1 => {
@@ -204,7 +271,7 @@ fuzz_target!(|data: &[u8]| {
                 let got = unsafe { tpcn_scene_clear(handle) };
                 assert_eq!(got, gate.unwrap_or(TpcnStatus::Ok));
                 if gate.is_none() {
-                    b.scene.clear();
+                    b.clear();
                 }
             }
             3 => {
@@ -241,7 +308,7 @@ fuzz_target!(|data: &[u8]| {
                         None => TpcnStatus::InvalidKind,
                         Some(_) if n > 0 && (px.is_null() || py.is_null() || pfr.is_null()) => TpcnStatus::NullPointer,
                         Some(_) if pf % 4 == 1 => TpcnStatus::Misaligned,
-                        Some(k) => match b.scene.add(k, track, &pts(&xs, &ys, &fs)) {
+                        Some(k) => match b.add(k, track, &pts(&xs, &ys, &fs)) {
                             Ok(i) => {
                                 if pf % 4 >= 2 {
                                     assert_eq!(idx[0], i, "the index written");
@@ -296,13 +363,13 @@ fuzz_target!(|data: &[u8]| {
                     } else if kinds.iter().any(|&k| k > 2) {
                         TpcnStatus::InvalidKind
                     } else {
-                        b.scene.clear();
+                        b.clear();
                         let mut at = 0;
                         let mut st = TpcnStatus::Ok;
                         for ((&k, &t), &l) in kinds.iter().zip(&tracks).zip(&lengths) {
                             let kind = [Kind::Target, Kind::Agent, Kind::Lane][k as usize];
                             let e = at + l as usize;
-                            if let Err(err) = b.scene.add(kind, t, &pts(&xs[at..e], &ys[at..e], &fs[at..e])) {
+                            if let Err(err) = b.add(kind, t, &pts(&xs[at..e], &ys[at..e], &fs[at..e])) {
                                 st = scene_status(&err);
                                 break;
                             }
@@ -314,15 +381,15 @@ fuzz_target!(|data: &[u8]| {
                 assert_eq!(got, want, "scene_set");
                 if gate.is_none() && want != TpcnStatus::Ok {
                     // documented: on error the scene is empty
-                    b.scene.clear();
+                    b.clear();
                     sh.last = Some(want);
                 }
             }
             5 => {
                 let got = unsafe { tpcn_predict(handle) };
-                let want = gate.unwrap_or_else(|| match b.engine.predict(rust_model, &b.scene) {
+                let want = gate.unwrap_or_else(|| match b.predict(rust_model) {
                     Ok(p) => {
-                        sh.result = Some(p.agents.iter().map(rust_bits).collect());
+                        sh.result = Some(p);
                         TpcnStatus::Ok
                     }
                     Err(e) => {
@@ -435,10 +502,28 @@ fuzz_target!(|data: &[u8]| {
                 let mut info = std::mem::MaybeUninit::<TpcnErrorInfo>::zeroed();
                 let ip = if how & 0x20 != 0 { ptr::null_mut() } else { info.as_mut_ptr() };
                 let bp: *const c_void = if null { ptr::null() } else { bytes.as_ptr().cast() };
-                let got = unsafe { tpcn_model_check(bp, bytes.len(), ip) };
-                let ok = !null && Model::from_bytes(&bytes).is_ok();
-                if null && !bytes.is_empty() {
+                // the kind: ANY through tpcn_model_check, or tpcn_model_check_kind of a kind or none
+                let kind: TpcnEngineKind = match (how >> 2) % 4 {
+                    0 => TPCN_ENGINE_ANY,
+                    1 => TPCN_ENGINE_INT8,
+                    2 => TPCN_ENGINE_INT8_SMALL,
+                    _ => 3 + u32::from(how),
+                };
+                let got = if kind == TPCN_ENGINE_ANY && how & 0x10 != 0 {
+                    unsafe { tpcn_model_check(bp, bytes.len(), ip) }
+                } else {
+                    unsafe { tpcn_model_check_kind(kind, bp, bytes.len(), ip) }
+                };
+                let known = tpcn_engine_size_of(kind) != 0;
+                // int8 kinds run int8 models only
+                let precision = |m: &Model<'_>| kind == TPCN_ENGINE_ANY || m.is_int8();
+                let ok = known && !null && Model::from_bytes(&bytes).is_ok_and(|m| precision(&m));
+                if !known {
+                    assert_eq!(got, TpcnStatus::InvalidEngineKind);
+                } else if null && !bytes.is_empty() {
                     assert_eq!(got, TpcnStatus::NullPointer);
+                } else if Model::from_bytes(&bytes).is_ok_and(|m| !precision(&m)) {
+                    assert_eq!(got, TpcnStatus::ModelPrecision);
                 }
                 assert_eq!(got == TpcnStatus::Ok, ok, "model_check: {got:?}");
                 if !ip.is_null() {
@@ -452,6 +537,26 @@ fuzz_target!(|data: &[u8]| {
                 let text = unsafe { CStr::from_ptr(s as *const c_char) }.to_str().expect("ASCII");
                 assert!(!text.is_empty() && text.is_ascii());
                 assert_eq!(text == "unknown status", TpcnStatus::from_i32(v).is_none());
+                // the same value as an engine kind, and the handle's kind
+                let k = v as u32;
+                let mut info = std::mem::MaybeUninit::<TpcnEngineInfo>::zeroed();
+                let known = k <= TPCN_ENGINE_INT8_SMALL;
+                assert_eq!(tpcn_engine_size_of(k) != 0, known);
+                assert_eq!(tpcn_engine_align_of(k), if known { 16 } else { 0 });
+                let got = unsafe { tpcn_engine_kind_info(k, info.as_mut_ptr()) };
+                assert_eq!(got, if known { TpcnStatus::Ok } else { TpcnStatus::InvalidEngineKind });
+                if known {
+                    let i = unsafe { info.assume_init_ref() };
+                    assert_eq!((i.kind, i.size), (k, tpcn_engine_size_of(k)));
+                }
+                let got = unsafe { tpcn_engine_get_info(handle, info.as_mut_ptr()) };
+                assert_eq!(got, gate.unwrap_or(TpcnStatus::Ok), "engine_get_info");
+                if gate.is_none() {
+                    let i = unsafe { info.assume_init_ref() };
+                    assert_eq!(i.kind, b.kind);
+                    let cap = if b.small() { 2048 } else { 8192 };
+                    assert_eq!(i.scene_max_points, cap);
+                }
             }
             _ => {
                 let mut counts = [usize::MAX; 2];
@@ -461,11 +566,12 @@ fuzz_target!(|data: &[u8]| {
                 let got = unsafe { tpcn_scene_count(handle, pi, pp) };
                 assert_eq!(got, gate.unwrap_or(TpcnStatus::Ok));
                 if gate.is_none() {
+                    let (ni, np) = b.counts();
                     if !pi.is_null() {
-                        assert_eq!(counts[0], b.scene.instance_count());
+                        assert_eq!(counts[0], ni);
                     }
                     if !pp.is_null() {
-                        assert_eq!(counts[1], b.scene.point_count());
+                        assert_eq!(counts[1], np);
                     }
                 }
             }
