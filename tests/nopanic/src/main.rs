@@ -1,7 +1,7 @@
 //! Calls every entry point of the core's forecast path on inputs the optimiser cannot see (`black_box`): the
 //! Rust API (`Model::from_bytes`, `Scene::add`, `Scene::validate`, `Engine::check`, `Engine::predict`) and the C
-//! ABI (`tpcn_model_check`, `tpcn_engine_init`, `tpcn_scene_add`, `tpcn_scene_set`, `tpcn_predict`, the result
-//! calls). The core's panic handler (feature `panic-link-check`) calls an undefined symbol, so the binary links only
+//! ABI (`tpcn_model_check`, `_check_kind`, `tpcn_engine_init`, `_init_kind` with a kind it cannot see, so every
+//! kind's calls, `tpcn_scene_add`, `tpcn_scene_set`, `tpcn_predict`, the result calls). The core's panic handler (feature `panic-link-check`) calls an undefined symbol, so the binary links only
 //! if no panic path survives.
 #![no_std]
 #![no_main]
@@ -57,7 +57,15 @@ fn c_api() -> i32 {
     // SAFETY: the C contract: the pointers are valid for the lengths given, the memory is used for nothing else.
     unsafe {
         let mut st = tpcn_model_check(blob, len, info.as_mut_ptr()) as i32;
+        // an engine kind the optimiser cannot see: every kind's init (and, through the handle, every kind's calls)
+        let kind = black_box(TPCN_ENGINE_INT8_SMALL);
+        st += tpcn_model_check_kind(kind, blob, len, info.as_mut_ptr()) as i32;
+        st += tpcn_engine_init_kind(kind, mem, black_box(TPCN_ENGINE_SIZE), blob, len, &mut handle) as i32;
         st += tpcn_engine_init(mem, black_box(TPCN_ENGINE_SIZE), blob, len, &mut handle) as i32;
+        let mut ki = MaybeUninit::<TpcnEngineInfo>::uninit();
+        st += tpcn_engine_kind_info(kind, ki.as_mut_ptr()) as i32;
+        st += tpcn_engine_get_info(handle, ki.as_mut_ptr()) as i32;
+        st += (tpcn_engine_size_of(kind) + tpcn_engine_align_of(kind)) as i32;
         let xs = black_box([0.0f64; 32]);
         let ys = black_box([0.0f64; 32]);
         let fs = black_box([19i32; 32]);
