@@ -647,8 +647,9 @@ fn kinds_have_their_sizes_and_capacities() {
 
 #[test]
 fn bad_kinds_are_rejected() {
-    let model = blob();
-    let mut mem = Mem::of(TPCN_ENGINE_INT8_SMALL);
+    // the kind is checked before the memory and the model: neither needs to be valid (and Miri stays fast)
+    let model = [0u8; 64];
+    let mut mem = Mem(vec![Chunk([0xA5; 16]); 4]);
     for bad in [3, 7, u32::MAX] {
         let (s, e) = init_kind(bad, &mut mem, &model);
         assert_eq!((s, e), (TpcnStatus::InvalidEngineKind, ptr::null_mut()));
