@@ -1,10 +1,11 @@
 //! The kernels behind every layer of the network: the f32 matrix-vector product and the int8 tile product.
 //!
 //! Weights are read in place from the model blob (a `&[u8]` that may live in flash), little-endian, decoded on the
-//! fly: no alignment requirement, no `unsafe` outside the SIMD dot products. [`Kernel`] is the one interface the
+//! fly: no alignment requirement, no `unsafe` outside the SIMD code. [`Kernel`] is the one interface the
 //! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
-//! implementation per instruction set ([`Portable`] the reference, [`Sse2`], `Avx2`) and [`Native`], the best one
-//! the build enables.
+//! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`) and [`Native`], the best one
+//! this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or, in
+//! the `std` build, where run-time detection finds it; SSE2 otherwise.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::quant::record::Quant;
@@ -245,33 +246,111 @@ impl Kernel for Sse2 {
     }
 }
 
-/// x86-64 AVX2 (`vpmaddwd` on 256-bit registers), SSE2 for a length that is not a multiple of 16. Exists where the
-/// build enables AVX2 (`-C target-cpu=native` or `-C target-feature=+avx2`; chosen at compile time, as the no_std
-/// core has no run-time detection).
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-#[derive(Clone, Copy, Debug, Default)]
-pub struct Avx2;
+/// x86-64 AVX2 (`vpmaddwd` on 256-bit registers, the whole tile product compiled for AVX2), SSE2 for a length
+/// that is not a multiple of 16. A value exists only on a CPU that runs AVX2 ([`Avx2::new`]).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+pub struct Avx2 {
+    /// Private: only [`Avx2::new`] makes one, after the detection.
+    _detected: (),
+}
 
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-impl Kernel for Avx2 {
+#[cfg(target_arch = "x86_64")]
+impl Avx2 {
+    /// The AVX2 kernel, or `None` where this CPU does not run AVX2 ([`avx2_available`]).
     #[inline]
-    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
-        tile_core::<N>(spec, x, acc, |w, xs| simd::dots_avx2::<N>(w, xs).or_else(|| simd::dots_sse2::<N>(w, xs)));
+    pub fn new() -> Option<Self> {
+        avx2_available().then_some(Avx2 { _detected: () })
     }
 }
 
-/// The best kernel the build enables, the engine's default: `Avx2` where the build enables AVX2, else [`Sse2`]
-/// on x86-64, else [`Portable`].
+#[cfg(target_arch = "x86_64")]
+impl Kernel for Avx2 {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        // SAFETY: `self` exists, so `Avx2::new` found AVX2 (`avx2_available`: enabled at compile time, or
+        // detected on this CPU at run time), which is all `tile_avx2` requires.
+        #[allow(unsafe_code)]
+        unsafe {
+            simd::tile_avx2::<N>(spec, x, acc)
+        }
+    }
+}
+
+/// Whether this CPU runs AVX2: `true` where the build enables it (`target_feature = "avx2"`); else, in the `std`
+/// build, run-time detection (`std::is_x86_feature_detected!`, which detects once and caches the answer); `false`
+/// in `no_std` builds without it and under Miri (which does not run the detection).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+pub fn avx2_available() -> bool {
+    #[cfg(target_feature = "avx2")]
+    {
+        true
+    }
+    #[cfg(all(not(target_feature = "avx2"), any(test, feature = "std"), not(miri)))]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(all(not(target_feature = "avx2"), not(all(any(test, feature = "std"), not(miri)))))]
+    {
+        false
+    }
+}
+
+/// An instruction set an int8 kernel runs on (what [`Native`] chose: [`Native::isa`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// [`Portable`]: the portable loops (whatever the compiler vectorises them to).
+    Portable,
+    /// `Sse2`: x86-64 SSE2 `pmaddwd`.
+    Sse2,
+    /// `Avx2`: x86-64 AVX2 `vpmaddwd`.
+    Avx2,
+}
+
+impl Isa {
+    /// Lower-case name (`portable`, `sse2`, `avx2`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Isa::Portable => "portable",
+            Isa::Sse2 => "sse2",
+            Isa::Avx2 => "avx2",
+        }
+    }
+}
+
+/// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64,
+/// else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached
+/// detection (one load and branch).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
+
+impl Native {
+    /// The instruction set [`Native`]'s int8 products run on, on this CPU.
+    pub fn isa() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if avx2_available() {
+                Isa::Avx2
+            } else {
+                Isa::Sse2
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            Isa::Portable
+        }
+    }
+}
 
 impl Kernel for Native {
     #[inline]
     fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-        Avx2.tile_i8::<N>(spec, x, acc);
-        #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
-        Sse2.tile_i8::<N>(spec, x, acc);
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::new() {
+            Some(k) => k.tile_i8::<N>(spec, x, acc),
+            None => Sse2.tile_i8::<N>(spec, x, acc),
+        }
         #[cfg(not(target_arch = "x86_64"))]
         Portable.tile_i8::<N>(spec, x, acc);
     }
@@ -302,20 +381,25 @@ fn tile_core<const N: usize>(
     /// Weight columns widened per pass (a stack buffer; wider inputs take several passes).
     const KB: usize = 256;
     let TileSpec { w, k0, kp, rows, xstride, astride } = *spec;
+    // rows past the matrix have no weights: their products are zero and add nothing
+    let rows = rows.min(w.rows());
     let mut wb = [0i16; KB];
     let mut kb = 0;
     while kb < kp {
         let len = (kp - kb).min(KB);
         let xr: [&[i16]; N] = core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
         let wbk = wb.get_mut(..len).unwrap_or(&mut []);
+        // the weight columns of this pass inside the matrix, the same for every row; the columns past it are zero,
+        // set once per pass (no row writes them)
+        let real = w.cols().saturating_sub(k0 + kb).min(len);
+        if let Some(pad) = wbk.get_mut(real..) {
+            pad.fill(0);
+        }
         for o in 0..rows {
-            let row = w.row_i8(o).get(k0 + kb..).unwrap_or(&[]);
-            let row = row.get(..len).unwrap_or(row);
-            let (real, pad) = wbk.split_at_mut(row.len().min(len));
-            for (d, &s) in real.iter_mut().zip(row) {
+            let Some(row) = w.row_i8(o).get(k0 + kb..k0 + kb + real) else { continue };
+            for (d, &s) in wbk.iter_mut().zip(row) {
                 *d = s as i8 as i16;
             }
-            pad.fill(0);
             match dots(wbk, &xr) {
                 Some(sums) => {
                     for (p, s) in sums.iter().enumerate() {
@@ -341,13 +425,32 @@ fn tile_core<const N: usize>(
 /// then takes the portable loop).
 #[cfg(target_arch = "x86_64")]
 mod simd {
+    /// The tile product ([`super::tile_core`]) compiled for AVX2: the weight widening in 256-bit registers and
+    /// the dot products of [`dots_avx2`] (SSE2 [`dots_sse2`] for a length that is a multiple of 8 but not 16).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) unsafe fn tile_avx2<const N: usize>(spec: &super::TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        super::tile_core::<N>(spec, x, acc, |w, xs| {
+            // SAFETY: called only here, inside `tile_avx2`, which runs only where the CPU has AVX2 (this
+            // function's contract).
+            unsafe { dots_avx2::<N>(w, xs) }.or_else(|| dots_sse2::<N>(w, xs))
+        });
+    }
+
     /// [`dots_sse2`] on 256-bit registers (AVX2 `vpmaddwd`, the weight chunk kept in a register across the `N`
     /// rows); `None` unless `w.len()` is a multiple of 16 and every `x_p` is at least as long. The same exact
     /// sums (integer additions in another order), tested against the portable loop.
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
     #[allow(unsafe_code)]
-    #[inline(always)]
-    pub(super) fn dots_avx2<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn dots_avx2<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
         use core::arch::x86_64::{
             __m256i, _mm256_add_epi32, _mm256_castsi256_si128, _mm256_extracti128_si256, _mm256_loadu_si256,
             _mm256_madd_epi16, _mm256_setzero_si256, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32,
@@ -357,10 +460,9 @@ mod simd {
             return None;
         }
         let mut out = [0i32; N];
-        // SAFETY: this item is compiled only where the build enables AVX2 (`target_feature = "avx2"`), so the
-        // intrinsics are available on every CPU the binary is built for. Every load reads 16 i16 (32 bytes,
-        // unaligned load) at offset `c` with `c + 16 <= len`, inside `w` (length `len`) and inside each `x_p`
-        // (length >= `len`, checked above).
+        // SAFETY: the CPU runs AVX2 (this function's contract), so the intrinsics are available. Every load reads
+        // 16 i16 (32 bytes, unaligned load) at offset `c` with `c + 16 <= len`, inside `w` (length `len`) and
+        // inside each `x_p` (length >= `len`, checked above).
         unsafe {
             let mut acc: [__m256i; N] = [_mm256_setzero_si256(); N];
             let mut c = 0;
@@ -602,8 +704,10 @@ mod tests {
                 each_kernel!(Portable, Native);
                 #[cfg(target_arch = "x86_64")]
                 each_kernel!(Sse2);
-                #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-                each_kernel!(Avx2);
+                #[cfg(target_arch = "x86_64")]
+                if let Some(avx2) = Avx2::new() {
+                    each_kernel!(avx2);
+                }
             }
         }
         // the extreme products: -128 * -128 over 256 columns

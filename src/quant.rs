@@ -213,6 +213,62 @@ pub fn div_round(sum: i32, n: u32) -> i32 {
     (if s < 0 { -q } else { q }) as i32
 }
 
+/// [`div_round`]`(sum, n)` for one `n` and many sums, without a division per sum: `n` decoded once into a
+/// multiplier and shift, then each sum costs a 32 x 32 -> 64-bit multiply, an add and a shift (vectorises).
+///
+/// Bit for bit [`div_round`] for every `sum: i32` and `n: u32` (tested against it, `round_div_is_div_round`): with
+/// `u = |sum| + n / 2` (`< 2^32`), `div_round` is `+-floor(u / n)`, and `floor(u / n)` for every `u < 2^32` is
+/// Robison's N-bit division by multiply-add (N = 32, "N-Bit Unsigned Division Via N-Bit Multiply-Add", 2005):
+/// `n = 2^l` is the shift `u >> l`; otherwise, `l = floor(log2 n)`, `F = 32 + l`, `m = floor(2^F / n) < 2^32`,
+/// either `e = (m + 1) n - 2^F <= 2^l` and `floor(u / n) = floor(u (m + 1) / 2^F)` (the error term
+/// `u e / (n 2^F) < 1 / n` cannot reach the next integer), or `2^F - m n = n - e < 2^l` and
+/// `floor(u / n) = floor((u + 1) m / 2^F)` (the deficit `(u + 1)(n - e) / (n 2^F) <= 1 / n` cannot fall below
+/// `floor(u / n)`). Both fit u64: `u (m + 1) < 2^64` and `u m + m < 2^64`.
+#[derive(Clone, Copy, Debug)]
+pub struct RoundDiv {
+    /// `n / 2`, the rounding offset.
+    half: u32,
+    /// The multiplier (`m + 1`, `m`, or 1 for a power of two; 0 for `n = 0`).
+    mult: u32,
+    /// Added to the product: `m` in the `(u + 1) m` case, else 0.
+    add: u32,
+    /// `F` (or `l` for a power of two).
+    shift: u32,
+}
+
+impl RoundDiv {
+    /// The division by `n` (`n = 0` divides everything to 0, as [`div_round`]).
+    pub const fn new(n: u32) -> Self {
+        if n == 0 {
+            return RoundDiv { half: 0, mult: 0, add: 0, shift: 0 };
+        }
+        let l = 31 - n.leading_zeros();
+        if n.is_power_of_two() {
+            return RoundDiv { half: n / 2, mult: 1, add: 0, shift: l };
+        }
+        let f = 32 + l; // <= 63
+        let p = 1u64 << f;
+        let m = p / n as u64; // < 2^32: n > 2^l
+        let e = (m + 1) * n as u64 - p; // 0 < e < n: n does not divide 2^F
+        if e <= 1 << l {
+            RoundDiv { half: n / 2, mult: (m + 1) as u32, add: 0, shift: f }
+        } else {
+            RoundDiv { half: n / 2, mult: m as u32, add: m as u32, shift: f }
+        }
+    }
+
+    /// `div_round(sum, n)`.
+    #[inline(always)]
+    pub fn apply(self, sum: i32) -> i32 {
+        // |sum| <= 2^31 and n / 2 < 2^31: no overflow
+        let u = sum.unsigned_abs().wrapping_add(self.half);
+        let q = ((u as u64 * self.mult as u64 + self.add as u64) >> self.shift) as u32 as i32;
+        // q <= 2^31, and q = 2^31 (read as i32::MIN) only for sum = i32::MIN, n = 1: negated it stays i32::MIN
+        let neg = sum >> 31;
+        (q ^ neg).wrapping_sub(neg)
+    }
+}
+
 /// `round(v / scale)` (ties away from zero) saturated to int8: the quantization of a float activation at the
 /// network's input. Non-finite values give 0 (NaN) or saturate (infinities).
 #[inline]
@@ -287,6 +343,75 @@ pub(crate) mod tests {
         }
         // shifts past 31 clamp as `requantize` clamps them
         assert_eq!(requantize_right(1 << 30, 1 << 30, 40), requantize(1 << 30, 1 << 30, -40));
+    }
+
+    /// [`RoundDiv`] against [`div_round`] (the i64 division): every rounding boundary of every count a scatter mean
+    /// can have (up to 8192 members, means of 8-bit values: sums in `-128 n ..= 255 n`), exhaustively for small
+    /// counts, the edges of the whole i32 and u32 ranges, and random pairs.
+    #[test]
+    #[cfg_attr(miri, ignore)]
+    fn round_div_is_div_round() {
+        let check = |s: i32, n: u32| assert_eq!(RoundDiv::new(n).apply(s), div_round(s, n), "sum {s} n {n}");
+        // exhaustive: every sum of up to 64 8-bit values (and a margin), every count up to 64
+        for n in 0..=64u32 {
+            let d = RoundDiv::new(n);
+            for s in -(130 * n as i32 + 300)..=(260 * n as i32 + 300) {
+                assert_eq!(d.apply(s), div_round(s, n), "sum {s} n {n}");
+            }
+        }
+        // every rounding boundary (k n + n / 2 - 1 ..= k n + n / 2 + 1, both signs) of every count up to 8192
+        for n in 1..=8192u32 {
+            let d = RoundDiv::new(n);
+            let (ni, h) = (n as i64, (n / 2) as i64);
+            for k in -129..=256i64 {
+                for r in -1..=1 {
+                    let s = (k * ni + h + r).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+                    assert_eq!(d.apply(s), div_round(s, n), "sum {s} n {n}");
+                    assert_eq!(d.apply(s.wrapping_neg()), div_round(s.wrapping_neg(), n), "sum -{s} n {n}");
+                }
+            }
+        }
+        // the edges of the ranges: sums near 0 and near +-2^31, counts near powers of two and near u32::MAX
+        let sums =
+            [i32::MIN, i32::MIN + 1, i32::MIN + 2, -(1 << 30) - 1, -3, -2, -1, 0, 1, 2, 3, 1 << 30, i32::MAX - 1];
+        let mut counts = std::vec![1u32, 2, 3, 5, 6, 7, 641, 6_700_417, u32::MAX, u32::MAX - 1, u32::MAX / 2];
+        for b in 1..32 {
+            counts.extend([(1u32 << b) - 1, 1 << b, (1u32 << b).wrapping_add(1), (3u32 << (b - 1)).max(1)]);
+        }
+        for &n in &counts {
+            for &s in sums.iter().chain([i32::MAX].iter()) {
+                check(s, n);
+            }
+            // sums at the rounding boundaries near the top of the range
+            let (ni, h) = (n as i64, (n / 2) as i64);
+            let top = i32::MAX as i64 / ni;
+            for k in [top - 1, top, -top - 1, -top] {
+                for r in -1..=1 {
+                    let s = (k * ni + h + r).clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+                    check(s, n);
+                }
+            }
+        }
+        // random pairs over the whole ranges, and small counts with any sum (the head divides accumulators by an
+        // agent's point count)
+        let mut r = Rng(3);
+        for _ in 0..1_000_000 {
+            let s = r.next() as i32;
+            check(s, (r.next() as u32) >> (r.next() % 32));
+            check(s, 1 + (r.next() % 64) as u32);
+        }
+    }
+
+    /// [`RoundDiv`] by hand and on a few values under Miri too.
+    #[test]
+    fn round_div_hand_cases() {
+        for (s, n, want) in [(7, 2, 4), (-7, 2, -4), (5, 3, 2), (4, 3, 1), (-5, 3, -2), (0, 0, 0), (9, 0, 0)] {
+            assert_eq!(RoundDiv::new(n).apply(s), want, "{s} / {n}");
+            assert_eq!(div_round(s, n), want, "{s} / {n}");
+        }
+        assert_eq!(RoundDiv::new(1).apply(i32::MIN), i32::MIN);
+        assert_eq!(RoundDiv::new(u32::MAX).apply(i32::MIN), -1); // 2^31 / (2^32 - 1) = 0.50000000012
+        assert_eq!(RoundDiv::new(7).apply(i32::MAX), 306_783_378);
     }
 
     #[test]

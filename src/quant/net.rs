@@ -24,7 +24,7 @@ use crate::head::{each_agent, traj_mode, Agents};
 use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
 use crate::observer::{Observer, Tap};
 use crate::quant::input_feature_scale;
-use crate::quant::{div_round, quantize, quantize_geo, relu_u8, sat_i8, Multiplier, Requant};
+use crate::quant::{quantize, quantize_geo, relu_u8, sat_i8, Multiplier, Requant, RoundDiv};
 use crate::scatter::for_each_run;
 
 #[inline]
@@ -347,9 +347,9 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
                     }
                 }
             }
-            let cnt = members.len() as u32;
+            let div = RoundDiv::new(members.len() as u32);
             for (d, &s) in r0.iter_mut().zip(s.iter()) {
-                *d = fmt.store(div_round(s, cnt));
+                *d = fmt.store(div.apply(s));
             }
             tap_as::<O, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f, fmt);
             kp = t.put_as(p, &[head(&r0, cin)], fmt);
@@ -645,9 +645,9 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
                     *d += x as i32;
                 }
             }
-            let cnt = rows.len() as u32;
+            let div = RoundDiv::new(rows.len() as u32);
             for (d, &x) in ft.iter_mut().zip(sum.iter()) {
-                *d = relu_u8(div_round(x, cnt));
+                *d = relu_u8(div.apply(x));
             }
             for row in rows.iter_mut() {
                 for (d, &v) in row.iter_mut().zip(head(&ft, cm)) {
@@ -741,9 +741,9 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
                 *d += x as i32;
             }
         }
-        let n = rows.len() as u32;
+        let div = RoundDiv::new(rows.len() as u32);
         for (d, &x) in gm.iter_mut().zip(s.iter()) {
-            *d = relu_u8(div_round(x, n));
+            *d = relu_u8(div.apply(x));
         }
         tap::<O, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
         if !hist.is_empty() {
@@ -754,7 +754,7 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         // agent has at most `history` points, so each sum (<= 20 * 255) fits i16.
         product(kernel, &hw.fc1, s.iter().map(|&v| v.clamp(0, i16::MAX as i32) as i16), ac);
         for v in ac.iter_mut() {
-            *v = div_round(*v, n);
+            *v = div.apply(*v);
         }
         add_bias(&hw.fc1, ac);
         history_into(&hw.fc1, c, hist, ac);
