@@ -8,15 +8,34 @@
 //!   accumulators; i8 x i8 -> i16 products summed pairwise into 8 i32 lanes), written for the compiler's auto-vectoriser: the rate a straightforward kernel
 //!   reaches with the build's target features (baseline x86-64 = SSE2 unless `RUSTFLAGS="-C target-cpu=native"`).
 //!   Each processes a 64 x 64 matrix (4 KiB int8 / 16 KiB f32: in L1) times a vector, repeatedly.
-//! - `engine_i8_tile/RxC`, `portable_i8_tile/RxC`: the int8 path's tile product (`tpcn::kernels::Native`,
-//!   SSE2 `pmaddwd` on x86-64, and `Portable`) on the same shapes, `TILE` input rows per weight read;
-//!   elements = MACs of the tile.
+//! - `engine_i8_tile/RxC`, `avx2_i8_tile/RxC`, `sse2_i8_tile/RxC`, `portable_i8_tile/RxC`: the int8 path's tile
+//!   product (`tpcn::kernels::Native`, the best this CPU runs, printed at the start; `Avx2` where this CPU has
+//!   it, `Sse2` on x86-64, and `Portable`) on the same shapes, `TILE` input rows per weight read, every kernel in
+//!   one run; elements = MACs of the tile.
 //! - `attainable_i8_tile`: the ceiling of that kernel form, i.e. its inner loop alone: weights already widened
 //!   to i16 (outside the timing), `TILE` input rows, 16 i32 lanes of i16 products (`pmaddwd` after LLVM's
 //!   reduction rewrite), 64 x 64.
 
 use criterion::{black_box, BenchmarkId, Criterion, Throughput};
 use tpcn::kernels::{padded, DType, Kernel, Matrix, Native, Portable, TileSpec, TILE};
+
+/// One tile-product benchmark per kernel of this build and CPU.
+fn tile_bench<K: Kernel>(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    k: &K,
+    shape: &str,
+    spec: &TileSpec<'_, '_>,
+    x: &[i16],
+    acc: &mut [i32],
+) {
+    g.bench_function(BenchmarkId::new(name, shape), |b| {
+        b.iter(|| {
+            k.tile_i8::<TILE>(spec, black_box(x), acc);
+            acc[0]
+        })
+    });
+}
 
 fn dot_f32(w: &[f32], x: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
@@ -53,6 +72,7 @@ fn dot_i16(w: &[i16], x: &[i16]) -> i32 {
 }
 
 fn main() {
+    println!("Native int8 kernel on this CPU: {}", Native::isa().name());
     let mut c = Criterion::default().configure_from_args();
     let mut g = c.benchmark_group("kernel");
     for (rows, cols) in [(64usize, 64usize), (32, 64), (64, 128), (128, 128), (360, 128)] {
@@ -83,18 +103,15 @@ fn main() {
         let mut acc = vec![0i32; TILE * rows];
         g.throughput(Throughput::Elements((TILE * n) as u64));
         let spec = TileSpec { w: &m, k0: 0, kp, rows, xstride: kp, astride: rows };
-        g.bench_function(BenchmarkId::new("engine_i8_tile", format!("{rows}x{cols}")), |b| {
-            b.iter(|| {
-                Native.tile_i8::<TILE>(&spec, black_box(&x), &mut acc);
-                acc[0]
-            })
-        });
-        g.bench_function(BenchmarkId::new("portable_i8_tile", format!("{rows}x{cols}")), |b| {
-            b.iter(|| {
-                Portable.tile_i8::<TILE>(&spec, black_box(&x), &mut acc);
-                acc[0]
-            })
-        });
+        let shape = format!("{rows}x{cols}");
+        tile_bench(&mut g, "engine_i8_tile", &Native, &shape, &spec, &x, &mut acc);
+        #[cfg(target_arch = "x86_64")]
+        if let Some(k) = tpcn::kernels::Avx2::new() {
+            tile_bench(&mut g, "avx2_i8_tile", &k, &shape, &spec, &x, &mut acc);
+        }
+        #[cfg(target_arch = "x86_64")]
+        tile_bench(&mut g, "sse2_i8_tile", &tpcn::kernels::Sse2, &shape, &spec, &x, &mut acc);
+        tile_bench(&mut g, "portable_i8_tile", &Portable, &shape, &spec, &x, &mut acc);
     }
     let (rows, cols) = (64usize, 64usize);
     let w16: Vec<i16> = (0..rows * cols).map(|i| (i * 37 % 255) as i32 as i8 as i16).collect();

@@ -10,6 +10,10 @@
 //! the square around the target's frame (identity, rotations by 90, 180, 270 degrees, the mirror images). The crop
 //! square is symmetric under all of them, so a K-times tiled scene has K times the points of the original, less
 //! K - 1 copies of the target's points (the target is not copied); rounding may move a point on the crop border.
+//!
+//! `--kernel` picks the int8 kernel (`native`, the default: the best this CPU runs, as `Engine::predict`; or
+//! `avx2`, `sse2`, `portable`), so that the instruction sets can be compared in one build; the report names the one
+//! that ran.
 
 use std::collections::HashSet;
 use std::io::IsTerminal;
@@ -20,6 +24,7 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 use tpcn::config::BLOCKS;
+use tpcn::kernels::{Isa, Native};
 use tpcn::output::Macs;
 use tpcn::preprocess::Frame;
 
@@ -72,6 +77,37 @@ pub struct Args {
     /// Print exactly one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// The int8 kernel: `native` (the best this CPU runs: what `Engine::predict` uses), or one instruction set.
+    #[arg(long, value_enum, default_value_t = KernelArg::Native)]
+    pub kernel: KernelArg,
+}
+
+/// The int8 kernel a bench runs (`tpcn::kernels`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KernelArg {
+    /// `tpcn::kernels::Native`: the best this CPU runs.
+    Native,
+    /// x86-64 AVX2 (refused on a CPU without it).
+    Avx2,
+    /// x86-64 SSE2.
+    Sse2,
+    /// The portable loops.
+    Portable,
+}
+
+impl KernelArg {
+    /// The instruction set this choice runs on this CPU, or an error where it cannot run here.
+    pub fn isa(self) -> Result<Isa> {
+        match self {
+            KernelArg::Native => Ok(Native::isa()),
+            KernelArg::Portable => Ok(Isa::Portable),
+            #[cfg(target_arch = "x86_64")]
+            KernelArg::Sse2 => Ok(Isa::Sse2),
+            #[cfg(target_arch = "x86_64")]
+            KernelArg::Avx2 if tpcn::kernels::avx2_available() => Ok(Isa::Avx2),
+            _ => bail!("the {self:?} kernel does not run on this CPU"),
+        }
+    }
 }
 
 /// The clock latencies are measured with.
@@ -243,6 +279,8 @@ pub struct Report {
     pub tile: usize,
     /// Latency clock.
     pub clock: Clock,
+    /// The int8 kernel's instruction set (`avx2`, `sse2`, `portable`; float models use the portable f32 product).
+    pub kernel: &'static str,
     /// Latency percentiles over every timed forecast, ms (nearest rank).
     pub p50_ms: f64,
     /// 90th percentile, ms.
@@ -322,6 +360,29 @@ type DefaultInt8Engine = tpcn::Int8Engine;
 /// Bytes of stack a bench thread gets: the engine, the scene buffer and room for the forecast itself.
 const STACK_BYTES: usize = DefaultEngine::MEMORY_BYTES + std::mem::size_of::<tpcn::Scene>() + (16 << 20);
 
+/// `engine.predict` with the kernel of `isa` (which must run on this CPU: [`KernelArg::isa`]; else `Native`).
+fn predict<'e>(
+    engine: &'e mut DefaultEngine,
+    isa: Isa,
+    model: &tpcn::Model<'_>,
+    scene: &tpcn::Scene,
+) -> Result<tpcn::Prediction<'e>, tpcn::Error> {
+    use tpcn::kernels::Portable;
+    let obs = &mut tpcn::NoObserver;
+    match isa {
+        Isa::Portable => engine.predict_with(&Portable, model, scene, obs),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Sse2 => engine.predict_with(&tpcn::kernels::Sse2, model, scene, obs),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => match tpcn::kernels::Avx2::new() {
+            Some(k) => engine.predict_with(&k, model, scene, obs),
+            None => engine.predict_with(&Native, model, scene, obs),
+        },
+        #[allow(unreachable_patterns)]
+        _ => engine.predict_with(&Native, model, scene, obs),
+    }
+}
+
 /// Runs the benchmark on `scenes` (already tiled): every thread forecasts `warmup` scenes untimed, then the threads
 /// share `passes` timed passes over the scenes. `progress` is called after each timed forecast. Returns the
 /// latencies (ns, unsorted), the wall time of the whole run (s) and the figures of each scene.
@@ -332,6 +393,7 @@ pub fn measure(
     passes: usize,
     warmup: usize,
     clock: Clock,
+    isa: Isa,
     progress: &(dyn Fn() + Sync),
 ) -> Result<(Vec<u64>, f64, Vec<SceneStats>)> {
     if threads == 0 || passes == 0 {
@@ -365,7 +427,7 @@ pub fn measure(
                         for (kind, track, pts) in insts {
                             scene.add(*kind, *track, pts).map_err(|e| anyhow!("{}: {e}", at()))?;
                         }
-                        let pred = engine.predict(&model, &scene).map_err(|e| anyhow!("{}: {e}", at()))?;
+                        let pred = predict(&mut engine, isa, &model, &scene).map_err(|e| anyhow!("{}: {e}", at()))?;
                         let counters = pred.counters;
                         let ns = t0.elapsed_ns();
                         std::hint::black_box(pred.agents.first().map(|a| a.world[0][29]));
@@ -452,7 +514,8 @@ pub fn bench(args: &Args, show_bar: bool) -> Result<Report> {
             b.inc(1);
         }
     };
-    let measured = measure(&model_bytes, &scenes, args.threads, args.passes, args.warmup, args.clock, &tick);
+    let isa = args.kernel.isa()?;
+    let measured = measure(&model_bytes, &scenes, args.threads, args.passes, args.warmup, args.clock, isa, &tick);
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -474,6 +537,7 @@ pub fn bench(args: &Args, show_bar: bool) -> Result<Report> {
         passes: args.passes,
         tile: args.tile,
         clock: args.clock,
+        kernel: isa.name(),
         p50_ms: ms(percentile(&ns, 0.5)),
         p90_ms: ms(percentile(&ns, 0.9)),
         p99_ms: ms(percentile(&ns, 0.99)),
@@ -518,6 +582,7 @@ pub fn run(args: Args) -> Result<()> {
     println!("model       {} ({}, {} bytes)", r.model, r.precision, r.model_bytes);
     println!("data        {} ({} scenes x {} passes, tile {})", r.data, r.scenes, r.passes, r.tile);
     println!("threads     {} (latency clock: {:?})", r.threads, r.clock);
+    println!("kernel      {} (int8 tile product)", r.kernel);
     println!(
         "latency     p50 {:.3} ms  p90 {:.3} ms  p99 {:.3} ms  max {:.3} ms  mean {:.3} ms",
         r.p50_ms, r.p90_ms, r.p99_ms, r.max_ms, r.mean_ms

@@ -1,7 +1,7 @@
 //! The int8 path (docs/QUANTIZATION.md): the shipped int8 model `models/default.tpcn` against its f32 source
 //! on the repo's fixtures (within the measured tolerance), run-to-run determinism, [`Int8Engine`] and [`Engine`]
-//! bit-identical, the golden int8 outputs of `tests/golden/int8/` matched exactly, int8 blob validation, and the
-//! int8 engine's memory.
+//! bit-identical, the golden int8 outputs of `tests/golden/int8/` matched exactly (and every int8 kernel of the build
+//! bit-identical to the portable one), int8 blob validation, and the int8 engine's memory.
 //!
 //! `TPCN_BLESS=1` rewrites the golden files (after a deliberate change of the model or the arithmetic).
 
@@ -133,6 +133,39 @@ fn golden_int8_outputs_match_exactly() {
         // run to run: the same bits again
         assert_eq!(golden_text(&model, name), got, "{name}: second run differs");
     }
+}
+
+/// Every int8 kernel of this build and CPU (`Native`, which the goldens above run, the portable reference, SSE2 and
+/// AVX2 on x86-64 where the CPU has it) gives the same bits on every fixture scene.
+#[test]
+fn int8_kernels_are_bit_identical() {
+    use tpcn::kernels::{Native, Portable};
+    use tpcn::NoObserver;
+    let bytes = default_blob();
+    let model = Model::from_bytes(&bytes).unwrap();
+    let mut e8 = ENGINE8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut n = 0;
+    for name in FIXTURES {
+        for s in fixture(name) {
+            load(&s, &mut core);
+            let want = hash_prediction(&e8.predict_with(&Portable, &model, &core, &mut NoObserver).unwrap());
+            let native = hash_prediction(&e8.predict_with(&Native, &model, &core, &mut NoObserver).unwrap());
+            assert_eq!(native, want, "{name} scene {}: Native ({:?})", s.id, tpcn::kernels::Native::isa());
+            #[cfg(target_arch = "x86_64")]
+            {
+                let sse2 = &tpcn::kernels::Sse2;
+                let h = hash_prediction(&e8.predict_with(sse2, &model, &core, &mut NoObserver).unwrap());
+                assert_eq!(h, want, "{name} scene {}: Sse2", s.id);
+                if let Some(k) = tpcn::kernels::Avx2::new() {
+                    let h = hash_prediction(&e8.predict_with(&k, &model, &core, &mut NoObserver).unwrap());
+                    assert_eq!(h, want, "{name} scene {}: Avx2", s.id);
+                }
+            }
+            n += 1;
+        }
+    }
+    assert!(n >= 5, "{n} scenes");
 }
 
 #[test]
