@@ -386,6 +386,7 @@ fn predict<'e>(
 /// Runs the benchmark on `scenes` (already tiled): every thread forecasts `warmup` scenes untimed, then the threads
 /// share `passes` timed passes over the scenes. `progress` is called after each timed forecast. Returns the
 /// latencies (ns, unsorted), the wall time of the whole run (s) and the figures of each scene.
+#[allow(clippy::too_many_arguments)] // the bench's knobs, each a plain value
 pub fn measure(
     model_bytes: &[u8],
     scenes: &[Scene],
