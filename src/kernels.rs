@@ -4,8 +4,8 @@
 //! fly: no alignment requirement, no `unsafe` outside the SIMD code. [`Kernel`] is the one interface the
 //! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
 //! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`) and [`Native`], the best one
-//! this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or, in
-//! the `std` build, where run-time detection finds it; SSE2 otherwise.
+//! this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or where
+//! run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::quant::record::Quant;
@@ -277,9 +277,10 @@ impl Kernel for Avx2 {
     }
 }
 
-/// Whether this CPU runs AVX2: `true` where the build enables it (`target_feature = "avx2"`); else, in the `std`
-/// build, run-time detection (`std::is_x86_feature_detected!`, which detects once and caches the answer); `false`
-/// in `no_std` builds without it and under Miri (which does not run the detection).
+/// Whether this CPU runs AVX2: `true` where the build enables it (`target_feature = "avx2"`: the choice at compile
+/// time); else detected at run time with `cpuid` and `xgetbv` (the CPU has AVX2 and the OS saves the YMM
+/// registers), in every build, `no_std` included (the C ABI's `libtpcn.a` has no std), once: the answer is cached
+/// in an atomic, so later calls are one load. `false` under Miri (which cannot run `cpuid`).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 pub fn avx2_available() -> bool {
@@ -287,13 +288,79 @@ pub fn avx2_available() -> bool {
     {
         true
     }
-    #[cfg(all(not(target_feature = "avx2"), any(test, feature = "std"), not(miri)))]
+    #[cfg(all(not(target_feature = "avx2"), not(miri)))]
     {
-        std::is_x86_feature_detected!("avx2")
+        detect::avx2()
     }
-    #[cfg(all(not(target_feature = "avx2"), not(all(any(test, feature = "std"), not(miri)))))]
+    #[cfg(all(not(target_feature = "avx2"), miri))]
     {
         false
+    }
+}
+
+/// Run-time AVX2 detection without std (what `std::is_x86_feature_detected!("avx2")` does), cached.
+#[cfg(all(target_arch = "x86_64", not(target_feature = "avx2"), not(miri)))]
+mod detect {
+    use core::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv, CpuidResult};
+    use core::sync::atomic::{AtomicU8, Ordering};
+
+    /// 0: not detected yet, 1: no AVX2, 2: AVX2.
+    static AVX2: AtomicU8 = AtomicU8::new(0);
+
+    /// Whether the CPU and the OS run AVX2 (detected on the first call; a race only detects twice).
+    #[inline]
+    pub(super) fn avx2() -> bool {
+        match AVX2.load(Ordering::Relaxed) {
+            0 => {
+                let yes = probe();
+                AVX2.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
+                yes
+            }
+            v => v == 2,
+        }
+    }
+
+    #[allow(unused_unsafe)] // `__cpuid` is an unsafe fn in older Rust (rust-version 1.81) and safe in newer
+    #[allow(unsafe_code)]
+    fn cpuid(leaf: u32, sub: u32) -> CpuidResult {
+        // SAFETY: `cpuid` exists on every x86-64 CPU and only reads identification registers.
+        unsafe {
+            if sub == 0 {
+                __cpuid(leaf)
+            } else {
+                __cpuid_count(leaf, sub)
+            }
+        }
+    }
+
+    #[allow(unsafe_code)]
+    fn probe() -> bool {
+        if cpuid(0, 0).eax < 7 {
+            return false;
+        }
+        // leaf 1 ECX: bit 27 OSXSAVE (the OS enabled XSAVE and XGETBV), bit 28 AVX
+        let ecx = cpuid(1, 0).ecx;
+        if ecx & (1 << 27) == 0 || ecx & (1 << 28) == 0 {
+            return false;
+        }
+        // SAFETY: OSXSAVE is set, so XGETBV is enabled and `xgetbv0` runs.
+        let xcr0 = unsafe { xgetbv0() };
+        // XCR0 bits 1 (SSE state) and 2 (AVX state): the OS saves the YMM registers on a context switch
+        if xcr0 & 0b110 != 0b110 {
+            return false;
+        }
+        // leaf 7, sub-leaf 0, EBX bit 5: AVX2
+        cpuid(7, 0).ebx & (1 << 5) != 0
+    }
+
+    /// XCR0.
+    ///
+    /// # Safety
+    /// The CPU must support XGETBV (CPUID.1:ECX.OSXSAVE).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "xsave")]
+    unsafe fn xgetbv0() -> u64 {
+        _xgetbv(0)
     }
 }
 
@@ -610,6 +677,14 @@ pub fn relu_in_place(x: &mut [f32]) {
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
 mod tests {
+
+    #[cfg(all(target_arch = "x86_64", not(miri)))]
+    #[test]
+    fn avx2_detection_is_std_detection() {
+        // the core's cpuid/xgetbv detection against std's (a second implementation), twice (the cached answer)
+        assert_eq!(super::avx2_available(), std::is_x86_feature_detected!("avx2"));
+        assert_eq!(super::avx2_available(), std::is_x86_feature_detected!("avx2"));
+    }
     use super::*;
 
     fn bytes_f32(v: &[f32], out: &mut [u8]) {
