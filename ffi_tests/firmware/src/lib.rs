@@ -814,6 +814,8 @@ mod tests {
             agents: 1,
             voxels: [5, 6, 7, 8],
             neighbours: [9, 10, 11, 12],
+            // not in the C API view's hash (docs/EMBEDDED.md: the 12 counters above)
+            agents_not_forecast: 13,
         };
         let frame = tpcn::preprocess::Frame { origin: [0.0; 2], c: 1.0, s: 0.0 };
         let agents = [a];
