@@ -43,7 +43,9 @@ type Inst = (Kind, i64, Vec<Point>);
 
 /// A valid scene: a target observed at 19, agents with increasing frames, lanes; continuous coordinates.
 fn valid_scene() -> impl Strategy<Value = Vec<Inst>> {
-    let pt = (-40.0f64..40.0, -40.0f64..40.0);
+    // within 35 m of the origin any two points are under 100 m apart: the input contract's speed bound
+    // (`tpcn::scene::MAX_STEP` per frame) holds for any frames; the crop (30 m) still cuts some points
+    let pt = (-35.0f64..35.0, -35.0f64..35.0);
     let agent = (prop::collection::btree_set(0i32..20, 1..8), prop::collection::vec(pt.clone(), 8));
     let lane = prop::collection::vec(pt.clone(), 1..10);
     (
