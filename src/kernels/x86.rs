@@ -1,0 +1,229 @@
+//! x86-64 int8 kernels: SSE2 (`pmaddwd`, every x86-64 CPU) and AVX2 (`vpmaddwd`, chosen at compile time with
+//! `-C target-feature=+avx2` or detected at run time with `cpuid`, no std needed).
+
+use super::{tile_core, Kernel, TileSpec};
+
+/// x86-64 SSE2 (`pmaddwd`, in every x86-64 CPU): the weight chunk kept in a register across the `N` rows.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Sse2;
+
+impl Kernel for Sse2 {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        tile_core::<N>(spec, x, acc, simd::dots_sse2::<N>);
+    }
+}
+
+/// x86-64 AVX2 (`vpmaddwd` on 256-bit registers, the whole tile product compiled for AVX2), SSE2 for a length
+/// that is not a multiple of 16. A value exists only on a CPU that runs AVX2 ([`Avx2::new`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Avx2 {
+    /// Private: only [`Avx2::new`] makes one, after the detection.
+    _detected: (),
+}
+
+impl Avx2 {
+    /// The AVX2 kernel, or `None` where this CPU does not run AVX2 ([`avx2_available`]).
+    #[inline]
+    pub fn new() -> Option<Self> {
+        avx2_available().then_some(Avx2 { _detected: () })
+    }
+}
+
+impl Kernel for Avx2 {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        // SAFETY: `self` exists, so `Avx2::new` found AVX2 (`avx2_available`: enabled at compile time, or
+        // detected on this CPU at run time), which is all `tile_avx2` requires.
+        #[allow(unsafe_code)]
+        unsafe {
+            simd::tile_avx2::<N>(spec, x, acc)
+        }
+    }
+}
+
+/// Whether this CPU runs AVX2: `true` where the build enables it (`target_feature = "avx2"`: the choice at compile
+/// time); else detected at run time with `cpuid` and `xgetbv` (the CPU has AVX2 and the OS saves the YMM
+/// registers), in every build, `no_std` included (the C ABI's `libtpcn.a` has no std), once: the answer is cached
+/// in an atomic, so later calls are one load. `false` under Miri (which cannot run `cpuid`).
+#[inline]
+pub fn avx2_available() -> bool {
+    #[cfg(target_feature = "avx2")]
+    {
+        true
+    }
+    #[cfg(all(not(target_feature = "avx2"), not(miri)))]
+    {
+        detect::avx2()
+    }
+    #[cfg(all(not(target_feature = "avx2"), miri))]
+    {
+        false
+    }
+}
+
+/// Run-time AVX2 detection without std (what `std::is_x86_feature_detected!("avx2")` does), cached.
+#[cfg(all(not(target_feature = "avx2"), not(miri)))]
+mod detect {
+    use core::arch::x86_64::{__cpuid, __cpuid_count, _xgetbv, CpuidResult};
+    use core::sync::atomic::{AtomicU8, Ordering};
+
+    /// 0: not detected yet, 1: no AVX2, 2: AVX2.
+    static AVX2: AtomicU8 = AtomicU8::new(0);
+
+    /// Whether the CPU and the OS run AVX2 (detected on the first call; a race only detects twice).
+    #[inline]
+    pub(super) fn avx2() -> bool {
+        match AVX2.load(Ordering::Relaxed) {
+            0 => {
+                let yes = probe();
+                AVX2.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
+                yes
+            }
+            v => v == 2,
+        }
+    }
+
+    #[allow(unused_unsafe)] // `__cpuid` is an unsafe fn in older Rust (rust-version 1.81) and safe in newer
+    #[allow(unsafe_code)]
+    fn cpuid(leaf: u32, sub: u32) -> CpuidResult {
+        // SAFETY: `cpuid` exists on every x86-64 CPU and only reads identification registers.
+        unsafe {
+            if sub == 0 {
+                __cpuid(leaf)
+            } else {
+                __cpuid_count(leaf, sub)
+            }
+        }
+    }
+
+    #[allow(unsafe_code)]
+    fn probe() -> bool {
+        if cpuid(0, 0).eax < 7 {
+            return false;
+        }
+        // leaf 1 ECX: bit 27 OSXSAVE (the OS enabled XSAVE and XGETBV), bit 28 AVX
+        let ecx = cpuid(1, 0).ecx;
+        if ecx & (1 << 27) == 0 || ecx & (1 << 28) == 0 {
+            return false;
+        }
+        // SAFETY: OSXSAVE is set, so XGETBV is enabled and `xgetbv0` runs.
+        let xcr0 = unsafe { xgetbv0() };
+        // XCR0 bits 1 (SSE state) and 2 (AVX state): the OS saves the YMM registers on a context switch
+        if xcr0 & 0b110 != 0b110 {
+            return false;
+        }
+        // leaf 7, sub-leaf 0, EBX bit 5: AVX2
+        cpuid(7, 0).ebx & (1 << 5) != 0
+    }
+
+    /// XCR0.
+    ///
+    /// # Safety
+    /// The CPU must support XGETBV (CPUID.1:ECX.OSXSAVE).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "xsave")]
+    unsafe fn xgetbv0() -> u64 {
+        _xgetbv(0)
+    }
+}
+
+/// SIMD dot products of one widened weight row with `N` input rows (`None`: not for these lengths; the caller
+/// then takes the portable loop).
+mod simd {
+    /// The tile product ([`super::tile_core`]) compiled for AVX2: the weight widening in 256-bit registers and
+    /// the dot products of [`dots_avx2`] (SSE2 [`dots_sse2`] for a length that is a multiple of 8 but not 16).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) unsafe fn tile_avx2<const N: usize>(spec: &super::TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        super::tile_core::<N>(spec, x, acc, |w, xs| {
+            // SAFETY: called only here, inside `tile_avx2`, which runs only where the CPU has AVX2 (this
+            // function's contract).
+            unsafe { dots_avx2::<N>(w, xs) }.or_else(|| dots_sse2::<N>(w, xs))
+        });
+    }
+
+    /// [`dots_sse2`] on 256-bit registers (AVX2 `vpmaddwd`, the weight chunk kept in a register across the `N`
+    /// rows); `None` unless `w.len()` is a multiple of 16 and every `x_p` is at least as long. The same exact
+    /// sums (integer additions in another order), tested against the portable loop.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn dots_avx2<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+        use core::arch::x86_64::{
+            __m256i, _mm256_add_epi32, _mm256_castsi256_si128, _mm256_extracti128_si256, _mm256_loadu_si256,
+            _mm256_madd_epi16, _mm256_setzero_si256, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32,
+        };
+        let len = w.len();
+        if len % 16 != 0 || xs.iter().any(|x| x.len() < len) {
+            return None;
+        }
+        let mut out = [0i32; N];
+        // SAFETY: the CPU runs AVX2 (this function's contract), so the intrinsics are available. Every load reads
+        // 16 i16 (32 bytes, unaligned load) at offset `c` with `c + 16 <= len`, inside `w` (length `len`) and
+        // inside each `x_p` (length >= `len`, checked above).
+        unsafe {
+            let mut acc: [__m256i; N] = [_mm256_setzero_si256(); N];
+            let mut c = 0;
+            while c + 16 <= len {
+                let wv = _mm256_loadu_si256(w.as_ptr().add(c).cast::<__m256i>());
+                for (a, xp) in acc.iter_mut().zip(xs.iter()) {
+                    let xv = _mm256_loadu_si256(xp.as_ptr().add(c).cast::<__m256i>());
+                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(wv, xv));
+                }
+                c += 16;
+            }
+            for (o, a) in out.iter_mut().zip(acc.iter()) {
+                let s = _mm_add_epi32(_mm256_castsi256_si128(*a), _mm256_extracti128_si256::<1>(*a));
+                let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0x4e>(s));
+                let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0xb1>(s));
+                *o = _mm_cvtsi128_si32(s);
+            }
+        }
+        Some(out)
+    }
+
+    /// `[sum_k w[k] x_p[k] for p < N]` over `k < w.len()` with SSE2 (`pmaddwd`, baseline on every x86-64, so no
+    /// run-time detection); `None` unless `w.len()` is a multiple of 8 and every `x_p` is at least as long.
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    pub(super) fn dots_sse2<const N: usize>(w: &[i16], xs: &[&[i16]; N]) -> Option<[i32; N]> {
+        use core::arch::x86_64::{
+            __m128i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_loadu_si128, _mm_madd_epi16, _mm_setzero_si128,
+            _mm_shuffle_epi32,
+        };
+        let len = w.len();
+        if len % 8 != 0 || xs.iter().any(|x| x.len() < len) {
+            return None;
+        }
+        let mut out = [0i32; N];
+        // SAFETY: SSE2 is part of the x86-64 baseline, so the intrinsics are available on every target this
+        // compiles for. Every load reads 8 i16 (16 bytes, unaligned load) at offset `c` with `c + 8 <= len`,
+        // inside `w` (length `len`) and inside each `x_p` (length >= `len`, checked above).
+        unsafe {
+            let mut acc: [__m128i; N] = [_mm_setzero_si128(); N];
+            let mut c = 0;
+            while c + 8 <= len {
+                let wv = _mm_loadu_si128(w.as_ptr().add(c).cast::<__m128i>());
+                for (a, xp) in acc.iter_mut().zip(xs.iter()) {
+                    let xv = _mm_loadu_si128(xp.as_ptr().add(c).cast::<__m128i>());
+                    *a = _mm_add_epi32(*a, _mm_madd_epi16(wv, xv));
+                }
+                c += 8;
+            }
+            for (o, a) in out.iter_mut().zip(acc.iter()) {
+                let s = _mm_add_epi32(*a, _mm_shuffle_epi32::<0x4e>(*a));
+                let s = _mm_add_epi32(s, _mm_shuffle_epi32::<0xb1>(s));
+                *o = _mm_cvtsi128_si32(s);
+            }
+        }
+        Some(out)
+    }
+}
