@@ -81,11 +81,12 @@ fn bit_flips_and_byte_overwrites_on_the_model_blob() {
 }
 
 #[test]
-fn ten_thousand_bit_flips_and_byte_overwrites_on_the_int8_default_model() {
-    // the shipped int8 model (354,880 bytes): 10,000 of each
+fn bit_flips_and_byte_overwrites_on_the_int8_default_model() {
+    // the shipped int8 model: 2,000 of each (every one costs a CRC over the whole blob, ~800 KB; the tiny blob takes
+    // 10,000 of each)
     let blob = int8_blob();
     assert!(Model::from_bytes(blob).is_ok_and(|m| m.is_int8()));
-    assert_eq!(flips_and_overwrites(blob, 10_000, 0x0bad_cafe), 20_000);
+    assert_eq!(flips_and_overwrites(blob, 2_000, 0x0bad_cafe), 4_000);
 }
 
 /// One tensor table entry as FORMAT.md lays it out (read independently of the core).
