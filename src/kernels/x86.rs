@@ -140,11 +140,210 @@ mod simd {
     #[target_feature(enable = "avx2")]
     #[inline]
     pub(super) unsafe fn tile_avx2<const N: usize>(spec: &super::TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
-        super::tile_core::<N>(spec, x, acc, |w, xs| {
-            // SAFETY: called only here, inside `tile_avx2`, which runs only where the CPU has AVX2 (this
-            // function's contract).
-            unsafe { dots_avx2::<N>(w, xs) }.or_else(|| dots_sse2::<N>(w, xs))
-        });
+        let rows = spec.rows.min(spec.w.rows());
+        // SAFETY: the CPU runs AVX2 (this function's contract), all `grouped` requires.
+        let done = unsafe { grouped::<N>(spec, rows, x, acc) };
+        // the output rows `grouped` left (fewer than a group, or all of them for lengths it does not take), one
+        // weight row at a time
+        if done < rows {
+            let w = spec.w.row_block(done, rows - done);
+            let rest = super::TileSpec { w: &w, rows: rows - done, ..*spec };
+            let Some(acc) = acc.get_mut(done..) else { return };
+            super::tile_core::<N>(&rest, x, acc, |w, xs| {
+                // SAFETY: called only here, inside `tile_avx2`, which runs only where the CPU has AVX2 (this
+                // function's contract).
+                unsafe { dots_avx2::<N>(w, xs) }.or_else(|| dots_sse2::<N>(w, xs))
+            });
+        }
+    }
+
+    /// Output rows per group of [`grouped`]: four weight rows widened together, each input chunk loaded once for
+    /// the four.
+    const G: usize = 4;
+
+    /// Weight columns widened per pass (as [`super::tile_core`]).
+    const KB: usize = 256;
+
+    /// The tile product for the output rows `0 .. rows / G * G` in groups of [`G`]: per pass of up to [`KB`]
+    /// columns, the group's four weight rows widened once, then for each pair of input rows eight `vpmaddwd`
+    /// accumulators (2 rows x 4 outputs) and one horizontal reduction (`vphaddd`) that yields the four sums of a
+    /// row in one register, added to `acc` in one 128-bit add. Returns the output rows done: 0 (nothing added)
+    /// unless `kp` is a multiple of 16 and every input row holds `kp` columns. The same exact sums as the
+    /// portable loop (integer additions in another order).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn grouped<const N: usize>(
+        spec: &super::TileSpec<'_, '_>,
+        rows: usize,
+        x: &[i16],
+        acc: &mut [i32],
+    ) -> usize {
+        let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
+        let groups = rows / G;
+        if groups == 0 || kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
+            return 0;
+        }
+        let mut wb = [[0i16; KB]; G];
+        let mut kb = 0;
+        while kb < kp {
+            let len = (kp - kb).min(KB);
+            // every row is long enough (checked above), so no input row is empty
+            let xr: [&[i16]; N] =
+                core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+            // the weight columns of this pass inside the matrix; the columns past it are zero, set once per pass
+            let real = w.cols().saturating_sub(k0 + kb).min(len);
+            for r in wb.iter_mut() {
+                if let Some(pad) = r.get_mut(real..len) {
+                    pad.fill(0);
+                }
+            }
+            for g in 0..groups {
+                let o = g * G;
+                for (j, wr) in wb.iter_mut().enumerate() {
+                    match w.row_i8(o + j).get(k0 + kb..k0 + kb + real) {
+                        Some(row) => {
+                            for (d, &s) in wr.iter_mut().zip(row) {
+                                *d = s as i8 as i16;
+                            }
+                        }
+                        None => wr.fill(0),
+                    }
+                }
+                let mut pairs = xr.chunks_exact(2);
+                let mut p = 0;
+                for pair in pairs.by_ref() {
+                    if let [x0, x1] = *pair {
+                        // SAFETY: AVX2 (this function's contract); `len <= KB` and both rows hold `len` columns.
+                        unsafe {
+                            let s = dot4x2(&wb, x0, x1, len);
+                            add4(acc, p * astride + o, s[0]);
+                            add4(acc, (p + 1) * astride + o, s[1]);
+                        }
+                    }
+                    p += 2;
+                }
+                if let [x0] = *pairs.remainder() {
+                    // SAFETY: as above, one row.
+                    unsafe {
+                        let s = dot4x1(&wb, x0, len);
+                        add4(acc, p * astride + o, s);
+                    }
+                }
+            }
+            kb += len;
+        }
+        groups * G
+    }
+
+    /// The four sums `[sum_k wb[j][k] x_i[k] for j < 4]` of two input rows, over `k < len` (a multiple of 16).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; `len <= KB`, `len <= x0.len()`, `len <= x1.len()`.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn dot4x2(wb: &[[i16; KB]; G], x0: &[i16], x1: &[i16], len: usize) -> [core::arch::x86_64::__m128i; 2] {
+        use core::arch::x86_64::{
+            __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
+        };
+        // SAFETY: AVX2 (this function's contract). Every load reads 16 i16 at offset `c` with `c + 16 <= len`,
+        // inside each weight row (`KB >= len`) and each input row (at least `len` long: the contract).
+        unsafe {
+            let mut a0 = [_mm256_setzero_si256(); G];
+            let mut a1 = [_mm256_setzero_si256(); G];
+            let mut c = 0;
+            while c + 16 <= len {
+                let xv0 = _mm256_loadu_si256(x0.as_ptr().add(c).cast::<__m256i>());
+                let xv1 = _mm256_loadu_si256(x1.as_ptr().add(c).cast::<__m256i>());
+                for ((wr, s0), s1) in wb.iter().zip(a0.iter_mut()).zip(a1.iter_mut()) {
+                    let wv = _mm256_loadu_si256(wr.as_ptr().add(c).cast::<__m256i>());
+                    *s0 = _mm256_add_epi32(*s0, _mm256_madd_epi16(wv, xv0));
+                    *s1 = _mm256_add_epi32(*s1, _mm256_madd_epi16(wv, xv1));
+                }
+                c += 16;
+            }
+            [reduce4(&a0), reduce4(&a1)]
+        }
+    }
+
+    /// [`dot4x2`] for one input row.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; `len <= KB`, `len <= x0.len()`.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn dot4x1(wb: &[[i16; KB]; G], x0: &[i16], len: usize) -> core::arch::x86_64::__m128i {
+        use core::arch::x86_64::{
+            __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
+        };
+        // SAFETY: as in `dot4x2`, one input row.
+        unsafe {
+            let mut a0 = [_mm256_setzero_si256(); G];
+            let mut c = 0;
+            while c + 16 <= len {
+                let xv0 = _mm256_loadu_si256(x0.as_ptr().add(c).cast::<__m256i>());
+                for (wr, s0) in wb.iter().zip(a0.iter_mut()) {
+                    let wv = _mm256_loadu_si256(wr.as_ptr().add(c).cast::<__m256i>());
+                    *s0 = _mm256_add_epi32(*s0, _mm256_madd_epi16(wv, xv0));
+                }
+                c += 16;
+            }
+            reduce4(&a0)
+        }
+    }
+
+    /// `[sum of the 8 lanes of a[j] for j < 4]` in one register (`vphaddd` twice per pair, then the two halves).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn reduce4(a: &[core::arch::x86_64::__m256i; G]) -> core::arch::x86_64::__m128i {
+        use core::arch::x86_64::{_mm256_castsi256_si128, _mm256_extracti128_si256, _mm256_hadd_epi32, _mm_add_epi32};
+        // SAFETY: AVX2 (this function's contract); register operations only. (`unsafe` for rust-version 1.81,
+        // where the intrinsics are unsafe functions.)
+        #[allow(unused_unsafe)]
+        unsafe {
+            // per 128-bit half: [a0 lanes 0+1, 2+3, a1 lanes 0+1, 2+3], then [a0, a1, a2, a3] half sums
+            let h01 = _mm256_hadd_epi32(a[0], a[1]);
+            let h23 = _mm256_hadd_epi32(a[2], a[3]);
+            let h = _mm256_hadd_epi32(h01, h23);
+            _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h))
+        }
+    }
+
+    /// `acc[i .. i + 4] += s` (the elements inside `acc`).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn add4(acc: &mut [i32], i: usize, s: core::arch::x86_64::__m128i) {
+        use core::arch::x86_64::{__m128i, _mm_add_epi32, _mm_loadu_si128, _mm_storeu_si128};
+        match acc.get_mut(i..i + 4) {
+            // SAFETY: `d` is 4 i32 (16 bytes): the unaligned load and store stay inside it.
+            Some(d) => unsafe {
+                let v = _mm_loadu_si128(d.as_ptr().cast::<__m128i>());
+                _mm_storeu_si128(d.as_mut_ptr().cast::<__m128i>(), _mm_add_epi32(v, s));
+            },
+            None => {
+                let mut t = [0i32; 4];
+                // SAFETY: `t` is 4 i32 (16 bytes).
+                unsafe { _mm_storeu_si128(t.as_mut_ptr().cast::<__m128i>(), s) };
+                for (k, v) in t.iter().enumerate() {
+                    if let Some(a) = acc.get_mut(i + k) {
+                        *a += v;
+                    }
+                }
+            }
+        }
     }
 
     /// [`dots_sse2`] on 256-bit registers (AVX2 `vpmaddwd`, the weight chunk kept in a register across the `N`

@@ -798,14 +798,29 @@ fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
     if x_h.is_empty() {
         return;
     }
+    /// Outputs summed side by side: independent chains of f32 additions (one chain is bound by the adder's
+    /// latency), each in its own output's order, so the same bits as one output at a time.
+    const LANES: usize = 8;
     let s_in = l.q.s_in();
-    for (o, a) in acc.iter_mut().enumerate() {
-        let w = l.weight.row_i8(o).get(c..).unwrap_or(&[]);
-        let mut t = 0.0f32;
-        for (&wq, &x) in w.iter().zip(x_h) {
-            t += (wq as i8) as f32 * x;
+    for (g, accs) in acc.chunks_mut(LANES).enumerate() {
+        let ws: [&[u8]; LANES] = core::array::from_fn(|k| {
+            if k < accs.len() {
+                l.weight.row_i8(g * LANES + k).get(c..).unwrap_or(&[])
+            } else {
+                &[]
+            }
+        });
+        let mut t = [0.0f32; LANES];
+        for (j, &x) in x_h.iter().enumerate() {
+            for (t, w) in t.iter_mut().zip(&ws) {
+                if let Some(&wq) = w.get(j) {
+                    *t += (wq as i8) as f32 * x;
+                }
+            }
         }
-        *a = a.saturating_add(libm::roundf(t / s_in) as i32);
+        for (a, t) in accs.iter_mut().zip(t) {
+            *a = a.saturating_add(libm::roundf(t / s_in) as i32);
+        }
     }
 }
 
