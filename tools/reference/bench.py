@@ -12,6 +12,22 @@ Timed per scene, as the core's ``Engine::predict``: preprocessing (``model.prepr
 ``forward_*`` is the network alone. ``--clock cpu`` times both sides by their thread's CPU time instead of elapsed
 time (for a machine other jobs share: preemption then costs nothing). Without ``--tools`` only the reference is timed, on ``--data`` itself.
 
+``--peers`` also times, on the same scenes in the same run, the fastest PyTorch peers of the core, one thread each,
+interleaved scene by scene (the order rotates) with eager PyTorch: (1) the reference with its dense sub-modules under
+``torch.compile(dynamic=True)`` (inductor; the index work, i.e. ball query, voxel hashing, unique, scatters and
+gathers, left eager; the split is ``peers.py``'s), (1b) ``compile_d3``: only the largest dense sub-module of each
+block (the point layer on the gathered neighbours and its max, ``to_point``, ``fuse``, ``mil[0]``) compiled, the
+small Linear layers eager (on CPU each compiled call costs more than such a layer itself), (2) the same dense
+sub-modules exported to ONNX (row dimensions dynamic) and run by ONNX Runtime (CPU execution provider, 1 intra-op and 1 inter-op thread), index work still eager
+torch. Compilation and export are not timed (their seconds are printed); an untimed pass over every scene first
+compiles any shape specialisation and asserts that each peer's trajectories and ``disp`` are those of eager PyTorch
+within ``--peers-atol`` (metres; the max abs differences are printed). Each peer's mean/p50/p99, the ratio peer /
+core and the fastest peer are printed and in ``--json`` (``peers``). Needs onnxruntime and onnx (onnxscript) for
+the export, and a C++ compiler for inductor:
+
+    python tools/reference/bench.py --weights models/av1-history.safetensors --data $DATA/av1_val.tpcnd \\
+        --tools target/release/tpcn-tools --blob models/default.tpcn --clock cpu --peers
+
 ``--scaling OUT.png`` instead runs the core alone at ``--tile`` 1, 2, 4 and 8 (``--blob`` may be given several
 times: one curve per blob) and plots the mean latency against the mean points per scene (matplotlib):
 
@@ -107,6 +123,103 @@ def bench_reference(weights: str, dataset: str, warmup: int, passes: int, clock:
     return out
 
 
+PEERS = ("eager", "compile", "compile_d3", "onnxruntime")
+
+
+def bench_peers(weights: str, dataset: str, warmup: int, clock: str = "wall", atol: float = 1e-3) -> dict:
+    """Eager PyTorch, dense-under-``torch.compile`` and dense-under-ONNX-Runtime on every scene of ``dataset``."""
+    import tempfile as _tf
+
+    import onnxruntime as ort
+    from torch._dynamo.utils import counters
+
+    import peers as PE
+
+    torch.set_num_threads(1)
+    model = M.load_weights(weights, "cpu")
+    crop = model.cfg["crop"]
+    ds = D.Dataset(dataset)
+    scenes = [ds.scene(i) for i in range(len(ds))]
+    if not scenes:
+        raise SystemExit(f"{dataset}: no scene")
+    now = time.thread_time if clock == "cpu" else time.perf_counter
+    info: dict = {"eager": {}, "compile": {}, "compile_d3": {}, "onnxruntime": {"ort": ort.__version__}}
+    tmp = _tf.mkdtemp(prefix="tpcn-onnx-")
+    with torch.no_grad():  # (the exporter refuses inference tensors)
+        x0 = M.collate([M.preprocess(scenes[0], crop)])
+        ort_parts, i = PE.onnx_parts(model, x0, tmp)
+        info["onnxruntime"].update(i)
+    comp_parts = PE.compiled_parts(PE.DenseParts(model))
+    d3_parts = PE.compiled_parts(PE.DenseParts(model), only="d3")
+    eager_split = PE.DenseParts(model)
+    nets = {
+        "eager": lambda x: model(x),
+        "compile": lambda x: PE.run_split(model, comp_parts, x),
+        "compile_d3": lambda x: PE.run_split(model, d3_parts, x),
+        "onnxruntime": lambda x: PE.run_split(model, ort_parts, x),
+    }
+    with torch.inference_mode():
+        t0 = time.perf_counter()
+        nets["compile"](x0)
+        info["compile"]["compile_s"] = time.perf_counter() - t0  # first call: dynamo + inductor, every graph
+        t0 = time.perf_counter()
+        nets["compile_d3"](x0)
+        info["compile_d3"]["compile_s"] = time.perf_counter() - t0  # D3's graphs: already compiled (same code)
+        # untimed check pass over every scene (also compiles any further shape specialisation)
+        diff = {p: {"traj": 0.0, "disp": 0.0} for p in PEERS[1:]}
+        t0 = time.perf_counter()
+        for sc in scenes:
+            x = M.collate([M.preprocess(sc, crop)])
+            ref = nets["eager"](x)
+            split = PE.run_split(model, eager_split, x)
+            if not (torch.equal(ref[0], split[0]) and torch.equal(ref[1], split[1])):
+                raise AssertionError("peers.run_split (eager) differs from TPCN.run")
+            for p in PEERS[1:]:
+                got = nets[p](x)
+                diff[p]["traj"] = max(diff[p]["traj"], float((got[0] - ref[0]).abs().max()))
+                diff[p]["disp"] = max(diff[p]["disp"], float((got[1] - ref[1]).abs().max()))
+        info["compile"]["check_pass_s"] = time.perf_counter() - t0  # (all four peers)
+        for p in PEERS[1:]:
+            info[p]["max_abs_diff_traj_m"] = diff[p]["traj"]
+            info[p]["max_abs_diff_disp"] = diff[p]["disp"]
+            if not (diff[p]["traj"] <= atol and diff[p]["disp"] <= atol):
+                raise AssertionError(f"{p}: outputs differ from eager PyTorch by {diff[p]} (> --peers-atol {atol})")
+        graphs = int(counters["stats"]["unique_graphs"])
+
+        def forecast(net, sc):
+            t0 = now()
+            inp = M.preprocess(sc, crop)
+            x = M.collate([inp])
+            t1 = now()
+            traj, disp = net(x)
+            t2 = now()
+            M.postprocess(traj.numpy(), disp.numpy(), inp)
+            t3 = now()
+            return (t3 - t0) * 1e3, (t2 - t1) * 1e3
+
+        for w in range(warmup):
+            for p in PEERS:
+                forecast(nets[p], scenes[w % len(scenes)])
+        total = {p: [] for p in PEERS}
+        fwd = {p: [] for p in PEERS}
+        for k, sc in enumerate(scenes):
+            for r in range(len(PEERS)):
+                p = PEERS[(k + r) % len(PEERS)]
+                t, f = forecast(nets[p], sc)
+                total[p].append(t)
+                fwd[p].append(f)
+    info["compile"]["graphs"] = graphs
+    info["compile"]["recompiles_while_timed"] = int(counters["stats"]["unique_graphs"]) - graphs
+    out = {"scenes": len(scenes), "clock": clock, "threads": torch.get_num_threads(), "atol": atol}
+    for p in PEERS:
+        r = summary(total[p])
+        r.update({f"forward_{k}": v for k, v in summary(fwd[p]).items()})
+        r.update(info[p])
+        out[p] = r
+    out["fastest"] = min(PEERS, key=lambda p: out[p]["mean_ms"])
+    return out
+
+
 def core_bench(a, blob: str, tile: int, save: str | None = None) -> dict:
     """``tpcn-tools bench --json`` with the script's selection; ``save`` receives the scenes it timed."""
     cmd = [a.tools, "bench", "--model", blob, "--data", a.data, "--json", "--threads", "1"]
@@ -187,6 +300,8 @@ def main() -> None:
     ap.add_argument("--passes", type=int, default=1, help="timed passes (the core's; the reference runs one)")
     ap.add_argument("--clock", choices=["wall", "cpu"], default="wall", help="latency clock, both sides (cpu: thread CPU time)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--peers", action="store_true", help="also time eager, dense-under-torch.compile and dense-under-ONNX-Runtime peers (see above)")
+    ap.add_argument("--peers-atol", type=float, default=1e-3, help="largest allowed abs difference of a peer's outputs from eager's")
     a = ap.parse_args()
 
     if a.scaling:
@@ -205,11 +320,19 @@ def main() -> None:
         elif a.limit or a.tile != 1 or a.min_points or a.max_points:
             raise SystemExit("--limit, --tile and the point filter need --tools (the core selects the scenes)")
         res["reference"] = bench_reference(weights=a.weights, dataset=data, warmup=a.warmup, passes=1, clock=a.clock)
+        if a.peers:
+            res["peers"] = bench_peers(a.weights, data, a.warmup, a.clock, a.peers_atol)
     if "core" in res:
         c, r = res["core"], res["reference"]
         res["ratio_mean"] = r["mean_ms"] / c["mean_ms"]
         res["ratio_p50"] = r["p50_ms"] / c["p50_ms"]
         res["ratio_forward_mean"] = r["forward_mean_ms"] / c["mean_ms"]
+        if "peers" in res:
+            for p in PEERS:
+                v = res["peers"][p]
+                v["ratio_mean"] = v["mean_ms"] / c["mean_ms"]
+                v["ratio_p50"] = v["p50_ms"] / c["p50_ms"]
+                v["ratio_p99"] = v["p99_ms"] / c["p99_ms"]
     if a.json:
         print(json.dumps(res))
         return
@@ -217,6 +340,11 @@ def main() -> None:
     print(f"scenes {r['scenes']} from {a.data} (tile {a.tile}), {r['points_per_scene']:.1f} points per scene")
     print(f"{'':<24} {'p50 ms':>9} {'p90 ms':>9} {'p99 ms':>9} {'max ms':>9} {'mean ms':>9}")
     rows = [("reference (whole)", r), ("reference (network)", {k[8:]: v for k, v in r.items() if k.startswith("forward_")})]
+    if "peers" in res:
+        for p in PEERS:
+            v = res["peers"][p]
+            rows.append((f"peer {p}", v))
+            rows.append((f"peer {p} (network)", {k[8:]: x for k, x in v.items() if k.startswith("forward_")}))
     if "core" in res:
         rows.append((f"core ({res['core']['precision']})", res["core"]))
     for name, v in rows:
@@ -226,6 +354,26 @@ def main() -> None:
             f"ratio reference / core: mean {res['ratio_mean']:.1f}x, p50 {res['ratio_p50']:.1f}x "
             f"(network alone vs the whole core forecast: {res['ratio_forward_mean']:.1f}x)"
         )
+    if "peers" in res:
+        pr = res["peers"]
+        print(
+            f"peers, interleaved scene by scene ({pr['scenes']} scenes, {pr['clock']} clock): torch.compile "
+            f"{pr['compile']['compile_s']:.1f} s to compile ({pr['compile']['graphs']} graphs, "
+            f"{pr['compile']['recompiles_while_timed']} recompiled while timed), ONNX export "
+            f"{pr['onnxruntime']['export_s']:.1f} s (onnxruntime {pr['onnxruntime']['ort']})"
+        )
+        for p in PEERS[1:]:
+            print(
+                f"  {p} vs eager, max abs diff: traj {pr[p]['max_abs_diff_traj_m']:.3g} m, "
+                f"disp {pr[p]['max_abs_diff_disp']:.3g} (asserted <= {pr['atol']:g})"
+            )
+        for p in PEERS:
+            v = pr[p]
+            line = f"  {p:<12} mean {v['mean_ms']:.3f} ms, p50 {v['p50_ms']:.3f} ms, p99 {v['p99_ms']:.3f} ms"
+            if "ratio_mean" in v:
+                line += f"; {p} / core: mean {v['ratio_mean']:.2f}x, p50 {v['ratio_p50']:.2f}x, p99 {v['ratio_p99']:.2f}x"
+            print(line)
+        print(f"  fastest peer: {pr['fastest']}")
 
 
 if __name__ == "__main__":

@@ -895,6 +895,25 @@ def test_export_cli_on_a_train_head_checkpoint():
         assert not os.path.exists(os.path.join(d, "f.safetensors"))
 
 
+def test_peers_split_is_the_forward():
+    """bench.py --peers: peers.run_split (index work and dense sub-modules apart, both eager) is bit-identical to
+    TPCN.run, for the pooled head and the history head, on one scene and on a batch."""
+    import peers as PE
+
+    rng = np.random.default_rng(23)
+    for k, cfg in enumerate([small_cfg(), M.make_config(width=8, bottleneck=4, temporal=4, head=16, head_history=1,
+                                                        mode_scores=1)]):
+        torch.manual_seed(k)
+        net = M.TPCN(cfg).eval()
+        inps = [M.preprocess(random_scene(rng, spread=5.0, sid=j)) for j in range(2)]
+        parts = PE.DenseParts(net)
+        with torch.no_grad():
+            for x in [M.collate(inps[:1]), M.collate(inps)]:
+                ref = net(x)
+                got = PE.run_split(net, parts, x)
+                assert torch.equal(ref[0], got[0]) and torch.equal(ref[1], got[1]), k
+
+
 def inp_one(inp):
     """``inp`` with only its first forecast agent (for postprocess checks on one row)."""
     from dataclasses import replace
