@@ -13,17 +13,17 @@ Timed per scene, as the core's ``Engine::predict``: preprocessing (``model.prepr
 time (for a machine other jobs share: preemption then costs nothing). Without ``--tools`` only the reference is timed, on ``--data`` itself.
 
 ``--peers`` also times, on the same scenes in the same run, the fastest PyTorch peers of the core, one thread each,
-interleaved scene by scene (the order rotates) with eager PyTorch: (1) the reference with its dense sub-modules under
-``torch.compile(dynamic=True)`` (inductor; the index work, i.e. ball query, voxel hashing, unique, scatters and
-gathers, left eager; the split is ``peers.py``'s), (1b) ``compile_d3``: only the largest dense sub-module of each
-block (the point layer on the gathered neighbours and its max, ``to_point``, ``fuse``, ``mil[0]``) compiled, the
-small Linear layers eager (on CPU each compiled call costs more than such a layer itself), (2) the same dense
-sub-modules exported to ONNX (row dimensions dynamic) and run by ONNX Runtime (CPU execution provider, 1 intra-op and 1 inter-op thread), index work still eager
-torch. Compilation and export are not timed (their seconds are printed); an untimed pass over every scene first
-compiles any shape specialisation and asserts that each peer's trajectories and ``disp`` are those of eager PyTorch
-within ``--peers-atol`` (metres; the max abs differences are printed). Each peer's mean/p50/p99, the ratio peer /
-core and the fastest peer are printed and in ``--json`` (``peers``). Needs onnxruntime and onnx (onnxscript) for
-the export, and a C++ compiler for inductor:
+interleaved scene by scene (the order rotates) with eager PyTorch: (1) the reference with its dense sub-modules
+under ``torch.compile(dynamic=True)`` (inductor; the index work, i.e. ball query, voxel hashing, unique, scatters
+and gathers, left eager; the split is ``peers.py``'s), (1b) ``compile_d3``: only the largest dense sub-module of
+each block (the point layer on the gathered neighbours and its max, ``to_point``, ``fuse``, ``mil[0]``) compiled,
+the small Linear layers eager (on CPU each compiled call costs more than such a layer itself), (2) the same dense
+sub-modules exported to ONNX (row dimensions dynamic) and run by ONNX Runtime (CPU execution provider, 1 intra-op
+and 1 inter-op thread), index work still eager torch. Compilation and export are not timed (their seconds are
+printed); an untimed pass over every scene first compiles any shape specialisation and asserts that each peer's
+trajectories and ``disp`` are those of eager PyTorch within ``--peers-atol`` (metres; the max abs differences are
+printed). Each peer's mean/p50/p99, the ratio peer / core and the fastest peer are printed and in ``--json``
+(``peers``). Needs onnxruntime and onnx (onnxscript) for the export, and a C++ compiler for inductor:
 
     python tools/reference/bench.py --weights models/av1-history.safetensors --data $DATA/av1_val.tpcnd \\
         --tools target/release/tpcn-tools --blob models/default.tpcn --clock cpu --peers
@@ -128,7 +128,7 @@ PEERS = ("eager", "compile", "compile_d3", "onnxruntime")
 
 def bench_peers(weights: str, dataset: str, warmup: int, clock: str = "wall", atol: float = 1e-3) -> dict:
     """Eager PyTorch, dense-under-``torch.compile`` and dense-under-ONNX-Runtime on every scene of ``dataset``."""
-    import tempfile as _tf
+    import shutil
 
     import onnxruntime as ort
     from torch._dynamo.utils import counters
@@ -144,11 +144,14 @@ def bench_peers(weights: str, dataset: str, warmup: int, clock: str = "wall", at
         raise SystemExit(f"{dataset}: no scene")
     now = time.thread_time if clock == "cpu" else time.perf_counter
     info: dict = {"eager": {}, "compile": {}, "compile_d3": {}, "onnxruntime": {"ort": ort.__version__}}
-    tmp = _tf.mkdtemp(prefix="tpcn-onnx-")
-    with torch.no_grad():  # (the exporter refuses inference tensors)
-        x0 = M.collate([M.preprocess(scenes[0], crop)])
-        ort_parts, i = PE.onnx_parts(model, x0, tmp)
-        info["onnxruntime"].update(i)
+    tmp = tempfile.mkdtemp(prefix="tpcn-onnx-")
+    try:
+        with torch.no_grad():  # (the exporter refuses inference tensors)
+            x0 = M.collate([M.preprocess(scenes[0], crop)])
+            ort_parts, i = PE.onnx_parts(model, x0, tmp)  # (the sessions hold the models in memory)
+            info["onnxruntime"].update(i)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     comp_parts = PE.compiled_parts(PE.DenseParts(model))
     d3_parts = PE.compiled_parts(PE.DenseParts(model), only="d3")
     eager_split = PE.DenseParts(model)
@@ -300,8 +303,13 @@ def main() -> None:
     ap.add_argument("--passes", type=int, default=1, help="timed passes (the core's; the reference runs one)")
     ap.add_argument("--clock", choices=["wall", "cpu"], default="wall", help="latency clock, both sides (cpu: thread CPU time)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--peers", action="store_true", help="also time eager, dense-under-torch.compile and dense-under-ONNX-Runtime peers (see above)")
-    ap.add_argument("--peers-atol", type=float, default=1e-3, help="largest allowed abs difference of a peer's outputs from eager's")
+    ap.add_argument(
+        "--peers", action="store_true",
+        help="also time eager, dense-under-torch.compile and dense-under-ONNX-Runtime peers (see above)",
+    )
+    ap.add_argument(
+        "--peers-atol", type=float, default=1e-3, help="largest allowed abs difference of a peer's outputs from eager's"
+    )
     a = ap.parse_args()
 
     if a.scaling:
@@ -371,7 +379,10 @@ def main() -> None:
             v = pr[p]
             line = f"  {p:<12} mean {v['mean_ms']:.3f} ms, p50 {v['p50_ms']:.3f} ms, p99 {v['p99_ms']:.3f} ms"
             if "ratio_mean" in v:
-                line += f"; {p} / core: mean {v['ratio_mean']:.2f}x, p50 {v['ratio_p50']:.2f}x, p99 {v['ratio_p99']:.2f}x"
+                line += (
+                    f"; {p} / core: mean {v['ratio_mean']:.2f}x, p50 {v['ratio_p50']:.2f}x, "
+                    f"p99 {v['ratio_p99']:.2f}x"
+                )
             print(line)
         print(f"  fastest peer: {pr['fastest']}")
 

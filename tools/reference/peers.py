@@ -61,7 +61,8 @@ class D2(nn.Module):
 
 
 class D3(nn.Module):
-    """Offsets ``off`` [N, ns, 2], gathered ``pre[jj]`` [N, ns, C], ``v2[inv]`` [N, C], ``e`` [N, 2] -> ``s``, ``Ft0``."""
+    """Offsets ``off`` [N, ns, 2], gathered ``pre[jj]`` [N, ns, C], ``v2[inv]`` [N, C], ``e`` [N, 2] -> ``s``,
+    ``Ft0``."""
 
     def __init__(self, blk: M.Block):
         super().__init__()
@@ -124,7 +125,8 @@ class DenseParts:
         for blk in model.blocks:
             t = blk.temporal
             self.blocks.append(
-                {"d1": D1(blk), "d2": D2(blk), "d3": D3(blk), "mil": [ReluLinear(m) for m in t.mil[1:]], "out": Out(t.out)}
+                {"d1": D1(blk), "d2": D2(blk), "d3": D3(blk), "mil": [ReluLinear(m) for m in t.mil[1:]],
+                 "out": Out(t.out)}
             )
         self.head = HeadPart(model.head)
 
