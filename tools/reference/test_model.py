@@ -905,6 +905,9 @@ def test_peers_split_is_the_forward():
                                                         mode_scores=1)]):
         torch.manual_seed(k)
         net = M.TPCN(cfg).eval()
+        with torch.no_grad():  # non-zero biases (reset_parameters zeroes them)
+            for prm in net.parameters():
+                prm.add_(0.1 * torch.randn_like(prm))
         inps = [M.preprocess(random_scene(rng, spread=5.0, sid=j)) for j in range(2)]
         parts = PE.DenseParts(net)
         with torch.no_grad():
