@@ -17,7 +17,7 @@ pub use plan::{input_feature_scale, ActScales, BlockScales};
 pub use record::{Channel, Quant};
 pub use write::{encoded_len_int8, write_int8, BAD_SCALES, MAX_CHANNELS};
 
-use crate::kernels::Layer;
+use crate::kernels::{Kernel, Layer};
 
 /// Scale of the geometry inputs (ball-query offsets `e / r` and in-voxel offsets, both in `[-1, 1]`): a value `v`
 /// is stored as `round(v * GEO_ONE)`, saturated to `-GEO_ONE..=GEO_ONE`.
@@ -143,11 +143,9 @@ impl<const N: usize> Requant<N> {
 
     /// Requantizes `acc` channel by channel into `out` (as [`requantize`]).
     #[inline]
-    pub(crate) fn rq(&self, acc: &[i32], out: &mut [i32]) {
+    pub(crate) fn rq<K: Kernel>(&self, kernel: &K, acc: &[i32], out: &mut [i32]) {
         if self.right {
-            for (((d, &a), &m), &e) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.e.iter()) {
-                *d = requantize_right(a, m, e);
-            }
+            kernel.requant_right(acc, &self.mult, &self.e, out);
         } else {
             for (((d, &a), &m), &s) in out.iter_mut().zip(acc).zip(self.mult.iter()).zip(self.shift.iter()) {
                 *d = requantize(a, m, s);
@@ -157,9 +155,9 @@ impl<const N: usize> Requant<N> {
 
     /// `out = ReLU(requant(acc))` as uint8.
     #[inline]
-    pub(crate) fn relu_out(&self, acc: &[i32], out: &mut [u8]) {
+    pub(crate) fn relu_out<K: Kernel>(&self, kernel: &K, acc: &[i32], out: &mut [u8]) {
         let mut r = [0i32; N];
-        self.rq(acc, &mut r);
+        self.rq(kernel, acc, &mut r);
         for (d, &v) in out.iter_mut().zip(r.iter()).take(acc.len()) {
             *d = relu_u8(v);
         }

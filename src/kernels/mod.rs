@@ -219,6 +219,23 @@ pub trait Kernel {
     fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32])
     where
         Self: Sized;
+
+    /// The int8 layers' requantization of one row: `out[o] = requantize_right(acc[o], mult[o], e[o])`
+    /// ([`crate::quant::requantize_right`]) over the common length. Integer arithmetic: every implementation gives
+    /// the same values (the same code, compiled for the instruction set: with AVX2 its 64-bit products and
+    /// variable shifts vectorise).
+    #[inline]
+    fn requant_right(&self, acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
+        requant_right_loop(acc, mult, e, out);
+    }
+}
+
+/// [`Kernel::requant_right`]'s loop, inlined into each implementation (and so compiled for its instruction set).
+#[inline(always)]
+fn requant_right_loop(acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
+    for (((d, &a), &m), &e) in out.iter_mut().zip(acc).zip(mult).zip(e) {
+        *d = crate::quant::requantize_right(a, m, e);
+    }
 }
 
 /// The reference kernel: portable loops only (LLVM vectorises the int8 dot products with what the target has:
@@ -294,6 +311,16 @@ impl Kernel for Native {
         }
         #[cfg(not(target_arch = "x86_64"))]
         Portable.tile_i8::<N>(spec, x, acc);
+    }
+    #[inline]
+    fn requant_right(&self, acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::new() {
+            Some(k) => k.requant_right(acc, mult, e, out),
+            None => requant_right_loop(acc, mult, e, out),
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        requant_right_loop(acc, mult, e, out);
     }
 }
 
@@ -575,6 +602,39 @@ mod tests {
         let mut a = [0i32; 1];
         Portable.tile_i8::<1>(&one(&m), &x, &mut a);
         assert_eq!(a[0], 256 * 255 * 127);
+    }
+
+    #[test]
+    fn requant_right_is_the_same_in_every_kernel() {
+        // random accumulators over the whole i32 range and shifted down, multipliers >= 0, right shifts 0..=31
+        // (the clamp past 31 as well), lengths around the vector widths; each kernel against the scalar function
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        for len in [0usize, 1, 7, 8, 9, 31, 64, 130] {
+            for _ in 0..if cfg!(miri) { 2 } else { 200 } {
+                let acc: std::vec::Vec<i32> = (0..len).map(|_| next() as i32 >> (next() % 24)).collect();
+                let mult: std::vec::Vec<i32> = (0..len).map(|_| (next() as u32 >> 1) as i32).collect();
+                let e: std::vec::Vec<u32> = (0..len).map(|_| (next() % 34) as u32).collect();
+                let want: std::vec::Vec<i32> =
+                    (0..len).map(|o| crate::quant::requantize_right(acc[o], mult[o], e[o])).collect();
+                let check = |name: &str, k: &dyn Fn(&mut [i32])| {
+                    let mut out = std::vec![0i32; len];
+                    k(&mut out);
+                    assert_eq!(out, want, "{name}, {len} channels");
+                };
+                check("Portable", &|o| Portable.requant_right(&acc, &mult, &e, o));
+                check("Native", &|o| Native.requant_right(&acc, &mult, &e, o));
+                #[cfg(target_arch = "x86_64")]
+                if let Some(avx2) = Avx2::new() {
+                    check("Avx2", &|o| avx2.requant_right(&acc, &mult, &e, o));
+                }
+            }
+        }
     }
 
     #[test]

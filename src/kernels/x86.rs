@@ -40,6 +40,15 @@ impl Kernel for Avx2 {
             simd::tile_avx2::<N>(spec, x, acc)
         }
     }
+
+    #[inline]
+    fn requant_right(&self, acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
+        // SAFETY: `self` exists, so the CPU runs AVX2 (as for `tile_i8`), all `requant_avx2` requires.
+        #[allow(unsafe_code)]
+        unsafe {
+            simd::requant_avx2(acc, mult, e, out)
+        }
+    }
 }
 
 /// Whether this CPU runs AVX2: `true` where the build enables it (`target_feature = "avx2"`: the choice at compile
@@ -155,6 +164,17 @@ mod simd {
                 unsafe { dots_avx2::<N>(w, xs) }.or_else(|| dots_sse2::<N>(w, xs))
             });
         }
+    }
+
+    /// [`super::Kernel::requant_right`] compiled for AVX2 (`vpmuldq`, `vpsllvq`, `vpsravd`: eight channels at once;
+    /// the same integer arithmetic as the portable loop).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn requant_avx2(acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
+        super::super::requant_right_loop(acc, mult, e, out);
     }
 
     /// Output rows per group of [`grouped`]: four weight rows widened together, each input chunk loaded once for

@@ -357,14 +357,14 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         t.dense(kernel, proj, &pproj, kp, m, c);
         for p in 0..m {
             let Some(x) = xv.get_mut(v0 + p) else { continue };
-            pproj.relu_out(t.acc(p, c), x.get_mut(..c).unwrap_or(&mut []));
+            pproj.relu_out(kernel, t.acc(p, c), x.get_mut(..c).unwrap_or(&mut []));
             tap::<O, W>(obs, Tap::VoxelProj(bt), v0 + p, head(x, c), proj.q.s_out());
             kp = t.put(p, &[head(x, c)]);
         }
         t.dense(kernel, down, &pdown, kp, m, cb);
         for p in 0..m {
             let Some(u) = g.get_mut(v0 + p) else { continue };
-            pdown.relu_out(t.acc(p, cb), u.get_mut(..cb).unwrap_or(&mut []));
+            pdown.relu_out(kernel, t.acc(p, cb), u.get_mut(..cb).unwrap_or(&mut []));
             tap::<O, W>(obs, Tap::VoxelDown(bt), v0 + p, head(u, cb), down.q.s_out());
         }
     }
@@ -390,7 +390,7 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         }
         t.bias(&pconv, m, cb);
         for p in 0..m {
-            pconv.relu_out(t.acc(p, cb), r0.get_mut(..cb).unwrap_or(&mut []));
+            pconv.relu_out(kernel, t.acc(p, cb), r0.get_mut(..cb).unwrap_or(&mut []));
             tap::<O, W>(obs, Tap::VoxelConv(bt), v0 + p, head(&r0, cb), conv.q.s_out());
             kp = t.put(p, &[head(&r0, cb)]);
         }
@@ -398,7 +398,7 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         for p in 0..m {
             let Some(x) = xv.get_mut(v0 + p) else { continue };
             let mut z = [0i32; W];
-            pup.rq(t.acc(p, c), &mut z);
+            pup.rq(kernel, t.acc(p, c), &mut z);
             for (d, &zz) in x.iter_mut().zip(z.iter()).take(c) {
                 *d = relu_u8(zz.saturating_add(aux.apply(*d as i32)));
             }
@@ -529,7 +529,7 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
             }
         }
         let Some(pt) = pts.get_mut(i) else { continue };
-        ppl.relu_out(amax, pt.get_mut(..c).unwrap_or(&mut []));
+        ppl.relu_out(kernel, amax, pt.get_mut(..c).unwrap_or(&mut []));
         tap::<O, W>(obs, Tap::PointBranch(bt), i, head(pt, c), s_pv);
     }
 
@@ -546,7 +546,7 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         tf.dense(kernel, fu, &pfu, kp, pending.len(), c);
         for (p, &i) in pending.iter().enumerate() {
             let Some(s) = pts.get_mut(i) else { continue };
-            pfu.relu_out(tf.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
+            pfu.relu_out(kernel, tf.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
             tap::<O, W>(obs, Tap::Spatial(bt), i, head(s, c), fu.q.s_out());
         }
     };
@@ -571,7 +571,7 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
                 for ((d, &x), gw) in a.iter_mut().zip(t.acc(p, c)).zip(tgeo.iter()) {
                     *d = sat32(x as i64 + gw[0] * qe[0] + gw[1] * qe[1]);
                 }
-                ptp.relu_out(a.get(..c).unwrap_or(&[]), vx.get_mut(..c).unwrap_or(&mut []));
+                ptp.relu_out(kernel, a.get(..c).unwrap_or(&[]), vx.get_mut(..c).unwrap_or(&mut []));
                 tap::<O, W>(obs, Tap::VoxelToPoint(bt), i, head(&vx, c), s_pv);
                 kp_f = tf.put(m_f, &[pts.get(i).map_or(&[][..], |r| head(r, c)), head(&vx, c)]);
                 if let Some(d) = pending.get_mut(m_f) {
@@ -626,7 +626,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
             t.dense(kernel, layer, &pre, kp, m, cm);
             for p in 0..m {
                 let Some(row) = o.get_mut(i0 + p) else { continue };
-                pre.relu_out(t.acc(p, cm), row.get_mut(cm..2 * cm).unwrap_or(&mut []));
+                pre.relu_out(kernel, t.acc(p, cm), row.get_mut(cm..2 * cm).unwrap_or(&mut []));
                 tap::<O, W>(obs, Tap::Mil(bt, j as u8), i0 + p, row.get(cm..2 * cm).unwrap_or(&[]), s_last);
             }
         }
@@ -675,7 +675,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
         t.bias(&pout, pending.len(), c);
         for (p, &i) in pending.iter().enumerate() {
             let Some(d) = s.get_mut(i) else { continue };
-            pout.relu_out(t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
+            pout.relu_out(kernel, t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
             tap::<O, W>(obs, Tap::Temporal(bt), i, head(d, c), out.q.s_out());
         }
     };
@@ -758,10 +758,10 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         }
         add_bias(&hw.fc1, ac);
         history_into(&hw.fc1, c, hist, ac);
-        r1.relu_out(ac, h1.get_mut(..h).unwrap_or(&mut []));
+        r1.relu_out(kernel, ac, h1.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
         affine(kernel, &hw.fc2, &[h1.get(..h).unwrap_or(&[])], ac);
-        r2.relu_out(ac, h2.get_mut(..h).unwrap_or(&mut []));
+        r2.relu_out(kernel, ac, h2.get_mut(..h).unwrap_or(&mut []));
         tap::<O, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
         let x = h2.get(..h).unwrap_or(&[]);
         let k = modes.k;
