@@ -238,6 +238,11 @@ mod x86;
 #[cfg(target_arch = "x86_64")]
 pub use x86::{avx2_available, Avx2, Sse2};
 
+#[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
+mod arm_dsp;
+#[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
+pub use arm_dsp::Dsp;
+
 /// An instruction set an int8 kernel runs on (what [`Native`] chose: [`Native::isa`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Isa {
@@ -247,21 +252,24 @@ pub enum Isa {
     Sse2,
     /// `Avx2`: x86-64 AVX2 `vpmaddwd`.
     Avx2,
+    /// `Dsp`: Arm DSP extension `SMLAD` (Armv7E-M, Armv8-M Mainline with DSP: Cortex-M4F, M7, M33).
+    Dsp,
 }
 
 impl Isa {
-    /// Lower-case name (`portable`, `sse2`, `avx2`).
+    /// Lower-case name (`portable`, `sse2`, `avx2`, `dsp`).
     pub const fn name(self) -> &'static str {
         match self {
             Isa::Portable => "portable",
             Isa::Sse2 => "sse2",
             Isa::Avx2 => "avx2",
+            Isa::Dsp => "dsp",
         }
     }
 }
 
-/// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64,
-/// else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached
+/// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64;
+/// `Dsp` on Arm with the DSP extension (`build.rs` sets `tpcn_arm_dsp`: `thumbv7em-*`, or `+dsp`); else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached
 /// detection (one load and branch).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
@@ -277,7 +285,11 @@ impl Native {
                 Isa::Sse2
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
+        {
+            Isa::Dsp
+        }
+        #[cfg(not(any(target_arch = "x86_64", all(target_arch = "arm", tpcn_arm_dsp))))]
         {
             Isa::Portable
         }
@@ -292,7 +304,9 @@ impl Kernel for Native {
             Some(k) => k.tile_i8::<N>(spec, x, acc),
             None => Sse2.tile_i8::<N>(spec, x, acc),
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
+        Dsp.tile_i8::<N>(spec, x, acc);
+        #[cfg(not(any(target_arch = "x86_64", all(target_arch = "arm", tpcn_arm_dsp))))]
         Portable.tile_i8::<N>(spec, x, acc);
     }
 }
@@ -555,6 +569,8 @@ mod tests {
                 if let Some(avx2) = Avx2::new() {
                     each_kernel!(avx2);
                 }
+                #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
+                each_kernel!(Dsp);
             }
         }
         // the extreme products: -128 * -128 over 256 columns
