@@ -16,6 +16,7 @@ use tpcn::config::HORIZON;
 use tpcn::Engine;
 use tpcn::{Kind, Model, Point, Prediction, Scene, SceneError};
 
+pub mod kernel_check;
 pub mod probe;
 
 /// The capacities of a build: `Engine<P, I, V, A, NS, W, H>` (or `Int8Engine<..>`) and `Scene<SP, SI>`.
@@ -501,6 +502,8 @@ pub enum RunError {
     Fill(tpcn::Error),
     /// The capacity scene's forecast did not use every capacity.
     FillCounters,
+    /// The int8 tile kernel of this target differs from the portable one ([`kernel_check::kernel_check`]).
+    Kernel(kernel_check::KernelMismatch),
 }
 
 impl From<fmt::Error> for RunError {
@@ -520,12 +523,14 @@ impl fmt::Display for RunError {
             RunError::FillScene(e) => write!(f, "capacity scene: {e}"),
             RunError::Fill(e) => write!(f, "capacity scene forecast: {e}"),
             RunError::FillCounters => write!(f, "capacity scene: a capacity was not reached"),
+            RunError::Kernel(m) => write!(f, "int8 kernel differs from the portable one: {m:?}"),
         }
     }
 }
 
-/// Validates the model, forecasts every scene of the dump, then the capacity-filled scene ([`fill_capacity`]),
-/// writing the report; each `predict` runs inside `probe` (stack painting).
+/// Checks the int8 kernel against the portable one ([`kernel_check::kernel_check`], a `kernel` line), validates
+/// the model, forecasts every scene of the dump, then the capacity-filled scene ([`fill_capacity`]), writing the
+/// report; each `predict` runs inside `probe` (stack painting).
 pub fn run<Wr: Write, Pr: probe::Probe>(
     out: &mut Wr,
     probe: &mut Pr,
@@ -535,6 +540,8 @@ pub fn run<Wr: Write, Pr: probe::Probe>(
     model_bytes: &[u8],
     dump: &[u8],
 ) -> Result<Summary, RunError> {
+    let tiles = kernel_check::kernel_check().map_err(RunError::Kernel)?;
+    writeln!(out, "kernel {} equals portable on {tiles} tile products", tpcn::kernels::Native::isa().name())?;
     let model = Model::from_bytes(model_bytes).map_err(RunError::Model)?;
     engine.check(&model).map_err(RunError::Engine)?;
     writeln!(
