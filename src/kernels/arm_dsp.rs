@@ -31,6 +31,9 @@ const KB: usize = 256;
 /// code size), called once per tile, not per row.
 #[inline(never)]
 fn tile_dsp<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+    if N == 1 {
+        return tile_one(spec, x, acc);
+    }
     let TileSpec { w, k0, kp, rows, xstride, astride } = *spec;
     // rows past the matrix have no weights: their products are zero and add nothing
     let rows = rows.min(w.rows());
@@ -55,6 +58,69 @@ fn tile_dsp<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32])
                 if let Some(a) = acc.get_mut(p * astride + o) {
                     *a = a.wrapping_add(*s);
                 }
+            }
+        }
+        kb += len;
+    }
+}
+
+/// The tile product of one input row (`N = 1`: the sparse convolution's per-neighbour products, the head's
+/// layers): nothing to share a widened weight row with, so the input row is reordered instead, once per pass, into
+/// the pairs `(x[4 j], x[4 j + 2])`, `(x[4 j + 1], x[4 j + 3])`, and each weight row is read straight from the blob,
+/// four int8 weights per 32-bit load: `SXTB16` gives `(w[4 j], w[4 j + 2])` and `(w[4 j + 1], w[4 j + 3])`, two
+/// `SMLAD`s with the two input words (7 instructions per 4 MACs, no widened copy of the row).
+#[inline(always)]
+fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+    let TileSpec { w, k0, kp, rows, .. } = *spec;
+    let rows = rows.min(w.rows());
+    let mut xb = [0u32; KB / 2];
+    let mut kb = 0;
+    while kb < kp {
+        let len = (kp - kb).min(KB);
+        // an input row too short for this pass contributes nothing, as in `tile_core`; so do the weight columns
+        // past the matrix (`real`): they are zero there
+        let real = w.cols().saturating_sub(k0 + kb).min(len);
+        let (Some(xr), Some(xq)) = (x.get(kb..kb + len), xb.get_mut(..real / 4 * 2)) else {
+            kb += len;
+            continue;
+        };
+        for (d, s) in xq.chunks_exact_mut(2).zip(xr.chunks_exact(4)) {
+            if let ([d0, d1], [a, b, c, e]) = (d, s) {
+                *d0 = (*a as u16 as u32) | ((*c as u16 as u32) << 16);
+                *d1 = (*b as u16 as u32) | ((*e as u16 as u32) << 16);
+            }
+        }
+        let xq = &*xq;
+        let tail = real / 4 * 4;
+        for o in 0..rows {
+            let Some(row) = w.row_i8(o).get(k0 + kb..k0 + kb + real) else { continue };
+            // eight weights per iteration (two loads), then a last four, then the last columns one by one
+            let mut s = 0i32;
+            let mut w8 = row.chunks_exact(8);
+            let mut x8 = xq.chunks_exact(4);
+            for (wq, xp) in w8.by_ref().zip(x8.by_ref()) {
+                if let (Some((b0, b1)), [x0, x1, x2, x3]) = (wq.split_first_chunk::<4>(), xp) {
+                    let (v0, v1) =
+                        (u32::from_le_bytes(*b0), b1.first_chunk::<4>().map_or(0, |b| u32::from_le_bytes(*b)));
+                    s = smlad(sxtb16::<false>(v0), *x0, s);
+                    s = smlad(sxtb16::<true>(v0), *x1, s);
+                    s = smlad(sxtb16::<false>(v1), *x2, s);
+                    s = smlad(sxtb16::<true>(v1), *x3, s);
+                }
+            }
+            let mut w4 = w8.remainder().chunks_exact(4);
+            if let (Some(b), Some([xe, xo])) =
+                (w4.next().and_then(|c| c.first_chunk::<4>()), x8.remainder().first_chunk::<2>())
+            {
+                let v = u32::from_le_bytes(*b);
+                s = smlad(sxtb16::<false>(v), *xe, s);
+                s = smlad(sxtb16::<true>(v), *xo, s);
+            }
+            for (&wk, &xk) in w4.remainder().iter().zip(xr.get(tail..).unwrap_or(&[])) {
+                s = s.wrapping_add(wk as i8 as i32 * xk as i32);
+            }
+            if let Some(a) = acc.get_mut(o) {
+                *a = a.wrapping_add(s);
             }
         }
         kb += len;
