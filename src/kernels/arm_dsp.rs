@@ -7,7 +7,7 @@
 //! `cortex-m33`; stable Rust does not expose `target_feature = "dsp"` to `cfg`). `SMLAD` is written with
 //! `core::arch::asm!` (the `__smlad` intrinsic is unstable).
 
-use super::{Kernel, TileSpec};
+use super::{DType, Kernel, Matrix, TileSpec};
 
 /// Arm DSP extension (`SMLAD`, two MACs per instruction): each weight row is widened to packed i16 pairs with
 /// `SXTB16` (four weights per load), then each 32-bit word of it (two weights) is loaded once per group of four
@@ -50,8 +50,8 @@ fn tile_dsp<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32])
         if let Some(pad) = wbk.get_mut(real.div_ceil(2)..) {
             pad.fill(0);
         }
-        for o in 0..rows {
-            let Some(row) = w.row_i8(o).get(k0 + kb..k0 + kb + real) else { continue };
+        for (o, row) in weight_rows(w, rows).enumerate() {
+            let Some(row) = row.get(k0 + kb..k0 + kb + real) else { continue };
             widen(wbk, row);
             let sums = dots(wbk, len, &xr);
             for (p, s) in sums.iter().enumerate() {
@@ -92,8 +92,8 @@ fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         }
         let xq = &*xq;
         let tail = real / 4 * 4;
-        for o in 0..rows {
-            let Some(row) = w.row_i8(o).get(k0 + kb..k0 + kb + real) else { continue };
+        for (a, row) in acc.iter_mut().zip(weight_rows(w, rows)) {
+            let Some(row) = row.get(k0 + kb..k0 + kb + real) else { continue };
             // eight weights per iteration (two loads), then a last four, then the last columns one by one
             let mut s = 0i32;
             let mut w8 = row.chunks_exact(8);
@@ -119,12 +119,18 @@ fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
             for (&wk, &xk) in w4.remainder().iter().zip(xr.get(tail..).unwrap_or(&[])) {
                 s = s.wrapping_add(wk as i8 as i32 * xk as i32);
             }
-            if let Some(a) = acc.get_mut(o) {
-                *a = a.wrapping_add(s);
-            }
+            *a = a.wrapping_add(s);
         }
         kb += len;
     }
+}
+
+/// The first `rows` rows of an int8 matrix as byte slices (none if it is not int8): `Matrix::row_i8` without its
+/// per-row type check and index arithmetic.
+#[inline(always)]
+fn weight_rows<'w>(w: &Matrix<'w>, rows: usize) -> impl Iterator<Item = &'w [u8]> {
+    let bytes = if w.dtype == DType::I8 { w.bytes } else { &[] };
+    bytes.chunks_exact(w.cols.max(1)).take(rows)
 }
 
 /// `SXTB16`: the bytes 0 and 2 of `v` sign-extended to the low and the high i16 half (`ROR8`: bytes 1 and 3).
