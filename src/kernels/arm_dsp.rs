@@ -1,6 +1,7 @@
 //! Arm int8 kernel for the DSP extension of Armv7E-M and Armv8-M Mainline (Cortex-M4F, M7, M33, M55 with DSP):
-//! `SMLAD`, two 16 x 16-bit products and their sum added to a 32-bit accumulator in one instruction, on the
-//! packed i16 pairs of a 32-bit load of the widened weight row and of each input row.
+//! `SMLAD`, two 16 x 16-bit products and their sum added to a 32-bit accumulator in one instruction, on packed
+//! i16 pairs: the int8 weights widened in registers by `SXTB16` (four per 32-bit load, straight from the blob),
+//! the input rows reordered once per tile to match.
 //!
 //! Compiled where the build script sets `tpcn_arm_dsp` (`build.rs`: every `thumbv7em-*` target, and any Arm
 //! target built with `-C target-feature=+dsp` or a `-C target-cpu` that has the DSP extension, e.g.
@@ -9,10 +10,10 @@
 
 use super::{DType, Kernel, Matrix, TileSpec};
 
-/// Arm DSP extension (`SMLAD`, two MACs per instruction): each weight row is widened to packed i16 pairs with
-/// `SXTB16` (four weights per load), then each 32-bit word of it (two weights) is loaded once per group of four
-/// input rows and multiplied with each row's word. The sums are the exact integer sums of [`super::Portable`]
-/// (the same products, added in another order; tested against it).
+/// Arm DSP extension (`SMLAD`, two MACs per instruction): four int8 weights per 32-bit load, widened by `SXTB16`
+/// in registers and used for four input rows (reordered once per tile so that their pairs match the widened
+/// weights'); one-row products the same way with one row. The sums are the exact integer sums of
+/// [`super::Portable`] (the same products, added in another order; tested against it).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Dsp;
 
@@ -23,37 +24,73 @@ impl Kernel for Dsp {
     }
 }
 
-/// Weight columns widened per pass (as `tile_core`'s stack buffer: 512 bytes; wider inputs take several passes).
+/// Input columns per pass of the one-row path (its reordered row: 512 bytes on the stack, as `tile_core`'s
+/// widened weight row; wider inputs take several passes).
 const KB: usize = 256;
 
-/// The tile product of [`TileSpec`] (what `super::tile_core` computes, with the widened weight row held as packed
-/// i16 pairs, `SXTB16` widening and the `SMLAD` dot products). Not inlined: one copy per `N` (the firmware's
-/// code size), called once per tile, not per row.
+/// Input columns per pass of the tile path (`N` = 4 or 8): the reordered input rows are 8 x 128 i16 on the stack
+/// (2 KiB); the network's tiles are at most 128 wide (`2 W`).
+const KM: usize = 128;
+
+/// The input rows of a group of four, reordered for [`group4`]: entry `j` holds, for each row `p < 4`, the pairs
+/// `(x_p[4 j], x_p[4 j + 2])` and `(x_p[4 j + 1], x_p[4 j + 3])` at `2 p` and `2 p + 1`.
+type Group = [[u32; 8]; KM / 4];
+
+/// The tile product of [`TileSpec`] (what `super::tile_core` computes). `N = 1` goes to [`tile_one`], `N` = 4
+/// or 8 (the network's [`super::TILE`]) here: the input rows are reordered once per pass and each weight row is
+/// read straight from the blob, four int8 weights per 32-bit load, widened by two `SXTB16` once per group of four
+/// input rows and multiplied with each row's two reordered words (two `SMLAD`). Other `N`: the portable loop.
+/// Not inlined: one copy per `N` (the firmware's code size), called once per tile, not per row.
 #[inline(never)]
 fn tile_dsp<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
     if N == 1 {
         return tile_one(spec, x, acc);
     }
+    if N % 4 != 0 || N > 8 {
+        return super::tile_core::<N>(spec, x, acc, |_, _| None);
+    }
     let TileSpec { w, k0, kp, rows, xstride, astride } = *spec;
     // rows past the matrix have no weights: their products are zero and add nothing
     let rows = rows.min(w.rows());
-    let mut wb = [0u32; KB / 2];
+    let mut xq: [Group; 2] = [[[0u32; 8]; KM / 4]; 2];
     let mut kb = 0;
     while kb < kp {
-        let len = (kp - kb).min(KB);
-        // a row of `x` too short for this pass contributes nothing (an empty slice), as in `tile_core`
+        let len = (kp - kb).min(KM);
+        // a row of `x` too short for this pass contributes nothing (an empty slice: zeros), as in `tile_core`; so
+        // do the weight columns past the matrix (`real`): they are zero there
         let xr: [&[i16]; N] = core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
-        // the weight columns of this pass inside the matrix; the words past them stay zero (set once per pass: no
-        // row writes them)
         let real = w.cols().saturating_sub(k0 + kb).min(len);
-        let wbk = wb.get_mut(..len.div_ceil(2)).unwrap_or(&mut []);
-        if let Some(pad) = wbk.get_mut(real.div_ceil(2)..) {
-            pad.fill(0);
+        let quads = (real / 4).min(KM / 4);
+        for (p, xp) in xr.iter().enumerate() {
+            let Some(g) = xq.get_mut(p / 4) else { continue };
+            let l = 2 * (p % 4);
+            let xp: &[i16] = if xp.len() >= 4 * quads { xp } else { &[] };
+            let mut src = xp.chunks_exact(4);
+            for d in g.iter_mut().take(quads) {
+                let (e, o) = match src.next() {
+                    Some(&[a, b, c, e]) => (pack(a, c), pack(b, e)),
+                    _ => (0, 0),
+                };
+                if let Some([de, dd]) = d.get_mut(l..l + 2) {
+                    (*de, *dd) = (e, o);
+                }
+            }
         }
         for (o, row) in weight_rows(w, rows).enumerate() {
             let Some(row) = row.get(k0 + kb..k0 + kb + real) else { continue };
-            widen(wbk, row);
-            let sums = dots(wbk, len, &xr);
+            let mut sums = [0i32; N];
+            let wq = row.get(..4 * quads).unwrap_or(&[]);
+            for (s, g) in sums.chunks_exact_mut(4).zip(xq.iter()) {
+                if let [s0, s1, s2, s3] = s {
+                    [*s0, *s1, *s2, *s3] = group4(wq, g.get(..quads).unwrap_or(&[]));
+                }
+            }
+            // the last `real % 4` columns one by one
+            for (c, &wk) in row.iter().enumerate().skip(4 * quads) {
+                for (s, xp) in sums.iter_mut().zip(xr.iter()) {
+                    *s = s.wrapping_add(wk as i8 as i32 * xp.get(c).map_or(0, |&v| v as i32));
+                }
+            }
             for (p, s) in sums.iter().enumerate() {
                 if let Some(a) = acc.get_mut(p * astride + o) {
                     *a = a.wrapping_add(*s);
@@ -62,6 +99,62 @@ fn tile_dsp<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32])
         }
         kb += len;
     }
+}
+
+/// Two i16 into a word: `lo` in the low half.
+#[inline(always)]
+fn pack(lo: i16, hi: i16) -> u32 {
+    (lo as u16 as u32) | ((hi as u16 as u32) << 16)
+}
+
+/// `[sum_k w[k] x_p[k] for p < 4]` over the first `4 min(w.len() / 4, x.len())` columns, the four input rows
+/// reordered in `x` ([`Group`]): per four weights one load and two `SXTB16`, then per row one `LDRD` and two
+/// `SMLAD` (15 instructions for 16 MACs). One `asm!` block per four weights: as separate instructions LLVM hoists
+/// all eight input loads and spills the accumulators.
+#[inline(always)]
+fn group4(w: &[u8], x: &[[u32; 8]]) -> [i32; 4] {
+    let [mut s0, mut s1, mut s2, mut s3] = [0i32; 4];
+    let n = (w.len() / 4).min(x.len());
+    let (mut wp, mut xp) = (w.as_ptr(), x.as_ptr());
+    for _ in 0..n {
+        // SAFETY: each iteration reads 4 bytes at `wp` and 32 bytes (8 words, 4-byte aligned: a `[u32; 8]`) at
+        // `xp` and advances both by as much; there are `n` iterations with `4 n <= w.len()` and `n <= x.len()`, so
+        // every read is inside `w` and `x`. The weight load is unaligned (`LDR`, allowed on Armv7-M and Armv8-M
+        // Mainline); `LDRD` is aligned. `SXTB16` and `SMLAD` exist where this module is compiled (the DSP
+        // extension, `tpcn_arm_dsp`); `SMLAD` may set APSR.Q (flags are not preserved). No stack, no writes.
+        #[allow(unsafe_code)]
+        unsafe {
+            core::arch::asm!(
+                "ldr {v}, [{wp}], #4",
+                "sxtb16 {e}, {v}",
+                "sxtb16 {o}, {v}, ror #8",
+                "ldrd {v}, {b}, [{xp}], #8",
+                "smlad {s0}, {e}, {v}, {s0}",
+                "smlad {s0}, {o}, {b}, {s0}",
+                "ldrd {v}, {b}, [{xp}], #8",
+                "smlad {s1}, {e}, {v}, {s1}",
+                "smlad {s1}, {o}, {b}, {s1}",
+                "ldrd {v}, {b}, [{xp}], #8",
+                "smlad {s2}, {e}, {v}, {s2}",
+                "smlad {s2}, {o}, {b}, {s2}",
+                "ldrd {v}, {b}, [{xp}], #8",
+                "smlad {s3}, {e}, {v}, {s3}",
+                "smlad {s3}, {o}, {b}, {s3}",
+                wp = inout(reg) wp,
+                xp = inout(reg) xp,
+                s0 = inout(reg) s0,
+                s1 = inout(reg) s1,
+                s2 = inout(reg) s2,
+                s3 = inout(reg) s3,
+                v = out(reg) _,
+                e = out(reg) _,
+                o = out(reg) _,
+                b = out(reg) _,
+                options(readonly, nostack),
+            );
+        }
+    }
+    [s0, s1, s2, s3]
 }
 
 /// The tile product of one input row (`N = 1`: the sparse convolution's per-neighbour products, the head's
@@ -94,27 +187,25 @@ fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         let tail = real / 4 * 4;
         for (a, row) in acc.iter_mut().zip(weight_rows(w, rows)) {
             let Some(row) = row.get(k0 + kb..k0 + kb + real) else { continue };
-            // eight weights per iteration (two loads), then a last four, then the last columns one by one
+            // sixteen weights per iteration (four loads), then groups of four, then the last columns one by one
             let mut s = 0i32;
-            let mut w8 = row.chunks_exact(8);
-            let mut x8 = xq.chunks_exact(4);
-            for (wq, xp) in w8.by_ref().zip(x8.by_ref()) {
-                if let (Some((b0, b1)), [x0, x1, x2, x3]) = (wq.split_first_chunk::<4>(), xp) {
-                    let (v0, v1) =
-                        (u32::from_le_bytes(*b0), b1.first_chunk::<4>().map_or(0, |b| u32::from_le_bytes(*b)));
-                    s = smlad(sxtb16::<false>(v0), *x0, s);
-                    s = smlad(sxtb16::<true>(v0), *x1, s);
-                    s = smlad(sxtb16::<false>(v1), *x2, s);
-                    s = smlad(sxtb16::<true>(v1), *x3, s);
+            let mut w16 = row.chunks_exact(16);
+            let mut x16 = xq.chunks_exact(8);
+            for (wq, xp) in w16.by_ref().zip(x16.by_ref()) {
+                if let (Some(wq), Some(xp)) = (wq.first_chunk::<16>(), xp.first_chunk::<8>()) {
+                    s = quad(wq, 0, xp, s);
+                    s = quad(wq, 1, xp, s);
+                    s = quad(wq, 2, xp, s);
+                    s = quad(wq, 3, xp, s);
                 }
             }
-            let mut w4 = w8.remainder().chunks_exact(4);
-            if let (Some(b), Some([xe, xo])) =
-                (w4.next().and_then(|c| c.first_chunk::<4>()), x8.remainder().first_chunk::<2>())
-            {
-                let v = u32::from_le_bytes(*b);
-                s = smlad(sxtb16::<false>(v), *xe, s);
-                s = smlad(sxtb16::<true>(v), *xo, s);
+            let mut w4 = w16.remainder().chunks_exact(4);
+            for (wq, xp) in w4.by_ref().zip(x16.remainder().chunks_exact(2)) {
+                if let (Some(b), [xe, xo]) = (wq.first_chunk::<4>(), xp) {
+                    let v = u32::from_le_bytes(*b);
+                    s = smlad(sxtb16::<false>(v), *xe, s);
+                    s = smlad(sxtb16::<true>(v), *xo, s);
+                }
             }
             for (&wk, &xk) in w4.remainder().iter().zip(xr.get(tail..).unwrap_or(&[])) {
                 s = s.wrapping_add(wk as i8 as i32 * xk as i32);
@@ -123,6 +214,16 @@ fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         }
         kb += len;
     }
+}
+
+/// `s` plus the four products of weights `w[4 q .. 4 q + 4]` with the reordered input words `x[2 q]` (columns
+/// `4 q`, `4 q + 2`) and `x[2 q + 1]` (`4 q + 1`, `4 q + 3`): one load, two `SXTB16`, two `SMLAD`.
+#[inline(always)]
+fn quad(w: &[u8; 16], q: usize, x: &[u32; 8], s: i32) -> i32 {
+    let (Some(b), Some(xe), Some(xo)) = (w.get(4 * q..4 * q + 4), x.get(2 * q), x.get(2 * q + 1)) else { return s };
+    let v = b.first_chunk::<4>().map_or(0, |b| u32::from_le_bytes(*b));
+    let s = smlad(sxtb16::<false>(v), *xe, s);
+    smlad(sxtb16::<true>(v), *xo, s)
 }
 
 /// The first `rows` rows of an int8 matrix as byte slices (none if it is not int8): `Matrix::row_i8` without its
@@ -152,31 +253,6 @@ fn sxtb16<const ROR8: bool>(v: u32) -> u32 {
     r
 }
 
-/// The int8 weights `src` widened into packed i16 pairs: word `i` of `dst` holds weights `2 i` (low half) and
-/// `2 i + 1` (high half); an odd last weight gets a zero high half. Four weights per 32-bit load: `SXTB16` gives
-/// `(w0, w2)` and `(w1, w3)`, two packs (`PKHBT`/`PKHTB`) the pairs `(w0, w1)` and `(w2, w3)`.
-#[inline(always)]
-fn widen(dst: &mut [u32], src: &[u8]) {
-    let mut s4 = src.chunks_exact(4);
-    let mut d2 = dst.chunks_exact_mut(2);
-    for (s, d) in s4.by_ref().zip(d2.by_ref()) {
-        let (Some(b), [d0, d1]) = (s.first_chunk::<4>(), d) else { continue };
-        let v = u32::from_le_bytes(*b);
-        let (even, odd) = (sxtb16::<false>(v), sxtb16::<true>(v));
-        *d0 = (even & 0xffff) | (odd << 16);
-        *d1 = (odd & 0xffff_0000) | (even >> 16);
-    }
-    let rest = s4.remainder();
-    let done = src.len() - rest.len();
-    for (i, pair) in rest.chunks(2).enumerate() {
-        let lo = pair.first().map_or(0, |&b| b as i8 as i16 as u16 as u32);
-        let hi = pair.get(1).map_or(0, |&b| b as i8 as i16 as u16 as u32);
-        if let Some(d) = dst.get_mut(done / 2 + i) {
-            *d = lo | (hi << 16);
-        }
-    }
-}
-
 /// `acc + lo(a) * lo(b) + hi(a) * hi(b)`, the halves signed 16-bit (`SMLAD`; the sum wraps like the portable
 /// loop's release arithmetic; the Q flag it may set is read by nothing).
 #[inline(always)]
@@ -191,82 +267,4 @@ fn smlad(a: u32, b: u32, acc: i32) -> i32 {
             options(pure, nomem, nostack));
     }
     r
-}
-
-/// The 32-bit word of the i16 pair at `s[2 i], s[2 i + 1]` (little-endian: element `2 i` in the low half).
-///
-/// # Safety
-/// `2 i + 1 < s.len()`.
-#[allow(unsafe_code)]
-#[inline(always)]
-unsafe fn pair(s: &[i16], i: usize) -> u32 {
-    // SAFETY: the caller guarantees `2 i + 1 < s.len()`, so the 4 bytes read are inside `s`; the load is unaligned
-    // (an `i16` slice is only 2-byte aligned; Armv7-M and Armv8-M Mainline `LDR` allow unaligned addresses).
-    unsafe { s.as_ptr().add(2 * i).cast::<u32>().read_unaligned() }
-}
-
-/// `[sum_{k < len} w[k] x_p[k] for p < R]`, `w` the packed pairs of [`widen`] (`len.div_ceil(2)` words) and every
-/// `x_p` at least `len` long (the caller checks): per pair of columns one load of the weight word and, per row,
-/// one load and one `SMLAD`; an odd last column by one multiply.
-#[inline(always)]
-fn dots_rows<const R: usize>(w: &[u32], len: usize, xs: &[&[i16]; R]) -> [i32; R] {
-    let pairs = len / 2;
-    let mut acc = [0i32; R];
-    if xs.iter().any(|x| x.len() < len) || w.len() < len.div_ceil(2) {
-        return acc;
-    }
-    for (i, &wv) in w.get(..pairs).unwrap_or(&[]).iter().enumerate() {
-        for (a, xp) in acc.iter_mut().zip(xs.iter()) {
-            // SAFETY: `i < len / 2`, so `2 i + 1 < len <= x_p.len()` (checked above).
-            #[allow(unsafe_code)]
-            let xv = unsafe { pair(xp, i) };
-            *a = smlad(wv, xv, *a);
-        }
-    }
-    if len % 2 == 1 {
-        let wk = w.get(pairs).map_or(0, |&v| v as u16 as i16 as i32);
-        for (a, xp) in acc.iter_mut().zip(xs.iter()) {
-            *a = a.wrapping_add(wk * xp.get(len - 1).map_or(0, |&v| v as i32));
-        }
-    }
-    acc
-}
-
-/// The dot products of one widened weight row (`len` columns) with the `N` input rows, four rows at a time (four
-/// accumulators, four row pointers, the weight word: they fit the general registers), then two, then one. A row
-/// shorter than `len` (outside `x`) gives 0.
-#[inline(always)]
-fn dots<const N: usize>(w: &[u32], len: usize, xs: &[&[i16]; N]) -> [i32; N] {
-    let mut out = [0i32; N];
-    if xs.iter().any(|x| x.len() < len) {
-        for (o, x) in out.iter_mut().zip(xs.iter()) {
-            let [s] = dots_rows::<1>(w, len, &[*x]);
-            *o = s;
-        }
-        return out;
-    }
-    let mut g = 0;
-    while g + 4 <= N {
-        if let (Some(o), Some(x)) = (out.get_mut(g..g + 4), xs.get(g..g + 4)) {
-            if let (Ok(o), Ok(x)) = (<&mut [i32; 4]>::try_from(o), <&[&[i16]; 4]>::try_from(x)) {
-                *o = dots_rows::<4>(w, len, x);
-            }
-        }
-        g += 4;
-    }
-    if g + 2 <= N {
-        if let (Some(o), Some(x)) = (out.get_mut(g..g + 2), xs.get(g..g + 2)) {
-            if let (Ok(o), Ok(x)) = (<&mut [i32; 2]>::try_from(o), <&[&[i16]; 2]>::try_from(x)) {
-                *o = dots_rows::<2>(w, len, x);
-            }
-        }
-        g += 2;
-    }
-    if g < N {
-        if let (Some(o), Some(x)) = (out.get_mut(g), xs.get(g)) {
-            let [s] = dots_rows::<1>(w, len, &[*x]);
-            *o = s;
-        }
-    }
-    out
 }
