@@ -7,8 +7,9 @@
 
 use tpcn::kernels::{padded, DType, Kernel, Matrix, Native, Portable, TileSpec, TILE};
 
-/// `(rows, cols, k0)`: the weight shapes and first columns tested.
-const SHAPES: [(usize, usize, usize); 6] = [(1, 8, 0), (9, 64, 0), (5, 66, 2), (3, 37, 5), (2, 300, 7), (16, 33, 0)];
+/// `(rows, cols, k0)`: the weight shapes and first columns tested; the input lengths `cols - k0` are 8, 64, 64, 34,
+/// 293 (three passes of the tile path) and 35: 0 to 3 columns past a multiple of 4.
+const SHAPES: [(usize, usize, usize); 6] = [(1, 8, 0), (9, 64, 0), (5, 66, 2), (3, 39, 5), (2, 300, 7), (16, 35, 0)];
 /// Room for the largest `rows * cols` of [`SHAPES`].
 const WMAX: usize = 640;
 /// Room for the largest padded input row of [`SHAPES`] plus the stride's slack.
