@@ -109,50 +109,55 @@ fn pack(lo: i16, hi: i16) -> u32 {
 
 /// `[sum_k w[k] x_p[k] for p < 4]` over the first `4 min(w.len() / 4, x.len())` columns, the four input rows
 /// reordered in `x` ([`Group`]): per four weights one load and two `SXTB16`, then per row one `LDRD` and two
-/// `SMLAD` (15 instructions for 16 MACs). One `asm!` block per four weights: as separate instructions LLVM hoists
-/// all eight input loads and spills the accumulators.
+/// `SMLAD` (17 instructions for 16 MACs with the loop's). The whole loop is one `asm!` block: with one block per
+/// iteration LLVM shuffled the accumulators between registers in every iteration of the second group, and with
+/// one `asm!` per instruction it hoisted all eight input loads and spilled the accumulators.
 #[inline(always)]
 fn group4(w: &[u8], x: &[[u32; 8]]) -> [i32; 4] {
     let [mut s0, mut s1, mut s2, mut s3] = [0i32; 4];
     let n = (w.len() / 4).min(x.len());
-    let (mut wp, mut xp) = (w.as_ptr(), x.as_ptr());
-    for _ in 0..n {
-        // SAFETY: each iteration reads 4 bytes at `wp` and 32 bytes (8 words, 4-byte aligned: a `[u32; 8]`) at
-        // `xp` and advances both by as much; there are `n` iterations with `4 n <= w.len()` and `n <= x.len()`, so
-        // every read is inside `w` and `x`. The weight load is unaligned (`LDR`, allowed on Armv7-M and Armv8-M
-        // Mainline); `LDRD` is aligned. `SXTB16` and `SMLAD` exist where this module is compiled (the DSP
-        // extension, `tpcn_arm_dsp`); `SMLAD` may set APSR.Q (flags are not preserved). No stack, no writes.
-        #[allow(unsafe_code)]
-        unsafe {
-            core::arch::asm!(
-                "ldr {v}, [{wp}], #4",
-                "sxtb16 {e}, {v}",
-                "sxtb16 {o}, {v}, ror #8",
-                "ldrd {v}, {b}, [{xp}], #8",
-                "smlad {s0}, {e}, {v}, {s0}",
-                "smlad {s0}, {o}, {b}, {s0}",
-                "ldrd {v}, {b}, [{xp}], #8",
-                "smlad {s1}, {e}, {v}, {s1}",
-                "smlad {s1}, {o}, {b}, {s1}",
-                "ldrd {v}, {b}, [{xp}], #8",
-                "smlad {s2}, {e}, {v}, {s2}",
-                "smlad {s2}, {o}, {b}, {s2}",
-                "ldrd {v}, {b}, [{xp}], #8",
-                "smlad {s3}, {e}, {v}, {s3}",
-                "smlad {s3}, {o}, {b}, {s3}",
-                wp = inout(reg) wp,
-                xp = inout(reg) xp,
-                s0 = inout(reg) s0,
-                s1 = inout(reg) s1,
-                s2 = inout(reg) s2,
-                s3 = inout(reg) s3,
-                v = out(reg) _,
-                e = out(reg) _,
-                o = out(reg) _,
-                b = out(reg) _,
-                options(readonly, nostack),
-            );
-        }
+    if n == 0 {
+        return [0; 4];
+    }
+    // SAFETY: the loop runs `n >= 1` times; each iteration reads 4 bytes at `wp` and 32 bytes (8 words, 4-byte
+    // aligned: a `[u32; 8]`) at `xp` and advances both by as much, with `4 n <= w.len()` and `n <= x.len()`, so every
+    // read is inside `w` and `x`. The weight load is unaligned (`LDR`, allowed on Armv7-M and Armv8-M Mainline);
+    // `LDRD` is aligned. `SXTB16` and `SMLAD` exist where this module is compiled (the DSP extension,
+    // `tpcn_arm_dsp`); `SUBS` and `SMLAD` write the flags (not preserved). No stack, no writes to memory.
+    #[allow(unsafe_code)]
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {v}, [{wp}], #4",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {o}, {v}, ror #8",
+            "ldrd {v}, {b}, [{xp}], #8",
+            "smlad {s0}, {e}, {v}, {s0}",
+            "smlad {s0}, {o}, {b}, {s0}",
+            "ldrd {v}, {b}, [{xp}], #8",
+            "smlad {s1}, {e}, {v}, {s1}",
+            "smlad {s1}, {o}, {b}, {s1}",
+            "ldrd {v}, {b}, [{xp}], #8",
+            "smlad {s2}, {e}, {v}, {s2}",
+            "smlad {s2}, {o}, {b}, {s2}",
+            "ldrd {v}, {b}, [{xp}], #8",
+            "smlad {s3}, {e}, {v}, {s3}",
+            "smlad {s3}, {o}, {b}, {s3}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            wp = inout(reg) w.as_ptr() => _,
+            xp = inout(reg) x.as_ptr() => _,
+            n = inout(reg) n => _,
+            s0 = inout(reg) s0,
+            s1 = inout(reg) s1,
+            s2 = inout(reg) s2,
+            s3 = inout(reg) s3,
+            v = out(reg) _,
+            e = out(reg) _,
+            o = out(reg) _,
+            b = out(reg) _,
+            options(readonly, nostack),
+        );
     }
     [s0, s1, s2, s3]
 }
@@ -161,7 +166,7 @@ fn group4(w: &[u8], x: &[[u32; 8]]) -> [i32; 4] {
 /// layers): nothing to share a widened weight row with, so the input row is reordered instead, once per pass, into
 /// the pairs `(x[4 j], x[4 j + 2])`, `(x[4 j + 1], x[4 j + 3])`, and each weight row is read straight from the blob,
 /// four int8 weights per 32-bit load: `SXTB16` gives `(w[4 j], w[4 j + 2])` and `(w[4 j + 1], w[4 j + 3])`, two
-/// `SMLAD`s with the two input words (7 instructions per 4 MACs, no widened copy of the row).
+/// `SMLAD`s with the two input words ([`one16`]: 26 instructions per 16 MACs, no widened copy of the row).
 #[inline(always)]
 fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
     let TileSpec { w, k0, kp, rows, .. } = *spec;
@@ -188,19 +193,10 @@ fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         for (a, row) in acc.iter_mut().zip(weight_rows(w, rows)) {
             let Some(row) = row.get(k0 + kb..k0 + kb + real) else { continue };
             // sixteen weights per iteration (four loads), then groups of four, then the last columns one by one
-            let mut s = 0i32;
-            let mut w16 = row.chunks_exact(16);
-            let mut x16 = xq.chunks_exact(8);
-            for (wq, xp) in w16.by_ref().zip(x16.by_ref()) {
-                if let (Some(wq), Some(xp)) = (wq.first_chunk::<16>(), xp.first_chunk::<8>()) {
-                    s = quad(wq, 0, xp, s);
-                    s = quad(wq, 1, xp, s);
-                    s = quad(wq, 2, xp, s);
-                    s = quad(wq, 3, xp, s);
-                }
-            }
-            let mut w4 = w16.remainder().chunks_exact(4);
-            for (wq, xp) in w4.by_ref().zip(x16.remainder().chunks_exact(2)) {
+            let n16 = (row.len() / 16).min(xq.len() / 8);
+            let mut s = one16(row, xq, n16);
+            let mut w4 = row.get(16 * n16..).unwrap_or(&[]).chunks_exact(4);
+            for (wq, xp) in w4.by_ref().zip(xq.get(8 * n16..).unwrap_or(&[]).chunks_exact(2)) {
                 if let (Some(b), [xe, xo]) = (wq.first_chunk::<4>(), xp) {
                     let v = u32::from_le_bytes(*b);
                     s = smlad(sxtb16::<false>(v), *xe, s);
@@ -216,14 +212,62 @@ fn tile_one(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
     }
 }
 
-/// `s` plus the four products of weights `w[4 q .. 4 q + 4]` with the reordered input words `x[2 q]` (columns
-/// `4 q`, `4 q + 2`) and `x[2 q + 1]` (`4 q + 1`, `4 q + 3`): one load, two `SXTB16`, two `SMLAD`.
+/// `sum_{k < 16 n} w[k] x'[k]`, `x` the reordered input words of [`tile_one`] (`16 n <= w.len()`,
+/// `8 n <= x.len()`: the caller's `n`): per four weights one load, two `SXTB16`, one `LDRD` and two `SMLAD`, 26
+/// instructions for 16 MACs with the loop's, in one `asm!` block (as separate `asm!` instructions, 30).
 #[inline(always)]
-fn quad(w: &[u8; 16], q: usize, x: &[u32; 8], s: i32) -> i32 {
-    let (Some(b), Some(xe), Some(xo)) = (w.get(4 * q..4 * q + 4), x.get(2 * q), x.get(2 * q + 1)) else { return s };
-    let v = b.first_chunk::<4>().map_or(0, |b| u32::from_le_bytes(*b));
-    let s = smlad(sxtb16::<false>(v), *xe, s);
-    smlad(sxtb16::<true>(v), *xo, s)
+fn one16(w: &[u8], x: &[u32], n: usize) -> i32 {
+    let mut s = 0i32;
+    if n == 0 || w.len() < 16 * n || x.len() < 8 * n {
+        return 0;
+    }
+    // SAFETY: the loop runs `n >= 1` times; each iteration reads 16 bytes at `wp` and 32 bytes (8 words, 4-byte
+    // aligned: `u32`s) at `xp` and advances both by as much, with `16 n <= w.len()` and `8 n <= x.len()` (checked
+    // above), so every read is inside `w` and `x`. The weight loads are unaligned (`LDR`, allowed on Armv7-M and
+    // Armv8-M Mainline); `LDRD` is aligned. `SXTB16` and `SMLAD` exist where this module is compiled (the DSP
+    // extension, `tpcn_arm_dsp`); `SUBS` and `SMLAD` write the flags (not preserved). No stack, no writes to memory.
+    #[allow(unsafe_code)]
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "ldr {v}, [{wp}], #4",
+            "ldrd {a}, {b}, [{xp}], #8",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {v}, {v}, ror #8",
+            "smlad {s}, {e}, {a}, {s}",
+            "smlad {s}, {v}, {b}, {s}",
+            "ldr {v}, [{wp}], #4",
+            "ldrd {a}, {b}, [{xp}], #8",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {v}, {v}, ror #8",
+            "smlad {s}, {e}, {a}, {s}",
+            "smlad {s}, {v}, {b}, {s}",
+            "ldr {v}, [{wp}], #4",
+            "ldrd {a}, {b}, [{xp}], #8",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {v}, {v}, ror #8",
+            "smlad {s}, {e}, {a}, {s}",
+            "smlad {s}, {v}, {b}, {s}",
+            "ldr {v}, [{wp}], #4",
+            "ldrd {a}, {b}, [{xp}], #8",
+            "sxtb16 {e}, {v}",
+            "sxtb16 {v}, {v}, ror #8",
+            "smlad {s}, {e}, {a}, {s}",
+            "smlad {s}, {v}, {b}, {s}",
+            "subs {n}, {n}, #1",
+            "bne 2b",
+            wp = inout(reg) w.as_ptr() => _,
+            xp = inout(reg) x.as_ptr() => _,
+            n = inout(reg) n => _,
+            s = inout(reg) s,
+            v = out(reg) _,
+            e = out(reg) _,
+            a = out(reg) _,
+            b = out(reg) _,
+            options(readonly, nostack),
+        );
+    }
+    s
 }
 
 /// The first `rows` rows of an int8 matrix as byte slices (none if it is not int8): `Matrix::row_i8` without its
