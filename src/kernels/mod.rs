@@ -269,8 +269,9 @@ impl Isa {
 }
 
 /// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64;
-/// `Dsp` on Arm with the DSP extension (`build.rs` sets `tpcn_arm_dsp`: `thumbv7em-*`, or `+dsp`); else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached
-/// detection (one load and branch).
+/// `Dsp` on Arm with the DSP extension (`build.rs` sets `tpcn_arm_dsp`: `thumbv7em-*`, or `+dsp`); else
+/// [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached detection
+/// (one load and branch).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
 
