@@ -17,7 +17,7 @@
 
 use crate::ball_query::Neighbours;
 use crate::blob::{BlockWeights, Model};
-use crate::config::{Config, HORIZON, IN_FEATURES};
+use crate::config::{Config, HISTORY_INPUTS, HORIZON, IN_FEATURES};
 use crate::error::Error;
 use crate::geometry::Block;
 use crate::head::{each_agent, traj_mode, Agents};
@@ -802,6 +802,10 @@ fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
     /// latency), each in its own output's order, so the same bits as one output at a time.
     const LANES: usize = 8;
     let s_in = l.q.s_in();
+    // the weights of LANES outputs transposed (column j of the history part: one f32 per output) so that the
+    // LANES sums step through j together in vector registers; a missing weight (a lane past the layer) is 0, and
+    // `t + 0 * x` is `t` for the finite inputs the scene's contract gives (`t` starts at +0 and so is never -0)
+    let mut wt = [[0.0f32; LANES]; HISTORY_INPUTS];
     for (g, accs) in acc.chunks_mut(LANES).enumerate() {
         let ws: [&[u8]; LANES] = core::array::from_fn(|k| {
             if k < accs.len() {
@@ -811,10 +815,26 @@ fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
             }
         });
         let mut t = [0.0f32; LANES];
-        for (j, &x) in x_h.iter().enumerate() {
-            for (t, w) in t.iter_mut().zip(&ws) {
-                if let Some(&wq) = w.get(j) {
-                    *t += (wq as i8) as f32 * x;
+        if x_h.len() <= HISTORY_INPUTS {
+            wt.iter_mut().for_each(|wj| *wj = [0.0; LANES]);
+            for (lane, w) in ws.iter().enumerate() {
+                for (wj, &wq) in wt.iter_mut().zip(w.iter()) {
+                    if let Some(d) = wj.get_mut(lane) {
+                        *d = (wq as i8) as f32;
+                    }
+                }
+            }
+            for (wj, &x) in wt.iter().zip(x_h) {
+                for (t, &w) in t.iter_mut().zip(wj) {
+                    *t += w * x;
+                }
+            }
+        } else {
+            for (j, &x) in x_h.iter().enumerate() {
+                for (t, w) in t.iter_mut().zip(&ws) {
+                    if let Some(&wq) = w.get(j) {
+                        *t += (wq as i8) as f32 * x;
+                    }
                 }
             }
         }
