@@ -3,9 +3,9 @@
 //! Weights are read in place from the model blob (a `&[u8]` that may live in flash), little-endian, decoded on the
 //! fly: no alignment requirement, no `unsafe` outside the SIMD code. [`Kernel`] is the one interface the
 //! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
-//! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`) and [`Native`], the best one
-//! this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or where
-//! run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise.
+//! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`, `Neon`) and [`Native`], the best
+//! one this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or
+//! where run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise; NEON on aarch64.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::quant::record::Quant;
@@ -237,6 +237,10 @@ impl Kernel for Portable {
 mod x86;
 #[cfg(target_arch = "x86_64")]
 pub use x86::{avx2_available, Avx2, Sse2};
+#[cfg(target_arch = "aarch64")]
+mod neon;
+#[cfg(target_arch = "aarch64")]
+pub use neon::Neon;
 
 /// An instruction set an int8 kernel runs on (what [`Native`] chose: [`Native::isa`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -247,22 +251,25 @@ pub enum Isa {
     Sse2,
     /// `Avx2`: x86-64 AVX2 `vpmaddwd`.
     Avx2,
+    /// `Neon`: aarch64 NEON `smlal`.
+    Neon,
 }
 
 impl Isa {
-    /// Lower-case name (`portable`, `sse2`, `avx2`).
+    /// Lower-case name (`portable`, `sse2`, `avx2`, `neon`).
     pub const fn name(self) -> &'static str {
         match self {
             Isa::Portable => "portable",
             Isa::Sse2 => "sse2",
             Isa::Avx2 => "avx2",
+            Isa::Neon => "neon",
         }
     }
 }
 
 /// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64,
-/// else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached
-/// detection (one load and branch).
+/// `Neon` on aarch64, else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product
+/// from the cached detection (one load and branch).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
 
@@ -277,7 +284,11 @@ impl Native {
                 Isa::Sse2
             }
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(target_arch = "aarch64")]
+        {
+            Isa::Neon
+        }
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         {
             Isa::Portable
         }
@@ -292,7 +303,9 @@ impl Kernel for Native {
             Some(k) => k.tile_i8::<N>(spec, x, acc),
             None => Sse2.tile_i8::<N>(spec, x, acc),
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(target_arch = "aarch64")]
+        Neon.tile_i8::<N>(spec, x, acc);
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         Portable.tile_i8::<N>(spec, x, acc);
     }
 }
@@ -555,6 +568,8 @@ mod tests {
                 if let Some(avx2) = Avx2::new() {
                     each_kernel!(avx2);
                 }
+                #[cfg(target_arch = "aarch64")]
+                each_kernel!(Neon);
             }
         }
         // the extreme products: -128 * -128 over 256 columns
