@@ -99,8 +99,8 @@ mod simd {
         // SAFETY: NEON is part of the aarch64 baseline; the loads read 16 bytes at each `w[r]` and 16 i16 at each
         // `xs[p]`, readable by this function's contract.
         unsafe {
-            let wv: [(int16x8_t, int16x8_t); R] = core::array::from_fn(|r| {
-                let v = load_i8(w[r]);
+            let wv: [(int16x8_t, int16x8_t); R] = w.map(|p| {
+                let v = load_i8(p);
                 (vmovl_s8(vget_low_s8(v)), vmovl_high_s8(v))
             });
             for (sp, &xp) in s.iter_mut().zip(xs) {
