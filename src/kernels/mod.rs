@@ -5,7 +5,8 @@
 //! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
 //! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`, `Neon`) and [`Native`], the best
 //! one this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or
-//! where run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise; NEON on aarch64.
+//! where run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise; on aarch64 NEON, with `SDOT`
+//! (`NeonDot`) where the build enables `dotprod` or, with std, run-time detection finds it.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::quant::record::Quant;
@@ -240,7 +241,7 @@ pub use x86::{avx2_available, Avx2, Sse2};
 #[cfg(target_arch = "aarch64")]
 mod neon;
 #[cfg(target_arch = "aarch64")]
-pub use neon::Neon;
+pub use neon::{dotprod_available, Neon, NeonDot};
 
 /// An instruction set an int8 kernel runs on (what [`Native`] chose: [`Native::isa`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -253,22 +254,25 @@ pub enum Isa {
     Avx2,
     /// `Neon`: aarch64 NEON `smlal`.
     Neon,
+    /// `NeonDot`: aarch64 NEON `sdot` (the `dotprod` extension).
+    NeonDot,
 }
 
 impl Isa {
-    /// Lower-case name (`portable`, `sse2`, `avx2`, `neon`).
+    /// Lower-case name (`portable`, `sse2`, `avx2`, `neon`, `neon-dotprod`).
     pub const fn name(self) -> &'static str {
         match self {
             Isa::Portable => "portable",
             Isa::Sse2 => "sse2",
             Isa::Avx2 => "avx2",
             Isa::Neon => "neon",
+            Isa::NeonDot => "neon-dotprod",
         }
     }
 }
 
 /// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64,
-/// `Neon` on aarch64, else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product
+/// `NeonDot` where `dotprod_available`, else `Neon` on aarch64, else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product
 /// from the cached detection (one load and branch).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
@@ -286,7 +290,11 @@ impl Native {
         }
         #[cfg(target_arch = "aarch64")]
         {
-            Isa::Neon
+            if dotprod_available() {
+                Isa::NeonDot
+            } else {
+                Isa::Neon
+            }
         }
         #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         {
@@ -304,7 +312,10 @@ impl Kernel for Native {
             None => Sse2.tile_i8::<N>(spec, x, acc),
         }
         #[cfg(target_arch = "aarch64")]
-        Neon.tile_i8::<N>(spec, x, acc);
+        match NeonDot::new() {
+            Some(k) => k.tile_i8::<N>(spec, x, acc),
+            None => Neon.tile_i8::<N>(spec, x, acc),
+        }
         #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
         Portable.tile_i8::<N>(spec, x, acc);
     }
@@ -570,6 +581,10 @@ mod tests {
                 }
                 #[cfg(target_arch = "aarch64")]
                 each_kernel!(Neon);
+                #[cfg(target_arch = "aarch64")]
+                if let Some(dot) = NeonDot::new() {
+                    each_kernel!(dot);
+                }
             }
         }
         // the extreme products: -128 * -128 over 256 columns

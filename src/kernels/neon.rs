@@ -1,7 +1,9 @@
-//! aarch64 int8 kernel: NEON (Advanced SIMD, part of the aarch64 baseline, so no detection): `smlal`/`smlal2`
-//! multiply-accumulates of i16 lanes into i32 lanes.
+//! aarch64 int8 kernels: NEON (Advanced SIMD, part of the aarch64 baseline, so no detection): `smlal`/`smlal2`
+//! multiply-accumulates of i16 lanes into i32 lanes; and `SDOT` (the `dotprod` extension, Armv8.2 and later:
+//! Cortex-A55/A76 and newer), chosen at compile time (`-C target-feature=+dotprod`) or, in builds with std,
+//! detected at run time.
 
-use super::{Kernel, Portable, TileSpec};
+use super::{DType, Kernel, Portable, TileSpec};
 
 /// aarch64 NEON: its own tile loop (not [`super::tile_core`]'s): each 16-column chunk of a weight row is loaded
 /// as int8 and widened in registers (`sxtl`/`sxtl2`, no stack buffer), then multiplied into one i32x4
@@ -22,13 +24,65 @@ impl Kernel for Neon {
     }
 }
 
+/// aarch64 NEON with `SDOT` (`dotprod`: 16 int8 products into 4 i32 lanes per instruction): the tile's inputs are
+/// narrowed to int8 once per tile product (uint8 activations as `x - 128`, the weights' row sums times 128 added
+/// back, exact), then each 16-column weight chunk is multiplied by each input row with one `sdot`, the chunk kept
+/// across the `N` input rows and each input chunk across 4 outputs (one row) or 2 (a tile). Inputs that are neither
+/// int8 nor uint8 (the head's first layer reads wider values) take [`Neon`]. The same exact sums as [`Portable`].
+/// A value exists only on a CPU with `dotprod` ([`NeonDot::new`]).
+#[derive(Clone, Copy, Debug)]
+pub struct NeonDot {
+    /// Private: only [`NeonDot::new`] makes one, after the detection.
+    _detected: (),
+}
+
+impl NeonDot {
+    /// The `SDOT` kernel, or `None` where this CPU has no `dotprod` ([`dotprod_available`]).
+    #[inline]
+    pub fn new() -> Option<Self> {
+        dotprod_available().then_some(NeonDot { _detected: () })
+    }
+}
+
+impl Kernel for NeonDot {
+    #[inline]
+    fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
+        // SAFETY: `self` exists, so `NeonDot::new` found `dotprod` (enabled at compile time, or detected on this
+        // CPU at run time), which is all `tile_dot` requires.
+        #[allow(unsafe_code)]
+        let done = unsafe { dot::tile_dot::<N>(spec, x, acc) };
+        if !done {
+            Neon.tile_i8::<N>(spec, x, acc);
+        }
+    }
+}
+
+/// Whether this CPU runs `SDOT` (`dotprod`): `true` where the build enables it (`target_feature = "dotprod"`);
+/// else, in builds with std (feature `std`, tests), detected at run time (`is_aarch64_feature_detected!`, cached
+/// by std); `false` in `no_std` builds without the compile-time feature (and under Miri).
+#[inline]
+pub fn dotprod_available() -> bool {
+    #[cfg(target_feature = "dotprod")]
+    {
+        true
+    }
+    #[cfg(all(not(target_feature = "dotprod"), any(test, feature = "std"), not(miri)))]
+    {
+        std::arch::is_aarch64_feature_detected!("dotprod")
+    }
+    #[cfg(all(not(target_feature = "dotprod"), not(all(any(test, feature = "std"), not(miri)))))]
+    {
+        false
+    }
+}
+
 mod simd {
     use core::arch::aarch64::{
         int16x8_t, int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vdupq_n_s32, vget_low_s16, vget_low_s8, vld1q_s32,
         vmlal_high_s16, vmlal_s16, vmovl_high_s8, vmovl_s8, vpaddq_s32, vst1q_s32,
     };
 
-    use super::TileSpec;
+    use super::{DType, TileSpec};
 
     /// Columns of one chunk: 16 int8 weights (one 128-bit load), two 128-bit registers of i16 inputs.
     const CHUNK: usize = 16;
@@ -39,7 +93,7 @@ mod simd {
     /// `p` must be readable for 16 bytes.
     #[allow(unsafe_code)]
     #[inline(always)]
-    unsafe fn load_i8(p: *const i8) -> int8x16_t {
+    pub(super) unsafe fn load_i8(p: *const i8) -> int8x16_t {
         #[cfg(target_os = "none")]
         {
             let v: int8x16_t;
@@ -65,7 +119,7 @@ mod simd {
     /// `p` must be readable for 8 i16 and aligned to 2 bytes.
     #[allow(unsafe_code)]
     #[inline(always)]
-    unsafe fn load_i16(p: *const i16) -> int16x8_t {
+    pub(super) unsafe fn load_i16(p: *const i16) -> int16x8_t {
         #[cfg(target_os = "none")]
         {
             let v: int16x8_t;
@@ -127,6 +181,14 @@ mod simd {
         if N == 0 || rows == 0 {
             return true;
         }
+        // a matrix that is not int8 has no int8 rows (the portable loop adds nothing either); an int8 one holds
+        // `rows * cols` bytes (`Matrix::new`), checked again as the row offsets rely on it
+        if w.dtype != DType::I8 {
+            return true;
+        }
+        if !matches!(w.rows.checked_mul(w.cols), Some(n) if n <= w.bytes.len()) {
+            return false;
+        }
         let last = N - 1;
         let x_end = last.checked_mul(xstride).and_then(|v| v.checked_add(kp));
         let a_end = last.checked_mul(astride).and_then(|v| v.checked_add(rows));
@@ -163,25 +225,20 @@ mod simd {
         let real = w.cols().saturating_sub(k0).min(kp);
         let full = real / CHUNK * CHUNK;
         let vec = kp / CHUNK * CHUNK;
-        let rws: [&[u8]; R] = core::array::from_fn(|r| w.row_i8(o0 + r).get(k0..k0 + real).unwrap_or(&[]));
-        if rws.iter().any(|r| r.len() != real) {
-            // not reached (the rows are inside the matrix); the rows one by one, each skipped if out of range
-            if R > 1 {
-                for r in 0..R {
-                    rows_neon::<N, 1>(spec, o0 + r, x, acc);
-                }
-            }
-            return;
-        }
+        // row `o0 + r`'s weights are `w.bytes[off[r] .. off[r] + real]`: `o0 + r < rows <= w.rows()` and
+        // `k0 + real <= cols` where `real > 0`, so inside the matrix (`rows * cols` bytes, checked by the caller)
+        let (wb, cols) = (w.bytes, w.cols);
+        let off: [usize; R] = core::array::from_fn(|r| (o0 + r) * cols + k0);
+        let wrow = |r: usize, from: usize| off.get(r).and_then(|&o| wb.get(o + from..o + real)).unwrap_or(&[]);
         // SAFETY: NEON is baseline; `vdupq_n_s32` only sets a register.
         #[allow(unused_unsafe)]
         let zero = unsafe { vdupq_n_s32(0) };
         let mut s = [[zero; R]; N];
         let mut c = 0;
         while c < full {
-            let ws = rws.map(|r| r.as_ptr().wrapping_add(c).cast::<i8>());
+            let ws = off.map(|o| wb.as_ptr().wrapping_add(o + c).cast::<i8>());
             let xs: [*const i16; N] = core::array::from_fn(|p| x.as_ptr().wrapping_add(p * xstride + c));
-            // SAFETY: `c + 16 <= full <= real = rws[r].len()`, so the weights are inside each row; `c + 16 <= kp`
+            // SAFETY: `c + 16 <= full <= real`, so the weights are inside each row (above); `c + 16 <= kp`
             // (`real <= kp`) and `p * xstride + kp <= x.len()` for `p < N` (checked by `tile_neon`), so each input
             // row's 16 values are inside `x` (a `&[i16]`: aligned).
             unsafe { chunk::<N, R>(&ws, &xs, &mut s) };
@@ -190,8 +247,8 @@ mod simd {
         if c < vec && c < real {
             // the last real weights (fewer than 16) zero-padded; the inputs have 16 values here
             let mut wt = [[0u8; CHUNK]; R];
-            for (d, r) in wt.iter_mut().zip(&rws) {
-                let src = r.get(c..).unwrap_or(&[]);
+            for (r, d) in wt.iter_mut().enumerate() {
+                let src = wrow(r, c);
                 if let Some(d) = d.get_mut(..src.len()) {
                     d.copy_from_slice(src);
                 }
@@ -216,21 +273,22 @@ mod simd {
                         vst1q_s32(d, vaddq_s32(vld1q_s32(d), t));
                     }
                     // the columns left (`kp` not a multiple of 16), one by one
-                    for (d, r) in out.iter_mut().zip(&rws) {
-                        let tail = r.get(c..).unwrap_or(&[]);
-                        for (&wv, &xv) in tail.iter().zip(xp) {
-                            *d = d.wrapping_add(wv as i8 as i32 * xv as i32);
+                    if c < real {
+                        for (r, d) in out.iter_mut().enumerate() {
+                            for (&wv, &xv) in wrow(r, c).iter().zip(xp) {
+                                *d = d.wrapping_add(wv as i8 as i32 * xv as i32);
+                            }
                         }
                     }
                     continue;
                 }
             }
-            for ((v, a), r) in v.iter_mut().zip(sp).zip(&rws) {
+            for (r, (v, a)) in v.iter_mut().zip(sp).enumerate() {
                 // SAFETY: NEON is baseline; `addv` reads a register.
                 #[allow(unused_unsafe)]
                 let mut t = unsafe { vaddvq_s32(*a) };
                 // the columns left (`kp` not a multiple of 16), one by one
-                for (&wv, &xv) in r.get(c..).unwrap_or(&[]).iter().zip(xp) {
+                for (&wv, &xv) in wrow(r, c.min(real)).iter().zip(xp) {
                     t = t.wrapping_add(wv as i8 as i32 * xv as i32);
                 }
                 *v = t;
@@ -239,6 +297,322 @@ mod simd {
                 if let Some(d) = acc.get_mut(base + r) {
                     *d = d.wrapping_add(*v);
                 }
+            }
+        }
+    }
+}
+
+/// The `SDOT` tile product ([`NeonDot`]).
+mod dot {
+    use core::arch::aarch64::{
+        int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vcombine_s8, vdupq_n_s16, vdupq_n_s32, vdupq_n_s8, vld1q_s32,
+        vld1q_s8, vmaxq_s16, vmaxvq_s16, vminq_s16, vminvq_s16, vmovn_s16, vpaddq_s32, vst1q_s32, vst1q_s8, vsubq_s16,
+    };
+
+    use super::simd::{load_i16, load_i8};
+    use super::{DType, TileSpec};
+
+    /// Columns of one chunk (one `sdot` per input row and output).
+    const CHUNK: usize = 16;
+    /// Input columns narrowed per pass (a stack buffer of `N` rows; wider inputs take several passes).
+    const KB: usize = 256;
+
+    /// `a += sum of the four products of each i32 lane` (`SDOT`, 16 int8 products).
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    fn sdot(a: int32x4_t, b: int8x16_t, c: int8x16_t) -> int32x4_t {
+        let mut a = a;
+        // SAFETY: only inlined into `tile_dot` (a `dotprod` function, run only on a CPU with `dotprod`); the
+        // instruction reads and writes registers only.
+        unsafe {
+            core::arch::asm!("sdot {a:v}.4s, {b:v}.16b, {c:v}.16b", a = inout(vreg) a, b = in(vreg) b,
+                c = in(vreg) c, options(pure, nomem, nostack, preserves_flags));
+        }
+        a
+    }
+
+    /// The tile product of `spec` with `SDOT`; `false` (nothing written) where an input row or accumulator is out
+    /// of range or an input is neither int8 (`-128..=127`) nor uint8 (`0..=255`): the caller runs [`super::Neon`].
+    ///
+    /// # Safety
+    /// The CPU must run `dotprod` (`super::dotprod_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "dotprod")]
+    pub(super) unsafe fn tile_dot<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) -> bool {
+        let TileSpec { w, k0, kp, rows, xstride, astride } = *spec;
+        let rows = rows.min(w.rows());
+        if N == 0 || rows == 0 {
+            return true;
+        }
+        // a matrix that is not int8 has no int8 rows (the portable loop adds nothing either); an int8 one holds
+        // `rows * cols` bytes (`Matrix::new`), checked again as the row offsets rely on it
+        if w.dtype != DType::I8 {
+            return true;
+        }
+        if !matches!(w.rows.checked_mul(w.cols), Some(n) if n <= w.bytes.len()) {
+            return false;
+        }
+        let last = N - 1;
+        let x_end = last.checked_mul(xstride).and_then(|v| v.checked_add(kp));
+        let a_end = last.checked_mul(astride).and_then(|v| v.checked_add(rows));
+        if !matches!(x_end, Some(e) if e <= x.len()) || !matches!(a_end, Some(e) if e <= acc.len()) {
+            return false;
+        }
+        // the weight columns inside the matrix; the columns through `sdot`: whole chunks of inputs that meet a real
+        // weight (the rest of a chunk's weights zero-padded); the columns left one by one
+        let real = w.cols().saturating_sub(k0).min(kp);
+        let lim = (real.div_ceil(CHUNK) * CHUNK).min(kp / CHUNK * CHUNK);
+        // the inputs' format: int8 (as they are) or uint8 (minus 128)
+        // SAFETY: NEON is baseline; the loads read 8 i16 at `p * xstride + c` with `c + 8 <= lim <= kp` and
+        // `p * xstride + kp <= x.len()` (checked above).
+        let (lo, hi) = unsafe {
+            let (mut lo, mut hi) = (vdupq_n_s16(i16::MAX), vdupq_n_s16(i16::MIN));
+            for p in 0..N {
+                let xp = x.as_ptr().wrapping_add(p * xstride);
+                let mut c = 0;
+                while c < lim {
+                    let v = load_i16(xp.add(c));
+                    (lo, hi) = (vminq_s16(lo, v), vmaxq_s16(hi, v));
+                    c += 8;
+                }
+            }
+            (vminvq_s16(lo), vmaxvq_s16(hi))
+        };
+        let shift: i16 = if lim == 0 || (lo >= -128 && hi <= 127) {
+            0
+        } else if lo >= 0 && hi <= 255 {
+            128
+        } else {
+            return false;
+        };
+        // the narrowed inputs of one pass, row `p` at `p * KB`: only the `len` bytes a pass writes are read, so
+        // the buffer is not cleared (2 KiB per tile product)
+        let mut xbuf = core::mem::MaybeUninit::<[[i8; KB]; N]>::uninit();
+        let xb = xbuf.as_mut_ptr().cast::<i8>();
+        let mut kb = 0;
+        while kb < lim {
+            let len = (lim - kb).min(KB);
+            // SAFETY: NEON is baseline; the loads read 16 i16 at `p * xstride + kb + c` with `kb + c + 16 <= lim
+            // <= kp` and `p * xstride + kp <= x.len()`; the stores write 16 bytes at `p * KB + c` of `xbuf`
+            // (`p < N`, `c + 16 <= len <= KB`).
+            unsafe {
+                let sh = vdupq_n_s16(shift);
+                for p in 0..N {
+                    let xp = x.as_ptr().wrapping_add(p * xstride + kb);
+                    let xd = xb.add(p * KB);
+                    let mut c = 0;
+                    while c < len {
+                        let (a, b) = (vsubq_s16(load_i16(xp.add(c)), sh), vsubq_s16(load_i16(xp.add(c + 8)), sh));
+                        vst1q_s8(xd.add(c), vcombine_s8(vmovn_s16(a), vmovn_s16(b)));
+                        c += CHUNK;
+                    }
+                }
+            }
+            let pass = Pass { k0: k0 + kb, len, real: real.saturating_sub(kb).min(len), shift: shift != 0 };
+            let mut o = 0;
+            if N == 1 {
+                while o + 4 <= rows {
+                    // SAFETY: `xb` has `N` rows of `KB` bytes, the first `len` of each written above.
+                    unsafe { rows_dot::<N, 4>(spec, &pass, o, xb, acc) };
+                    o += 4;
+                }
+            } else {
+                while o + 2 <= rows {
+                    // SAFETY: `xb` has `N` rows of `KB` bytes, the first `len` of each written above.
+                    unsafe { rows_dot::<N, 2>(spec, &pass, o, xb, acc) };
+                    o += 2;
+                }
+            }
+            while o < rows {
+                // SAFETY: `xb` has `N` rows of `KB` bytes, the first `len` of each written above.
+                unsafe { rows_dot::<N, 1>(spec, &pass, o, xb, acc) };
+                o += 1;
+            }
+            kb += len;
+        }
+        // the columns left (`kp` not a multiple of 16), one by one, from the i16 inputs
+        let end = real.min(kp);
+        if lim < end {
+            for o in 0..rows {
+                let Some(tail) = w.row_i8(o).get(k0 + lim..k0 + end) else { continue };
+                for p in 0..N {
+                    let xp = x.get(p * xstride + lim..p * xstride + end).unwrap_or(&[]);
+                    let mut v = 0i32;
+                    for (&wv, &xv) in tail.iter().zip(xp) {
+                        v = v.wrapping_add(wv as i8 as i32 * xv as i32);
+                    }
+                    if let Some(d) = acc.get_mut(p * astride + o) {
+                        *d = d.wrapping_add(v);
+                    }
+                }
+            }
+        }
+        true
+    }
+
+    /// `s[p][r] += sdot(w_r, xb_p[c..c + 16])`, and `corr[r] += sdot(w_r, -128)` where `shift`.
+    ///
+    /// # Safety
+    /// Each `w[r]` must be readable for 16 bytes, and `xb + p * KB + c` for 16 bytes (`p < N`); the CPU must run
+    /// `dotprod` (only inlined into [`tile_dot`]).
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    unsafe fn dot_chunk<const N: usize, const R: usize>(
+        w: &[*const i8; R],
+        xb: *const i8,
+        c: usize,
+        shift: bool,
+        m128: int8x16_t,
+        s: &mut [[int32x4_t; R]; N],
+        corr: &mut [int32x4_t; R],
+    ) {
+        // SAFETY: the loads are inside what this function's contract makes readable; NEON is baseline.
+        unsafe {
+            let wv: [int8x16_t; R] = w.map(|p| load_i8(p));
+            if shift {
+                for (cr, &wr) in corr.iter_mut().zip(&wv) {
+                    *cr = sdot(*cr, wr, m128);
+                }
+            }
+            for (p, sp) in s.iter_mut().enumerate() {
+                let xv = vld1q_s8(xb.add(p * KB + c));
+                for (a, &wr) in sp.iter_mut().zip(&wv) {
+                    *a = sdot(*a, wr, xv);
+                }
+            }
+        }
+    }
+
+    /// One pass of [`tile_dot`]: weight columns `k0 .. k0 + len` (`len` a multiple of 16), `real` of them inside
+    /// the matrix, inputs narrowed (minus 128 where `shift`).
+    struct Pass {
+        k0: usize,
+        len: usize,
+        real: usize,
+        shift: bool,
+    }
+
+    /// Output rows `o0 .. o0 + R` of one pass of [`tile_dot`] (whose range checks hold).
+    ///
+    /// # Safety
+    /// `xb` must point at `N` rows of `KB` bytes (row `p` at `p * KB`), the first `pass.len` of each written.
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    unsafe fn rows_dot<const N: usize, const R: usize>(
+        spec: &TileSpec<'_, '_>,
+        pass: &Pass,
+        o0: usize,
+        xb: *const i8,
+        acc: &mut [i32],
+    ) {
+        let w = spec.w;
+        let Pass { k0, len, real, shift } = *pass;
+        let full = real / CHUNK * CHUNK;
+        // row `o0 + r`'s weights are `w.bytes[off[r] .. off[r] + real]`: `o0 + r < rows <= w.rows()` and
+        // `k0 + real <= cols` where `real > 0`, so inside the matrix (`rows * cols` bytes, checked by the caller)
+        let (wb, cols) = (w.bytes, w.cols);
+        let off: [usize; R] = core::array::from_fn(|r| (o0 + r) * cols + k0);
+        // SAFETY: NEON is baseline; these only set registers.
+        #[allow(unused_unsafe)]
+        let (zero, m128) = unsafe { (vdupq_n_s32(0), vdupq_n_s8(-128)) };
+        let mut s = [[zero; R]; N];
+        // `sum_k w_k * -128` per output (the correction of the uint8 inputs' shift)
+        let mut corr = [zero; R];
+        let mut c = 0;
+        while c < full {
+            let ws = off.map(|o| wb.as_ptr().wrapping_add(o + c).cast::<i8>());
+            // SAFETY: each `ws[r]` points at 16 readable bytes (`c + 16 <= full <= real`: inside row `o0 + r`,
+            // above); each row of `xb` has its first `len >= full` bytes written (this function's contract).
+            unsafe { dot_chunk::<N, R>(&ws, xb, c, shift, m128, &mut s, &mut corr) };
+            c += CHUNK;
+        }
+        if c < real.min(len) {
+            // the last real weights (fewer than 16) zero-padded
+            let mut wt = [[0u8; CHUNK]; R];
+            for (d, &o) in wt.iter_mut().zip(&off) {
+                let src = wb.get(o + c..o + real).unwrap_or(&[]);
+                if let Some(d) = d.get_mut(..src.len()) {
+                    d.copy_from_slice(src);
+                }
+            }
+            let ws: [*const i8; R] = core::array::from_fn(|r| wt.as_ptr().wrapping_add(r).cast::<i8>());
+            // SAFETY: each `ws[r]` points at the 16 bytes of `wt[r]`; each row of `xb` has its first `len` bytes
+            // written, `len >= c + 16` (`c < len`, both multiples of 16; this function's contract).
+            unsafe { dot_chunk::<N, R>(&ws, xb, c, shift, m128, &mut s, &mut corr) };
+        }
+        let astride = spec.astride;
+        for (p, sp) in s.iter().enumerate() {
+            let base = p * astride + o0;
+            if R == 4 {
+                if let (Some(out), [a0, a1, a2, a3, ..], [c0, c1, c2, c3, ..]) =
+                    (acc.get_mut(base..base + 4), sp.as_slice(), corr.as_slice())
+                {
+                    // SAFETY: NEON is baseline; `out` has 4 i32 (the load and the store stay inside it).
+                    unsafe {
+                        let t = vpaddq_s32(vpaddq_s32(*a0, *a1), vpaddq_s32(*a2, *a3));
+                        let k = vpaddq_s32(vpaddq_s32(*c0, *c1), vpaddq_s32(*c2, *c3));
+                        let d = out.as_mut_ptr();
+                        // `sum w x = sum w (x - 128) - sum w (-128)`
+                        vst1q_s32(d, vaddq_s32(vld1q_s32(d), core::arch::aarch64::vsubq_s32(t, k)));
+                    }
+                    continue;
+                }
+            }
+            for (r, (a, k)) in sp.iter().zip(&corr).enumerate() {
+                // SAFETY: NEON is baseline; `addv` reads a register.
+                #[allow(unused_unsafe)]
+                let v = unsafe { vaddvq_s32(*a).wrapping_sub(vaddvq_s32(*k)) };
+                if let Some(d) = acc.get_mut(base + r) {
+                    *d = d.wrapping_add(v);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::indexing_slicing)]
+mod tests {
+    use super::*;
+    use crate::kernels::{padded, DType, Matrix, TILE};
+
+    #[test]
+    fn wide_and_mixed_inputs_match_portable() {
+        // inputs that are neither int8 nor uint8 (the head's first layer reads values up to i16::MAX; `NeonDot`
+        // hands them to `Neon`), uint8 with one negative value, and a short input (the portable fallback)
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        let (rows, cols) = (37, 300);
+        let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
+        let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
+        let kp = padded(cols);
+        for case in 0..3 {
+            let mut x = std::vec![0i16; TILE * kp];
+            for v in x.iter_mut().take(TILE * kp - (kp - cols)) {
+                *v = match case {
+                    0 => (next() % 32_768) as i16,
+                    _ => (next() % 256) as i16,
+                };
+            }
+            if case == 1 {
+                x[5] = -3;
+            }
+            let spec = TileSpec { w: &m, k0: 0, kp, rows, xstride: kp, astride: rows };
+            let short = if case == 2 { &x[..x.len() - 40] } else { &x[..] };
+            let mut want = std::vec![3i32; TILE * rows];
+            Portable.tile_i8::<TILE>(&spec, short, &mut want);
+            let mut got = std::vec![3i32; TILE * rows];
+            Neon.tile_i8::<TILE>(&spec, short, &mut got);
+            assert_eq!(got, want, "Neon case {case}");
+            if let Some(k) = NeonDot::new() {
+                let mut got = std::vec![3i32; TILE * rows];
+                k.tile_i8::<TILE>(&spec, short, &mut got);
+                assert_eq!(got, want, "NeonDot case {case}");
             }
         }
     }
