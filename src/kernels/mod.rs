@@ -272,8 +272,9 @@ impl Isa {
 }
 
 /// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64,
-/// `NeonDot` where `dotprod_available`, else `Neon` on aarch64, else [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product
-/// from the cached detection (one load and branch).
+/// `NeonDot` where `dotprod_available`, else `Neon` on aarch64, else [`Portable`]. On x86-64 without compile-time
+/// AVX2 the choice is made per tile product from the cached detection (one load and branch); on aarch64 with std
+/// and without compile-time `dotprod` likewise (std's cached detection).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
 
