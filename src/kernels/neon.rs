@@ -5,7 +5,7 @@
 
 use super::{DType, Kernel, Portable, TileSpec};
 
-/// aarch64 NEON: its own tile loop (not [`super::tile_core`]'s): each 16-column chunk of a weight row is loaded
+/// aarch64 NEON: its own tile loop (not `tile_core`'s): each 16-column chunk of a weight row is loaded
 /// as int8 and widened in registers (`sxtl`/`sxtl2`, no stack buffer), then multiplied into one i32x4
 /// accumulator per input row and output (`smlal`/`smlal2`), the weight chunk kept in registers across the `N`
 /// input rows and each input chunk across 4 outputs (one input row) or 2 (several); each accumulator is reduced
@@ -197,6 +197,10 @@ mod simd {
         }
         let mut o = 0;
         if N == 1 {
+            while o + 8 <= rows {
+                rows_neon::<N, 8>(spec, o, x, acc);
+                o += 8;
+            }
             while o + 4 <= rows {
                 rows_neon::<N, 4>(spec, o, x, acc);
                 o += 4;
@@ -264,13 +268,17 @@ mod simd {
             let base = p * astride + o0;
             let xp = x.get(p * xstride + c..p * xstride + kp).unwrap_or(&[]);
             let mut v = [0i32; R];
-            if R == 4 {
-                if let (Some(out), [a0, a1, a2, a3, ..]) = (acc.get_mut(base..base + 4), sp.as_slice()) {
-                    // SAFETY: NEON is baseline; `out` has 4 i32 (the load and the store stay inside it).
-                    unsafe {
-                        let t = vpaddq_s32(vpaddq_s32(*a0, *a1), vpaddq_s32(*a2, *a3));
-                        let d = out.as_mut_ptr();
-                        vst1q_s32(d, vaddq_s32(vld1q_s32(d), t));
+            if R % 4 == 0 {
+                if let Some(out) = acc.get_mut(base..base + R) {
+                    for (o4, a4) in out.chunks_exact_mut(4).zip(sp.chunks_exact(4)) {
+                        if let [a0, a1, a2, a3] = a4 {
+                            // SAFETY: NEON is baseline; `o4` has 4 i32 (the load and the store stay inside it).
+                            unsafe {
+                                let t = vpaddq_s32(vpaddq_s32(*a0, *a1), vpaddq_s32(*a2, *a3));
+                                let d = o4.as_mut_ptr();
+                                vst1q_s32(d, vaddq_s32(vld1q_s32(d), t));
+                            }
+                        }
                     }
                     // the columns left (`kp` not a multiple of 16), one by one
                     if c < real {
@@ -411,6 +419,11 @@ mod dot {
             let pass = Pass { k0: k0 + kb, len, real: real.saturating_sub(kb).min(len), shift: shift != 0 };
             let mut o = 0;
             if N == 1 {
+                while o + 8 <= rows {
+                    // SAFETY: `xb` has `N` rows of `KB` bytes, the first `len` of each written above.
+                    unsafe { rows_dot::<N, 8>(spec, &pass, o, xb, acc) };
+                    o += 8;
+                }
                 while o + 4 <= rows {
                     // SAFETY: `xb` has `N` rows of `KB` bytes, the first `len` of each written above.
                     unsafe { rows_dot::<N, 4>(spec, &pass, o, xb, acc) };
@@ -543,17 +556,19 @@ mod dot {
         let astride = spec.astride;
         for (p, sp) in s.iter().enumerate() {
             let base = p * astride + o0;
-            if R == 4 {
-                if let (Some(out), [a0, a1, a2, a3, ..], [c0, c1, c2, c3, ..]) =
-                    (acc.get_mut(base..base + 4), sp.as_slice(), corr.as_slice())
-                {
-                    // SAFETY: NEON is baseline; `out` has 4 i32 (the load and the store stay inside it).
-                    unsafe {
-                        let t = vpaddq_s32(vpaddq_s32(*a0, *a1), vpaddq_s32(*a2, *a3));
-                        let k = vpaddq_s32(vpaddq_s32(*c0, *c1), vpaddq_s32(*c2, *c3));
-                        let d = out.as_mut_ptr();
-                        // `sum w x = sum w (x - 128) - sum w (-128)`
-                        vst1q_s32(d, vaddq_s32(vld1q_s32(d), core::arch::aarch64::vsubq_s32(t, k)));
+            if R % 4 == 0 {
+                if let Some(out) = acc.get_mut(base..base + R) {
+                    for ((o4, a4), c4) in out.chunks_exact_mut(4).zip(sp.chunks_exact(4)).zip(corr.chunks_exact(4)) {
+                        if let ([a0, a1, a2, a3], [c0, c1, c2, c3]) = (a4, c4) {
+                            // SAFETY: NEON is baseline; `o4` has 4 i32 (the load and the store stay inside it).
+                            unsafe {
+                                let t = vpaddq_s32(vpaddq_s32(*a0, *a1), vpaddq_s32(*a2, *a3));
+                                let k = vpaddq_s32(vpaddq_s32(*c0, *c1), vpaddq_s32(*c2, *c3));
+                                let d = o4.as_mut_ptr();
+                                // `sum w x = sum w (x - 128) - sum w (-128)`
+                                vst1q_s32(d, vaddq_s32(vld1q_s32(d), core::arch::aarch64::vsubq_s32(t, k)));
+                            }
+                        }
                     }
                     continue;
                 }
