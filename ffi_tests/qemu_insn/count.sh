@@ -17,7 +17,8 @@
 # nothing else (not the start-up, the model check, the scene's reading or the report). Where the call is a tail
 # call (no return address in the caller), the count runs to the next entry or to the exit, and the row says
 # `period`. Logs go to $TPCN_INSN_OUT (default /tmp/tpcn-insn). Needs what measure.sh needs, a C compiler and
-# llvm-objdump (or binutils' objdump for each target: binutils-arm-none-eabi, binutils-aarch64-linux-gnu).
+# llvm-objdump (or binutils' objdump for each target: binutils-arm-none-eabi, binutils-aarch64-linux-gnu; or the
+# one $TPCN_OBJDUMP names).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
@@ -57,7 +58,8 @@ targets=(
 )
 
 objdump_for() {
-  if command -v llvm-objdump >/dev/null; then echo llvm-objdump
+  if [ -n "${TPCN_OBJDUMP:-}" ]; then echo "$TPCN_OBJDUMP"
+  elif command -v llvm-objdump >/dev/null; then echo llvm-objdump
   elif [ "${1%%-*}" = aarch64 ]; then echo aarch64-linux-gnu-objdump
   else echo arm-none-eabi-objdump; fi
 }
