@@ -1,15 +1,15 @@
 //! aarch64 int8 kernels: NEON (Advanced SIMD, part of the aarch64 baseline, so no detection): `smlal`/`smlal2`
-//! multiply-accumulates of i16 lanes into i32 lanes; and `SDOT` (the `dotprod` extension, Armv8.2 and later:
-//! Cortex-A55/A76 and newer), chosen at compile time (`-C target-feature=+dotprod`) or, in builds with std,
-//! detected at run time.
+//! multiply-accumulates of i16 lanes into i32 lanes; and `SDOT` (the `dotprod` extension: optional from Armv8.2,
+//! in Cortex-A55, A75, A76 and later), chosen at compile time (`-C target-feature=+dotprod`) or, in builds with
+//! std, detected at run time.
 
 use super::{DType, Kernel, Portable, TileSpec};
 
 /// aarch64 NEON: its own tile loop (not `tile_core`'s): each 16-column chunk of a weight row is loaded
 /// as int8 and widened in registers (`sxtl`/`sxtl2`, no stack buffer), then multiplied into one i32x4
 /// accumulator per input row and output (`smlal`/`smlal2`), the weight chunk kept in registers across the `N`
-/// input rows and each input chunk across 4 outputs (one input row) or 2 (several); each accumulator is reduced
-/// once per output (`addv`, or `addp` for four outputs together). The same exact sums as [`Portable`] (integer
+/// input rows and each input chunk across 8 or 4 outputs (one input row) or 2 (several); each accumulator is
+/// reduced once per output (`addv`, or `addp` for four outputs together). The same exact sums as [`Portable`] (integer
 /// additions in another order); where an input row or an accumulator is out of range it runs [`Portable`], which
 /// skips the pieces out of range.
 #[derive(Clone, Copy, Debug, Default)]
@@ -27,9 +27,9 @@ impl Kernel for Neon {
 /// aarch64 NEON with `SDOT` (`dotprod`: 16 int8 products into 4 i32 lanes per instruction): the tile's inputs are
 /// narrowed to int8 once per tile product (uint8 activations as `x - 128`, the weights' row sums times 128 added
 /// back, exact), then each 16-column weight chunk is multiplied by each input row with one `sdot`, the chunk kept
-/// across the `N` input rows and each input chunk across 4 outputs (one row) or 2 (a tile). Inputs that are neither
-/// int8 nor uint8 (the head's first layer reads wider values) take [`Neon`]. The same exact sums as [`Portable`].
-/// A value exists only on a CPU with `dotprod` ([`NeonDot::new`]).
+/// across the `N` input rows and each input chunk across 8 or 4 outputs (one row) or 2 (a tile). Inputs that are
+/// neither int8 nor uint8 (the head's first layer reads wider values) take [`Neon`]. The same exact sums as
+/// [`Portable`]. A value exists only on a CPU with `dotprod` ([`NeonDot::new`]).
 #[derive(Clone, Copy, Debug)]
 pub struct NeonDot {
     /// Private: only [`NeonDot::new`] makes one, after the detection.
@@ -171,8 +171,8 @@ mod simd {
 
     /// The tile product of `spec` ([`TileSpec`]) with NEON; `false` (nothing written) unless every input row
     /// (`kp` values at `p * xstride`) and every accumulator (`p * astride + o`, `o < rows`) is in range, so that
-    /// the caller runs the portable loop, which skips the pieces out of range. Output rows go 4 at a time for one
-    /// input row (the input chunk shared, the four sums reduced together), 2 at a time for several.
+    /// the caller runs the portable loop, which skips the pieces out of range. Output rows go 8, then 4 at a time
+    /// for one input row (the input chunk shared, four sums reduced together), 2 at a time for several.
     #[inline]
     pub(super) fn tile_neon<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) -> bool {
         let TileSpec { w, kp, rows, xstride, astride, .. } = *spec;
