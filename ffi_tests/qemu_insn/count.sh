@@ -38,8 +38,9 @@ done
 out="${TPCN_INSN_OUT:-/tmp/tpcn-insn}"
 mkdir -p "$out"
 export TPCN_FW_MODEL="$model" CARGO_TERM_COLOR=never
-# measure.sh's target folder: the same builds serve both scripts
-tdir="$root/target/firmware"
+# measure.sh's target folder, so the same builds serve both scripts ($TPCN_FW_TARGET_DIR: another one, e.g. for a
+# build with other RUSTFLAGS such as CARGO_TARGET_AARCH64_UNKNOWN_NONE_RUSTFLAGS="-C target-feature=+dotprod")
+tdir="$(realpath -m "${TPCN_FW_TARGET_DIR:-$root/target/firmware}")"
 plugin="$root/target/qemu_insn/libinsn.so"
 mkdir -p "$(dirname "$plugin")"
 cc -O2 -Wall -Wextra -shared -fPIC -o "$plugin" "$here/insn.c"

@@ -78,8 +78,8 @@ pub fn dotprod_available() -> bool {
 
 mod simd {
     use core::arch::aarch64::{
-        int16x8_t, int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vdupq_n_s32, vget_low_s16, vget_low_s8, vld1q_s32,
-        vmlal_high_s16, vmlal_s16, vmovl_high_s8, vmovl_s8, vpaddq_s32, vst1q_s32,
+        int16x8_t, int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vdupq_n_s32, vget_low_s16, vget_low_s8, vmlal_high_s16,
+        vmlal_s16, vmovl_high_s8, vmovl_s8, vpaddq_s32,
     };
 
     use super::{DType, TileSpec};
@@ -135,6 +135,73 @@ mod simd {
         // SAFETY: `p` is readable for 8 i16 and aligned (this function's contract); NEON is baseline.
         unsafe {
             core::arch::aarch64::vld1q_s16(p)
+        }
+    }
+
+    /// 4 i32 at `p`.
+    ///
+    /// # Safety
+    /// `p` must be readable for 4 i32 and aligned to 4 bytes.
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    pub(super) unsafe fn load_i32(p: *const i32) -> int32x4_t {
+        #[cfg(target_os = "none")]
+        {
+            let v: int32x4_t;
+            // SAFETY: `p` is readable for 4 i32 and aligned to 4 bytes (this function's contract), all `ld1` of
+            // words needs under `+strict-align` (where LLVM splits `vld1q_s32`).
+            unsafe {
+                core::arch::asm!("ld1 {{{v:v}.4s}}, [{p}]", v = lateout(vreg) v, p = in(reg) p,
+                    options(pure, readonly, nostack, preserves_flags));
+            }
+            v
+        }
+        #[cfg(not(target_os = "none"))]
+        // SAFETY: `p` is readable for 4 i32 and aligned (this function's contract); NEON is baseline.
+        unsafe {
+            core::arch::aarch64::vld1q_s32(p)
+        }
+    }
+
+    /// Stores 4 i32 at `p`.
+    ///
+    /// # Safety
+    /// `p` must be writable for 4 i32 and aligned to 4 bytes.
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    pub(super) unsafe fn store_i32(p: *mut i32, v: int32x4_t) {
+        #[cfg(target_os = "none")]
+        // SAFETY: `p` is writable for 4 i32 and aligned to 4 bytes (this function's contract), all `st1` of words
+        // needs under `+strict-align` (where LLVM splits `vst1q_s32`).
+        unsafe {
+            core::arch::asm!("st1 {{{v:v}.4s}}, [{p}]", v = in(vreg) v, p = in(reg) p,
+                options(nostack, preserves_flags));
+        }
+        #[cfg(not(target_os = "none"))]
+        // SAFETY: `p` is writable for 4 i32 and aligned (this function's contract); NEON is baseline.
+        unsafe {
+            core::arch::aarch64::vst1q_s32(p, v)
+        }
+    }
+
+    /// Stores 16 int8 at `p`.
+    ///
+    /// # Safety
+    /// `p` must be writable for 16 bytes.
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    pub(super) unsafe fn store_i8(p: *mut i8, v: int8x16_t) {
+        #[cfg(target_os = "none")]
+        // SAFETY: `p` is writable for 16 bytes (this function's contract); `st1` of bytes needs no alignment
+        // (LLVM splits `vst1q_s8` into byte stores under `+strict-align`).
+        unsafe {
+            core::arch::asm!("st1 {{{v:v}.16b}}, [{p}]", v = in(vreg) v, p = in(reg) p,
+                options(nostack, preserves_flags));
+        }
+        #[cfg(not(target_os = "none"))]
+        // SAFETY: `p` is writable for 16 bytes (this function's contract); NEON is baseline.
+        unsafe {
+            core::arch::aarch64::vst1q_s8(p, v)
         }
     }
 
@@ -276,7 +343,7 @@ mod simd {
                             unsafe {
                                 let t = vpaddq_s32(vpaddq_s32(*a0, *a1), vpaddq_s32(*a2, *a3));
                                 let d = o4.as_mut_ptr();
-                                vst1q_s32(d, vaddq_s32(vld1q_s32(d), t));
+                                store_i32(d, vaddq_s32(load_i32(d), t));
                             }
                         }
                     }
@@ -313,11 +380,11 @@ mod simd {
 /// The `SDOT` tile product ([`NeonDot`]).
 mod dot {
     use core::arch::aarch64::{
-        int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vcombine_s8, vdupq_n_s16, vdupq_n_s32, vdupq_n_s8, vld1q_s32,
-        vld1q_s8, vmaxq_s16, vmaxvq_s16, vminq_s16, vminvq_s16, vmovn_s16, vpaddq_s32, vst1q_s32, vst1q_s8, vsubq_s16,
+        int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vcombine_s8, vdupq_n_s16, vdupq_n_s32, vdupq_n_s8, vmaxq_s16,
+        vmaxvq_s16, vminq_s16, vminvq_s16, vmovn_s16, vpaddq_s32, vsubq_s16,
     };
 
-    use super::simd::{load_i16, load_i8};
+    use super::simd::{load_i16, load_i32, load_i8, store_i32, store_i8};
     use super::{DType, TileSpec};
 
     /// Columns of one chunk (one `sdot` per input row and output).
@@ -411,7 +478,7 @@ mod dot {
                     let mut c = 0;
                     while c < len {
                         let (a, b) = (vsubq_s16(load_i16(xp.add(c)), sh), vsubq_s16(load_i16(xp.add(c + 8)), sh));
-                        vst1q_s8(xd.add(c), vcombine_s8(vmovn_s16(a), vmovn_s16(b)));
+                        store_i8(xd.add(c), vcombine_s8(vmovn_s16(a), vmovn_s16(b)));
                         c += CHUNK;
                     }
                 }
@@ -488,7 +555,7 @@ mod dot {
                 }
             }
             for (p, sp) in s.iter_mut().enumerate() {
-                let xv = vld1q_s8(xb.add(p * KB + c));
+                let xv = load_i8(xb.add(p * KB + c));
                 for (a, &wr) in sp.iter_mut().zip(&wv) {
                     *a = sdot(*a, wr, xv);
                 }
@@ -566,7 +633,7 @@ mod dot {
                                 let k = vpaddq_s32(vpaddq_s32(*c0, *c1), vpaddq_s32(*c2, *c3));
                                 let d = o4.as_mut_ptr();
                                 // `sum w x = sum w (x - 128) - sum w (-128)`
-                                vst1q_s32(d, vaddq_s32(vld1q_s32(d), core::arch::aarch64::vsubq_s32(t, k)));
+                                store_i32(d, vaddq_s32(load_i32(d), core::arch::aarch64::vsubq_s32(t, k)));
                             }
                         }
                     }
