@@ -7,14 +7,16 @@
  *
  * Arguments (each `key=value`, repeatable where said):
  *   mark=ADDR     (repeatable, hex or decimal) each time a block starting at ADDR is entered, print
- *                 `insn mark ADDR COUNT`, COUNT the instructions retired before that block (all vCPUs together)
+ *                 `insn mark ADDR COUNT`, COUNT the instructions retired so far (all vCPUs together; whether it
+ *                 includes that block's own few is QEMU's order of the callback and the inline add)
  *   profile=on    at exit print `insn tb VADDR INSNS EXECS` for every translated block run (VADDR its start,
  *                 INSNS its instructions, EXECS its executions; a block translated twice is listed twice)
- * At exit it always prints `insn total COUNT`. Output goes through qemu_plugin_outs (stderr, or QEMU's -D log).
+ * At exit it always prints `insn total COUNT`. Output goes through qemu_plugin_outs, that is QEMU's log: run QEMU
+ * with `-d plugin` (and `-D FILE` to send it to a file).
  *
  * Counting: each block adds its instruction count when it is entered (an inline add, no call), so an instruction
  * is counted when its block starts, which is exact for code that leaves a block only at its end (no faults or
- * interrupts inside it: none in the firmware's forecasts). With several vCPUs (threads under qemu-user) the shared
+ * interrupts inside it; the firmware takes none during a forecast, and its counts repeat exactly from run to run). With several vCPUs (threads under qemu-user) the shared
  * counter is not atomic; the firmware's checker runs one thread at a time. */
 #include <inttypes.h>
 #include <stdint.h>
