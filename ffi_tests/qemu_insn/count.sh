@@ -7,13 +7,14 @@
 #                                     [--cpu-a64 CPU]
 #   --config     the engine capacities (default: small, the microcontroller ones; measure.sh's --config)
 #   --only       a comma-separated subset of the targets below
-#   --profile N  also print, per target, the N functions that retire the most instructions inside the forecasts
+#   --profile N  also print, per target, the N functions that retire the most instructions over the whole run
 #                (exclusive: each function's own instructions, from a per-block profile mapped to symbols)
 #   --cpu-a64    the CPU QEMU emulates for the two aarch64 targets (default cortex-a53 for the bare-metal one, QEMU's
 #                default for qemu-aarch64); e.g. `max` for a dotprod CPU
 #
 # Per scene: the plugin marks every entry of the engine's `predict_with` and every return from it (the instruction
-# after each call); a scene's count is the instructions from the entry to the return, the whole forecast and
+# after each call; where a function only tail-calls it, after each call of that function, up to three levels up);
+# a scene's count is the instructions from the entry to the return, the whole forecast and
 # nothing else (not the start-up, the model check, the scene's reading or the report). Where the call is a tail
 # call (no return address in the caller), the count runs to the next entry or to the exit, and the row says
 # `period`. Logs go to $TPCN_INSN_OUT (default /tmp/tpcn-insn). Needs what measure.sh needs, a C compiler and
