@@ -3,9 +3,10 @@
 //! Weights are read in place from the model blob (a `&[u8]` that may live in flash), little-endian, decoded on the
 //! fly: no alignment requirement, no `unsafe` outside the SIMD code. [`Kernel`] is the one interface the
 //! network calls: the f32 matrix-vector product (portable) and the int8 tile product ([`TileSpec`]), with one
-//! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`) and [`Native`], the best one
-//! this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or where
-//! run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise.
+//! implementation per instruction set ([`Portable`] the reference, `Sse2`, `Avx2`, `Neon`) and [`Native`], the best
+//! one this CPU runs ([`Native::isa`]): on x86-64 AVX2 where the build enables it (`-C target-feature=+avx2`) or
+//! where run-time detection (`cpuid`, no std needed) finds it; SSE2 otherwise; on aarch64 NEON, with `SDOT`
+//! (`NeonDot`) where the build enables `dotprod` or, with std, run-time detection finds it.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::quant::record::Quant;
@@ -254,6 +255,10 @@ impl Kernel for Portable {
 mod x86;
 #[cfg(target_arch = "x86_64")]
 pub use x86::{avx2_available, Avx2, Sse2};
+#[cfg(target_arch = "aarch64")]
+mod neon;
+#[cfg(target_arch = "aarch64")]
+pub use neon::{dotprod_available, Neon, NeonDot};
 
 #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
 mod arm_dsp;
@@ -269,26 +274,33 @@ pub enum Isa {
     Sse2,
     /// `Avx2`: x86-64 AVX2 `vpmaddwd`.
     Avx2,
+    /// `Neon`: aarch64 NEON `smlal`.
+    Neon,
+    /// `NeonDot`: aarch64 NEON `sdot` (the `dotprod` extension).
+    NeonDot,
     /// `Dsp`: Arm DSP extension `SMLAD` (Armv7E-M, Armv8-M Mainline with DSP: Cortex-M4F, M7, M33).
     Dsp,
 }
 
 impl Isa {
-    /// Lower-case name (`portable`, `sse2`, `avx2`, `dsp`).
+    /// Lower-case name (`portable`, `sse2`, `avx2`, `neon`, `neon-dotprod`, `dsp`).
     pub const fn name(self) -> &'static str {
         match self {
             Isa::Portable => "portable",
             Isa::Sse2 => "sse2",
             Isa::Avx2 => "avx2",
+            Isa::Neon => "neon",
+            Isa::NeonDot => "neon-dotprod",
             Isa::Dsp => "dsp",
         }
     }
 }
 
-/// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64;
-/// `Dsp` on Arm with the DSP extension (`build.rs` sets `tpcn_arm_dsp`: `thumbv7em-*`, or `+dsp`); else
-/// [`Portable`]. On x86-64 without compile-time AVX2 the choice is made per tile product from the cached detection
-/// (one load and branch).
+/// The best kernel this CPU runs, the engine's default: `Avx2` where [`avx2_available`], else `Sse2` on x86-64,
+/// `NeonDot` where `dotprod_available`, else `Neon` on aarch64; `Dsp` on Arm with the DSP extension (`build.rs`
+/// sets `tpcn_arm_dsp`: `thumbv7em-*`, or `+dsp`); else [`Portable`]. On x86-64 without compile-time AVX2 the
+/// choice is made per tile product from the cached detection (one load and branch); on aarch64 with std and
+/// without compile-time `dotprod` likewise (std's cached detection).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Native;
 
@@ -303,11 +315,19 @@ impl Native {
                 Isa::Sse2
             }
         }
+        #[cfg(target_arch = "aarch64")]
+        {
+            if dotprod_available() {
+                Isa::NeonDot
+            } else {
+                Isa::Neon
+            }
+        }
         #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
         {
             Isa::Dsp
         }
-        #[cfg(not(any(target_arch = "x86_64", all(target_arch = "arm", tpcn_arm_dsp))))]
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64", all(target_arch = "arm", tpcn_arm_dsp))))]
         {
             Isa::Portable
         }
@@ -322,9 +342,14 @@ impl Kernel for Native {
             Some(k) => k.tile_i8::<N>(spec, x, acc),
             None => Sse2.tile_i8::<N>(spec, x, acc),
         }
+        #[cfg(target_arch = "aarch64")]
+        match NeonDot::new() {
+            Some(k) => k.tile_i8::<N>(spec, x, acc),
+            None => Neon.tile_i8::<N>(spec, x, acc),
+        }
         #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
         Dsp.tile_i8::<N>(spec, x, acc);
-        #[cfg(not(any(target_arch = "x86_64", all(target_arch = "arm", tpcn_arm_dsp))))]
+        #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64", all(target_arch = "arm", tpcn_arm_dsp))))]
         Portable.tile_i8::<N>(spec, x, acc);
     }
     #[inline]
@@ -599,6 +624,12 @@ mod tests {
                 }
                 #[cfg(all(target_arch = "arm", tpcn_arm_dsp))]
                 each_kernel!(Dsp);
+                #[cfg(target_arch = "aarch64")]
+                each_kernel!(Neon);
+                #[cfg(target_arch = "aarch64")]
+                if let Some(dot) = NeonDot::new() {
+                    each_kernel!(dot);
+                }
             }
         }
         // the extreme products: -128 * -128 over 256 columns
