@@ -23,7 +23,9 @@ PY
 cmake -S . -B "$work/build-tpcn" -DCMAKE_BUILD_TYPE=Release -DTPCN_CARGO_TARGET_DIR="$root/target" >/dev/null
 cmake --build "$work/build-tpcn" >/dev/null
 cmake --install "$work/build-tpcn" --prefix "$work/prefix" >/dev/null
-cargo run -q -p tpcn-tools -- convert --weights models/synthetic.safetensors --out "$work/model.tpcn" --precision f32
+# TPCN_TOOLS: a tpcn-tools binary already built (CI: the one `cargo test --workspace` built); else `cargo run`
+if [ -n "${TPCN_TOOLS:-}" ]; then tools=("$TPCN_TOOLS"); else tools=(cargo run -q -p tpcn-tools --); fi
+"${tools[@]}" convert --weights models/synthetic.safetensors --out "$work/model.tpcn" --precision f32
 
 cd "$work/app"
 cmake -S . -B build -DCMAKE_PREFIX_PATH="$work/prefix" >/dev/null
