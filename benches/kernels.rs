@@ -12,6 +12,9 @@
 //!   product (`tpcn::kernels::Native`, the best this CPU runs, printed at the start; `Avx2` where this CPU has
 //!   it, `Sse2` on x86-64, and `Portable`) on the same shapes, `TILE` input rows per weight read, every kernel in
 //!   one run; elements = MACs of the tile.
+//! - `peak_vpmaddwd`, `peak_pmaddwd` (x86-64; AVX2 where the CPU has it): the instruction set's exact-int8 peak,
+//!   twelve independent chains of `madd` (i16 pairs -> i32) and `add` on registers, no loads: the rate the int8 tile
+//!   kernels are measured against (elements = MACs: 16 per `vpmaddwd`, 8 per `pmaddwd`).
 //! - `attainable_i8_tile`: the ceiling of that kernel form, i.e. its inner loop alone: weights already widened
 //!   to i16 (outside the timing), `TILE` input rows, 16 i32 lanes of i16 products (`pmaddwd` after LLVM's
 //!   reduction rewrite), 64 x 64.
@@ -35,6 +38,47 @@ fn tile_bench<K: Kernel>(
             acc[0]
         })
     });
+}
+
+/// The exact-int8 peak of x86-64 SIMD: `n` rounds of twelve independent `acc = acc + madd(acc, m)` chains
+/// (independent, so the multiplier pipes, not the latency, bound the rate), on registers only.
+#[cfg(target_arch = "x86_64")]
+mod peak {
+    use std::arch::x86_64::*;
+
+    /// Chains (registers) in flight.
+    pub const CHAINS: usize = 12;
+
+    /// 256-bit `vpmaddwd` + `vpaddd`; `n * CHAINS * 16` MACs.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn vpmaddwd(n: usize, seed: i32) -> i32 {
+        let m = _mm256_set1_epi32(seed | 0x0001_0001);
+        let mut acc: [__m256i; CHAINS] = core::array::from_fn(|i| _mm256_set1_epi32(seed + i as i32));
+        for _ in 0..n {
+            for a in acc.iter_mut() {
+                *a = _mm256_add_epi32(*a, _mm256_madd_epi16(*a, m));
+            }
+        }
+        acc.iter().fold(0, |s, a| s ^ _mm256_extract_epi32::<0>(*a))
+    }
+
+    /// 128-bit `pmaddwd` + `paddd` (SSE2, every x86-64 CPU); `n * CHAINS * 8` MACs.
+    pub fn pmaddwd(n: usize, seed: i32) -> i32 {
+        // SAFETY: SSE2 is part of the x86-64 baseline; register operations only.
+        unsafe {
+            let m = _mm_set1_epi32(seed | 0x0001_0001);
+            let mut acc: [__m128i; CHAINS] = core::array::from_fn(|i| _mm_set1_epi32(seed + i as i32));
+            for _ in 0..n {
+                for a in acc.iter_mut() {
+                    *a = _mm_add_epi32(*a, _mm_madd_epi16(*a, m));
+                }
+            }
+            acc.iter().fold(0, |s, a| s ^ _mm_cvtsi128_si32(*a))
+        }
+    }
 }
 
 fn dot_f32(w: &[f32], x: &[f32]) -> f32 {
@@ -112,6 +156,21 @@ fn main() {
         #[cfg(target_arch = "x86_64")]
         tile_bench(&mut g, "sse2_i8_tile", &tpcn::kernels::Sse2, &shape, &spec, &x, &mut acc);
         tile_bench(&mut g, "portable_i8_tile", &Portable, &shape, &spec, &x, &mut acc);
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        const ROUNDS: usize = 1024;
+        if std::is_x86_feature_detected!("avx2") {
+            g.throughput(Throughput::Elements((ROUNDS * peak::CHAINS * 16) as u64));
+            g.bench_function(BenchmarkId::new("peak_vpmaddwd", "registers"), |b| {
+                // SAFETY: AVX2 detected just above.
+                b.iter(|| unsafe { peak::vpmaddwd(ROUNDS, black_box(3)) })
+            });
+        }
+        g.throughput(Throughput::Elements((ROUNDS * peak::CHAINS * 8) as u64));
+        g.bench_function(BenchmarkId::new("peak_pmaddwd", "registers"), |b| {
+            b.iter(|| peak::pmaddwd(ROUNDS, black_box(3)))
+        });
     }
     let (rows, cols) = (64usize, 64usize);
     let w16: Vec<i16> = (0..rows * cols).map(|i| (i * 37 % 255) as i32 as i8 as i16).collect();
