@@ -233,25 +233,19 @@ mod simd {
                         None => wr.fill(0),
                     }
                 }
+                // the input rows two at a time (8 accumulators), the last one alone where N is odd
                 let mut pairs = xr.chunks_exact(2);
                 let mut p = 0;
                 for pair in pairs.by_ref() {
-                    if let [x0, x1] = *pair {
-                        // SAFETY: AVX2 (this function's contract); `len <= KB` and both rows hold `len` columns.
-                        unsafe {
-                            let s = dot4x2(&wb, x0, x1, len);
-                            add4(acc, p * astride + o, s[0]);
-                            add4(acc, (p + 1) * astride + o, s[1]);
-                        }
-                    }
+                    // SAFETY: AVX2 (this function's contract); `len <= KB` and both rows hold `len` columns.
+                    let s: [_; 2] = unsafe { dot4(&wb, pair, len) };
+                    // SAFETY: AVX2 (this function's contract).
+                    s.iter().enumerate().for_each(|(r, &s)| unsafe { add4(acc, (p + r) * astride + o, s) });
                     p += 2;
                 }
-                if let [x0] = *pairs.remainder() {
+                if !pairs.remainder().is_empty() {
                     // SAFETY: as above, one row.
-                    unsafe {
-                        let s = dot4x1(&wb, x0, len);
-                        add4(acc, p * astride + o, s);
-                    }
+                    unsafe { add4(acc, p * astride + o, dot4::<1>(&wb, pairs.remainder(), len)[0]) };
                 }
             }
             kb += len;
@@ -259,61 +253,43 @@ mod simd {
         groups * G
     }
 
-    /// The four sums `[sum_k wb[j][k] x_i[k] for j < 4]` of two input rows, over `k < len` (a multiple of 16).
+    /// The four sums `[sum_k wb[j][k] x_r[k] for j < 4]` of each of the `R` input rows `xs[..R]`, over `k < len`
+    /// (a multiple of 16): `R x 4` accumulators, each input chunk loaded once for the four weight rows.
     ///
     /// # Safety
-    /// The CPU must run AVX2; `len <= KB`, `len <= x0.len()`, `len <= x1.len()`.
+    /// The CPU must run AVX2; `len <= KB` and each of the rows is at least `len` long.
     #[allow(unsafe_code)]
     #[target_feature(enable = "avx2")]
     #[inline]
-    unsafe fn dot4x2(wb: &[[i16; KB]; G], x0: &[i16], x1: &[i16], len: usize) -> [core::arch::x86_64::__m128i; 2] {
+    unsafe fn dot4<const R: usize>(wb: &[[i16; KB]; G], xs: &[&[i16]], len: usize) -> [core::arch::x86_64::__m128i; R] {
         use core::arch::x86_64::{
             __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
         };
         // SAFETY: AVX2 (this function's contract). Every load reads 16 i16 at offset `c` with `c + 16 <= len`,
         // inside each weight row (`KB >= len`) and each input row (at least `len` long: the contract).
         unsafe {
-            let mut a0 = [_mm256_setzero_si256(); G];
-            let mut a1 = [_mm256_setzero_si256(); G];
+            let mut acc = [[_mm256_setzero_si256(); G]; R];
+            let mut xv = [_mm256_setzero_si256(); R];
             let mut c = 0;
             while c + 16 <= len {
-                let xv0 = _mm256_loadu_si256(x0.as_ptr().add(c).cast::<__m256i>());
-                let xv1 = _mm256_loadu_si256(x1.as_ptr().add(c).cast::<__m256i>());
-                for ((wr, s0), s1) in wb.iter().zip(a0.iter_mut()).zip(a1.iter_mut()) {
+                for (v, x) in xv.iter_mut().zip(xs) {
+                    *v = _mm256_loadu_si256(x.as_ptr().add(c).cast::<__m256i>());
+                }
+                for (j, wr) in wb.iter().enumerate() {
                     let wv = _mm256_loadu_si256(wr.as_ptr().add(c).cast::<__m256i>());
-                    *s0 = _mm256_add_epi32(*s0, _mm256_madd_epi16(wv, xv0));
-                    *s1 = _mm256_add_epi32(*s1, _mm256_madd_epi16(wv, xv1));
+                    for (a, v) in acc.iter_mut().zip(&xv) {
+                        if let Some(s) = a.get_mut(j) {
+                            *s = _mm256_add_epi32(*s, _mm256_madd_epi16(wv, *v));
+                        }
+                    }
                 }
                 c += 16;
             }
-            [reduce4(&a0), reduce4(&a1)]
-        }
-    }
-
-    /// [`dot4x2`] for one input row.
-    ///
-    /// # Safety
-    /// The CPU must run AVX2; `len <= KB`, `len <= x0.len()`.
-    #[allow(unsafe_code)]
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    unsafe fn dot4x1(wb: &[[i16; KB]; G], x0: &[i16], len: usize) -> core::arch::x86_64::__m128i {
-        use core::arch::x86_64::{
-            __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
-        };
-        // SAFETY: as in `dot4x2`, one input row.
-        unsafe {
-            let mut a0 = [_mm256_setzero_si256(); G];
-            let mut c = 0;
-            while c + 16 <= len {
-                let xv0 = _mm256_loadu_si256(x0.as_ptr().add(c).cast::<__m256i>());
-                for (wr, s0) in wb.iter().zip(a0.iter_mut()) {
-                    let wv = _mm256_loadu_si256(wr.as_ptr().add(c).cast::<__m256i>());
-                    *s0 = _mm256_add_epi32(*s0, _mm256_madd_epi16(wv, xv0));
-                }
-                c += 16;
+            let mut out = [core::arch::x86_64::_mm_setzero_si128(); R];
+            for (o, a) in out.iter_mut().zip(&acc) {
+                *o = reduce4(a);
             }
-            reduce4(&a0)
+            out
         }
     }
 
