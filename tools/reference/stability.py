@@ -2,8 +2,8 @@
 
 Every observed input coordinate (x and y of every point of every instance, world metres) is moved by independent
 uniform noise in ``[-MM, +MM]`` millimetres; the scene is forecast again and compared with the unperturbed forecast
-of the same model (target agent only, modes ranked as the model ranks them: by score where it has mode scores, else by
-disp). Per draw:
+of the same model (target agent only, modes ranked by ``disp`` as the core ranks them, MODEL.md 3.4, or with
+``--rank score`` by the mode scores where the model has them). Per draw:
 
 * ``top_move``: distance between the old and the new top-ranked mode's endpoint (m);
 * ``set_move``: symmetric Hausdorff distance between the old and the new set of K mode endpoints (m);
@@ -31,14 +31,14 @@ import data as D  # noqa: E402
 import model as M  # noqa: E402
 
 
-def endpoints(model, scenes: list) -> np.ndarray:
-    """Ranked target mode endpoints [S, K, 2] (world) of each scene."""
+def endpoints(model, scenes: list, rank: str = "disp") -> np.ndarray:
+    """Ranked target mode endpoints [S, K, 2] (world) of each scene; ``rank`` ``disp`` or ``score``."""
     samples = [D.make_sample(s, model.cfg["crop"]) for s in scenes]
     x = M.collate([s.inp for s in samples])
     with torch.no_grad():
         out = model.run(x)
     traj, disp = out["traj"].numpy(), out["disp"].numpy()
-    score = out["score"].numpy() if out["score"] is not None else None
+    score = out["score"].numpy() if out["score"] is not None and rank == "score" else None
     res, off = [], 0
     for s in samples:
         n = len(s.inp.agent_instance)
@@ -57,24 +57,24 @@ def compare(old: np.ndarray, new: np.ndarray) -> tuple[float, float, bool]:
     return top, haus, bool(np.argmin(d[:, 0]) != 0)
 
 
-def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0) -> dict:
+def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0, rank: str = "disp") -> dict:
     model = M.load_weights(weights)
     ds = D.Dataset(dataset)
     base = [ds.scene(i) for i in range(min(scenes, len(ds)))]
     base = [s for s in base if D.make_sample(s, model.cfg["crop"]).mask[0]]
-    old = endpoints(model, base)
+    old = endpoints(model, base, rank)
     rng = np.random.default_rng(seed)
     tops, sets, changes = [], [], []
     for _ in range(draws):
         moved = [replace(s, xy=s.xy + rng.uniform(-mm * 1e-3, mm * 1e-3, size=s.xy.shape)) for s in base]
-        new = endpoints(model, moved)
+        new = endpoints(model, moved, rank)
         for k in range(len(base)):
             t, h, c = compare(old[k], new[k])
             tops.append(t)
             sets.append(h)
             changes.append(c)
     return {
-        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm,
+        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank,
         "top_move_mean": float(np.mean(tops)), "top_move_p99": float(np.quantile(tops, 0.99)),
         "set_move_mean": float(np.mean(sets)), "set_move_p99": float(np.quantile(sets, 0.99)),
         "top_change": float(np.mean(changes)),
@@ -89,10 +89,12 @@ def main(argv=None):
     p.add_argument("--draws", type=int, default=8)
     p.add_argument("--mm", type=float, default=1.0, help="half width of the uniform noise, millimetres")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rank", choices=["disp", "score"], default="disp",
+                   help="rank the modes by disp (the core's rule) or by the mode scores")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    print(json.dumps(run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed)))
+    print(json.dumps(run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed, a.rank)))
 
 
 if __name__ == "__main__":

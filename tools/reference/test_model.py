@@ -924,6 +924,34 @@ def inp_one(inp):
     return replace(inp, anchor=inp.anchor[:1], agent_instance=inp.agent_instance[:1])
 
 
+def test_train_head_mirrored_rows():
+    """train_head.py --mirror: each scene reflected (y -> -y in the world) gives the same supervised agents with the
+    ordered history and the local ground truth reflected exactly (y negated, the valid flags kept), while the pooled
+    feature is the body's own on the reflected scene (a new input, not a transform of the old one)."""
+    import train_head as TH
+
+    rng = np.random.default_rng(12)
+    scenes = [random_scene(rng, sid=30 + k) for k in range(3)]
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "t.tpcnd")
+        write_tpcnd(path, scenes)
+        ds = D.Dataset(path)
+        torch.manual_seed(0)
+        body = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16)).eval()
+        a, b = TH.head_rows(body, ds), TH.head_rows(body, ds, mirror=True)
+    assert len(a["gt"]) == len(b["gt"]) > 0
+    flip = torch.tensor([1.0, -1.0])
+    assert torch.allclose(b["gt"], a["gt"] * flip, atol=1e-5)
+    assert torch.allclose(b["hist"][..., :2], a["hist"][..., :2] * flip, atol=1e-6)
+    assert torch.equal(b["hist"][..., 2], a["hist"][..., 2])
+    assert torch.equal(b["is_target"], a["is_target"])
+    assert not torch.allclose(b["g"], a["g"])
+    sc = ds.scene(0)
+    m = TH.mirrored(sc)
+    assert np.array_equal(m.xy[:, 0], sc.xy[:, 0]) and np.array_equal(m.xy[:, 1], -sc.xy[:, 1])
+    assert np.array_equal(m.future_xy[:, 1], -sc.future_xy[:, 1]) and np.array_equal(m.frame, sc.frame)
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]

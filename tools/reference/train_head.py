@@ -33,15 +33,27 @@ import model as M  # noqa: E402
 import train as TR  # noqa: E402
 
 
+def mirrored(sc: D.Scene) -> D.Scene:
+    """``sc`` reflected across the world x axis (y -> -y, observed and future points): the same traffic driven
+    on the other side, a left turn becoming a right turn."""
+    flip = np.array([1.0, -1.0])
+    return replace(sc, xy=sc.xy * flip, future_xy=sc.future_xy * flip)
+
+
 @torch.no_grad()
-def head_rows(body: M.TPCN, ds: D.Dataset, batch: int = 16, noise: float = 0.0, seed: int = 0) -> dict:
+def head_rows(body: M.TPCN, ds: D.Dataset, batch: int = 16, noise: float = 0.0, seed: int = 0,
+              mirror: bool = False) -> dict:
     """Every supervised agent of ``ds`` (all 30 future frames): pooled feature, history, frame, local ground truth.
     With ``noise`` > 0 every observed coordinate is first moved by Gaussian noise of that std (m; the target's t = 19
-    point too, so the frame moves with it), so that the head learns which changes of its inputs are noise."""
+    point too, so the frame moves with it), so that the head learns which changes of its inputs are noise. With
+    ``mirror`` each scene is reflected first (``mirrored``): the body sees the reflected scene, so the rows are new
+    inputs with their own ground truth, not a transform of the unreflected rows."""
     rng = np.random.default_rng(seed)
     cols = {"g": [], "hist": [], "rot": [], "gt": [], "is_target": [], "slots": [], "valid": []}
     for a in range(0, len(ds), batch):
         scenes = [ds.scene(i) for i in range(a, min(a + batch, len(ds)))]
+        if mirror:
+            scenes = [mirrored(sc) for sc in scenes]
         if noise > 0:
             scenes = [replace(sc, xy=sc.xy + rng.normal(0.0, noise, size=sc.xy.shape)) for sc in scenes]
         samples = [D.make_sample(sc) for sc in scenes]
@@ -81,7 +93,12 @@ def main(argv=None):
     p.add_argument("--noisy-copies", type=int, default=0,
                    help="also train on this many copies of --data with Gaussian position noise (--noise-std)")
     p.add_argument("--noise-std", type=float, default=0.05, help="std of the copies' position noise, m")
+    p.add_argument("--mirror", action="store_true",
+                   help="also train on the reflected copy (y -> -y) of --data and of each noisy copy")
     p.add_argument("--no-pooled", action="store_true", help="zero the pooled feature (history only: an ablation)")
+    p.add_argument("--weight-decay", type=float, default=0.0, help="AdamW's decoupled weight decay (0: Adam)")
+    p.add_argument("--swa-from", type=float, default=0.0,
+                   help="average the head's weights over the epochs after this fraction of --epochs (0: the last)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
@@ -107,12 +124,18 @@ def main(argv=None):
         rows = head_rows(body, D.Dataset(a.data))
         if a.cache:
             torch.save(rows, a.cache)
+    sets = [(0.0, 0, True)] if a.mirror else []
     for c in range(a.noisy_copies):
-        path = f"{a.cache}.noise{a.noise_std}.{c}" if a.cache else None
+        sets.append((a.noise_std, c, False))
+        if a.mirror:
+            sets.append((a.noise_std, c, True))
+    for std, c, mirror in sets:
+        name = (f".noise{std}.{c}" if std > 0 else "") + (".mirror" if mirror else "")
+        path = f"{a.cache}{name}" if a.cache else None
         if path and os.path.exists(path):
             more = torch.load(path)
         else:
-            more = head_rows(body, D.Dataset(a.data), noise=a.noise_std, seed=c + 1)
+            more = head_rows(body, D.Dataset(a.data), noise=std, seed=c + 1, mirror=mirror)
             if path:
                 torch.save(more, path)
         rows = {k: torch.cat([rows[k], more[k]]) for k in rows}
@@ -121,7 +144,9 @@ def main(argv=None):
     n = len(rows["g"])
     print(f"{n} supervised training agents ({int(rows['is_target'].sum())} targets), {time.time() - t0:.0f} s",
           flush=True)
-    opt = torch.optim.Adam(net.head.parameters(), lr=a.lr)
+    opt = torch.optim.AdamW(net.head.parameters(), lr=a.lr, weight_decay=a.weight_decay)
+    swa_from = int(a.swa_from * a.epochs) if a.swa_from > 0 else a.epochs
+    swa, swa_n = None, 0
     miles = [int(float(m) * a.epochs) for m in a.milestones.split(",") if m]
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, miles, 0.1)
     gen = torch.Generator().manual_seed(a.seed)
@@ -142,10 +167,16 @@ def main(argv=None):
             opt.step()
             tot += float(loss) * len(i)
         sched.step()
+        if ep + 1 > swa_from:  # the running mean of the head's weights at the end of each epoch from there on
+            cur = {k: v.detach().clone() for k, v in net.head.state_dict().items()}
+            swa_n += 1
+            swa = cur if swa is None else {k: swa[k] + (cur[k] - swa[k]) / swa_n for k in swa}
         rec = {"epoch": ep + 1, "loss": tot / n, "wall_s": time.time() - t0}
         print(json.dumps(rec), flush=True)
         log.write(json.dumps(rec) + "\n")
         log.flush()
+    if swa is not None:
+        net.head.load_state_dict(swa)
     net.eval()
     if a.no_pooled:  # the columns that read g never saw a non-zero input: make the end-to-end model ignore g too
         with torch.no_grad():
