@@ -103,9 +103,11 @@ def source_note(ck: dict, checkpoint: str) -> str:
     name = os.path.basename(checkpoint)
     st, args = ck.get("state", {}), ck.get("args") or {}
     if "body" in args:  # train_head.py: a new head on a frozen body; file names only, never machine paths
-        opts = " ".join(f"--{k.replace('_', '-')} {args[k]}" for k in ("head", "epochs", "top1_weight", "target_weight",
-                                                                      "score_weight", "frames", "noisy_copies", "seed")
-                        if k in args)
+        keys = ("head", "epochs", "top1_weight", "target_weight", "score_weight", "frames", "noisy_copies",
+                "weight_decay", "swa_from", "seed")
+        opts = " ".join(f"--{k.replace('_', '-')} {args[k]}" for k in keys if k in args)
+        if args.get("mirror"):
+            opts += " --mirror"
         body = str(args["body"])
         body = os.path.basename(body) if os.path.isabs(body) else body
         data = os.path.basename(str(args.get("data", "")))
