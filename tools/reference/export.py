@@ -5,7 +5,7 @@ Metadata: ``tpcn.config`` = JSON of the MODEL.md section 5 keys (in that order; 
 A config with ``head_frames`` (a reference-only experiment) is refused.
 
     python tools/reference/export.py $RUNS/synth/last.pt models/synthetic.safetensors
-    python tools/reference/export.py $RUNS/head8/last.pt models/av1-history.safetensors
+    python tools/reference/export.py $RUNS/head10/last.pt models/av1-history.safetensors
 """
 
 from __future__ import annotations

@@ -11,6 +11,11 @@ of the same model (target agent only, modes ranked by ``disp`` as the core ranks
 
 Reported: mean and p99 of the two distances, and the fraction of draws whose top mode changed.
 
+Where the noise comes from (ACCURACY.md, "Stability"): ``--fake-quant head|body|all`` rounds that part's weights and
+activations as the int8 core does (``qat.py``: per-channel int8 weights, per-tensor uint8 activations with ranges
+observed on 256 training scenes, ``--calib``), ``--quantize-inputs 2,3:0.083`` rounds those input feature columns
+to that step (int8, clamped to +-127 steps) before the network.
+
     python tools/reference/stability.py models/av1-agents.safetensors $DATA/av1_val.tpcnd --scenes 200 \\
         --draws 8 --mm 1
 """
@@ -29,6 +34,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import data as D  # noqa: E402
 import model as M  # noqa: E402
+import qat as Q  # noqa: E402
 
 
 def endpoints(model, scenes: list, rank: str = "disp") -> np.ndarray:
@@ -57,8 +63,53 @@ def compare(old: np.ndarray, new: np.ndarray) -> tuple[float, float, bool]:
     return top, haus, bool(np.argmin(d[:, 0]) != 0)
 
 
-def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0, rank: str = "disp") -> dict:
+def fake_quantized(model, part: str, calib: str, n: int = 256):
+    """``model`` with ``part`` (``head``, ``body`` or ``all``) fake-quantized as the int8 core rounds it: the weights
+    in place (``qat.fake_quant_weight``), the activations by a ``qat.ActQuant`` hook limited to that part, its
+    ranges the largest values over the first ``n`` scenes of ``calib`` (then frozen)."""
+    head = {id(m) for m in model.head.modules()}
+
+    class Part(Q.ActQuant):
+        def __call__(self, mod, tag, x):
+            if part != "all" and (id(mod) in head) != (part == "head"):
+                return x
+            return super().__call__(mod, tag, x)
+
+    Part(decay=1.0).install()
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            if name.endswith(".weight") and (part == "all" or name.startswith("head.") == (part == "head")):
+                p.copy_(Q.fake_quant_weight(name, p))
+    ds = D.Dataset(calib)
+    model.train()  # the hook observes ranges in training mode only
+    with torch.no_grad():
+        for a in range(0, min(n, len(ds)), 16):
+            batch = [D.make_sample(ds.scene(i), model.cfg["crop"]) for i in range(a, min(a + 16, n, len(ds)))]
+            model.run(M.collate([s.inp for s in batch]))
+    return model.eval()
+
+
+def quantize_inputs(spec: str) -> None:
+    """``COLS:STEP`` (e.g. ``2,3:0.083``): from now on ``model.preprocess`` rounds those input feature columns to
+    multiples of STEP, clamped to +-127 steps (the int8 core's input grid)."""
+    cols, step = spec.split(":")
+    cols, step = [int(c) for c in cols.split(",")], float(step)
+    plain = M.preprocess
+
+    def rounded(scene, crop: float = 48.0):
+        inp = plain(scene, crop)
+        f = inp.features.copy()
+        f[:, cols] = np.clip(np.round(f[:, cols] / step), -127, 127) * step
+        return replace(inp, features=f)
+
+    M.preprocess = rounded
+
+
+def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0, rank: str = "disp",
+        fake_quant: str = "", calib: str = "") -> dict:
     model = M.load_weights(weights)
+    if fake_quant:
+        model = fake_quantized(model, fake_quant, calib)
     ds = D.Dataset(dataset)
     base = [ds.scene(i) for i in range(min(scenes, len(ds)))]
     base = [s for s in base if D.make_sample(s, model.cfg["crop"]).mask[0]]
@@ -74,7 +125,7 @@ def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: in
             sets.append(h)
             changes.append(c)
     return {
-        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank,
+        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank, "fake_quant": fake_quant,
         "top_move_mean": float(np.mean(tops)), "top_move_p99": float(np.quantile(tops, 0.99)),
         "set_move_mean": float(np.mean(sets)), "set_move_p99": float(np.quantile(sets, 0.99)),
         "top_change": float(np.mean(changes)),
@@ -91,10 +142,18 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rank", choices=["disp", "score"], default="disp",
                    help="rank the modes by disp (the core's rule) or by the mode scores")
+    p.add_argument("--fake-quant", choices=["head", "body", "all"], help="round that part as the int8 core does")
+    p.add_argument("--calib", help="dataset whose first 256 scenes give --fake-quant its activation ranges")
+    p.add_argument("--quantize-inputs", help="COLS:STEP, e.g. 2,3:0.083: round those input features to that step")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    print(json.dumps(run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed, a.rank)))
+    if a.fake_quant and not a.calib:
+        p.error("--fake-quant needs --calib (e.g. the train split)")
+    if a.quantize_inputs:
+        quantize_inputs(a.quantize_inputs)
+    out = run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed, a.rank, a.fake_quant or "", a.calib or "")
+    print(json.dumps(dict(out, quantize_inputs=a.quantize_inputs or "")))
 
 
 if __name__ == "__main__":

@@ -952,6 +952,43 @@ def test_train_head_mirrored_rows():
     assert np.array_equal(m.future_xy[:, 1], -sc.future_xy[:, 1]) and np.array_equal(m.frame, sc.frame)
 
 
+def test_stability_fake_quant_parts_and_input_rounding():
+    """stability.py's attribution switches: ``--fake-quant head`` puts every head weight on its per-channel int8 grid
+    and leaves the blocks' weights as they were (``body`` the other way round); ``--quantize-inputs 2,3:0.5``
+    rounds exactly those feature columns to multiples of 0.5 and leaves the others."""
+    import stability as S
+
+    rng = np.random.default_rng(13)
+    scenes = [random_scene(rng, sid=40 + k) for k in range(2)]
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "t.tpcnd")
+        write_tpcnd(path, scenes)
+        for part in ("head", "body"):
+            torch.manual_seed(0)
+            net = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16))
+            before = {k: v.clone() for k, v in net.state_dict().items()}
+            try:
+                S.fake_quantized(net, part, path, n=2)
+            finally:
+                M.ACT_HOOK = None
+            for k, v in net.state_dict().items():
+                in_part = k.startswith("head.") == (part == "head")
+                if k.endswith(".weight") and in_part:
+                    assert torch.equal(v, Q.fake_quant_weight(k, before[k])), k
+                else:
+                    assert torch.equal(v, before[k]), k
+        ds = D.Dataset(path)
+        plain = M.preprocess
+        try:
+            S.quantize_inputs("2,3:0.5")
+            a, b = plain(ds.scene(0)), M.preprocess(ds.scene(0))
+        finally:
+            M.preprocess = plain
+    assert np.array_equal(b.features[:, [0, 1, 4, 5, 6, 7]], a.features[:, [0, 1, 4, 5, 6, 7]])
+    assert np.array_equal(b.features[:, 2:4], np.clip(np.round(a.features[:, 2:4] / 0.5), -127, 127) * 0.5)
+    assert not np.array_equal(b.features[:, 2:4], a.features[:, 2:4])
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]
