@@ -104,7 +104,7 @@ def source_note(ck: dict, checkpoint: str) -> str:
     st, args = ck.get("state", {}), ck.get("args") or {}
     if "body" in args:  # train_head.py: a new head on a frozen body; file names only, never machine paths
         keys = ("head", "epochs", "top1_weight", "target_weight", "score_weight", "frames", "noisy_copies",
-                "weight_decay", "swa_from", "seed")
+                "weight_decay", "swa_from", "body_rows", "seed")
         opts = " ".join(f"--{k.replace('_', '-')} {args[k]}" for k in keys if k in args)
         if args.get("mirror"):
             opts += " --mirror"

@@ -95,6 +95,9 @@ def main(argv=None):
     p.add_argument("--noise-std", type=float, default=0.05, help="std of the copies' position noise, m")
     p.add_argument("--mirror", action="store_true",
                    help="also train on the reflected copy (y -> -y) of --data and of each noisy copy")
+    p.add_argument("--body-rows", choices=["f32", "int8", "both"], default="f32",
+                   help="rows from the f32 body, from the body fake-quantized as the int8 core rounds it (qat.py; "
+                        "activation ranges from --data's first 256 scenes), or both")
     p.add_argument("--no-pooled", action="store_true", help="zero the pooled feature (history only: an ablation)")
     p.add_argument("--weight-decay", type=float, default=0.0, help="AdamW's decoupled weight decay (0: Adam)")
     p.add_argument("--swa-from", type=float, default=0.0,
@@ -118,27 +121,30 @@ def main(argv=None):
     for prm in net.blocks.parameters():
         prm.requires_grad_(False)
     t0 = time.time()
-    if a.cache and os.path.exists(a.cache):
-        rows = torch.load(a.cache)
-    else:
-        rows = head_rows(body, D.Dataset(a.data))
-        if a.cache:
-            torch.save(rows, a.cache)
-    sets = [(0.0, 0, True)] if a.mirror else []
+    sets = [(0.0, 0, False)] + ([(0.0, 0, True)] if a.mirror else [])
     for c in range(a.noisy_copies):
         sets.append((a.noise_std, c, False))
         if a.mirror:
             sets.append((a.noise_std, c, True))
-    for std, c, mirror in sets:
-        name = (f".noise{std}.{c}" if std > 0 else "") + (".mirror" if mirror else "")
-        path = f"{a.cache}{name}" if a.cache else None
-        if path and os.path.exists(path):
-            more = torch.load(path)
-        else:
-            more = head_rows(body, D.Dataset(a.data), noise=std, seed=c + 1, mirror=mirror)
-            if path:
-                torch.save(more, path)
-        rows = {k: torch.cat([rows[k], more[k]]) for k in rows}
+    bodies = {"f32": [False], "int8": [True], "both": [False, True]}[a.body_rows]
+    fq_body = None
+    rows = None
+    for fq in bodies:
+        if fq and fq_body is None:  # the blocks rounded as the int8 core rounds them (stability.fake_quantized)
+            import stability as S
+
+            fq_body = S.fake_quantized(M.load_weights(a.body), "body", a.data)
+        for std, c, mirror in sets:
+            name = (f".noise{std}.{c}" if std > 0 else "") + (".mirror" if mirror else "") + (".fq" if fq else "")
+            path = f"{a.cache}{name}" if a.cache else None
+            if path and os.path.exists(path):
+                more = torch.load(path)
+            else:
+                more = head_rows(fq_body if fq else body, D.Dataset(a.data), noise=std, seed=c + 1, mirror=mirror)
+                if path:
+                    torch.save(more, path)
+            rows = more if rows is None else {k: torch.cat([rows[k], more[k]]) for k in rows}
+    M.ACT_HOOK = None  # the head trains in f32
     if a.no_pooled:
         rows["g"] = torch.zeros_like(rows["g"])
     n = len(rows["g"])
