@@ -4,7 +4,7 @@ One process, one machine, one run: ``tpcn-tools bench`` runs first (it writes th
 point filter, limit and tiling, with ``--save-scenes``), then the reference forecasts the same scenes on one CPU
 thread under ``torch.inference_mode`` after a warm-up, and the script prints both and their ratio.
 
-    python tools/reference/bench.py --weights models/av1-agents.safetensors --data /work/data/av1_val.tpcnd \\
+    python tools/reference/bench.py --weights models/av1-agents.safetensors --data $DATA/av1_val.tpcnd \\
         --tools target/release/tpcn-tools --blob models/default.tpcn
 
 Timed per scene, as the core's ``Engine::predict``: preprocessing (``model.preprocess``), batching
@@ -31,7 +31,7 @@ printed). Each peer's mean/p50/p99, the ratio peer / core and the fastest peer a
 ``--scaling OUT.png`` instead runs the core alone at ``--tile`` 1, 2, 4 and 8 (``--blob`` may be given several
 times: one curve per blob) and plots the mean latency against the mean points per scene (matplotlib):
 
-    python tools/reference/bench.py --weights models/av1-agents.safetensors --data /work/data/synth_test.tpcnd \
+    python tools/reference/bench.py --weights models/av1-agents.safetensors --data $DATA/synth_test.tpcnd \
         --tools target/release/tpcn-tools --blob a.tpcn --min-points 900 --max-points 1000 --limit 20 \
         --scaling docs/img/scaling.png
 """

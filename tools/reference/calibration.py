@@ -13,7 +13,7 @@ displacement ``disp_k`` (metres, MODEL.md 3.4) and the actual endpoint error ``F
 - by decile of the predicted disp (all pairs): mean predicted, mean actual, median actual, miss rate (FDE > 2 m);
   the reliability plot draws mean actual against mean predicted with the diagonal.
 
-    python tools/reference/calibration.py models/av1-agents.safetensors /work/data/av1_val.tpcnd \\
+    python tools/reference/calibration.py models/av1-agents.safetensors $DATA/av1_val.tpcnd \\
         --out calib.json --plot docs/img/calibration_av1.png
 """
 

@@ -3,7 +3,7 @@
 Target agent only, world frame, scenes whose target has all 30 future frames (others are counted as skipped).
 Metric definitions and the CV baseline: metrics.py.
 
-    python tools/reference/evaluate.py models/av1-agents.safetensors /work/data/av1_val.tpcnd --out av1.json
+    python tools/reference/evaluate.py models/av1-agents.safetensors $DATA/av1_val.tpcnd --out av1.json
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ AV1 training split, from the ``eval.json`` files that ``ablations.sh`` writes (r
 history-only MLP baselines as horizontal lines (their values from an ``evaluate.py`` / ``mlp_baseline.py`` JSON, or
 given on the command line).
 
-    python tools/reference/learning_curve.py --runs /work/runs/abl --mlp /work/runs/mlp/result.json \
+    python tools/reference/learning_curve.py --runs $RUNS/abl --mlp $RUNS/mlp/result.json \
         --out docs/img/learning_curve.png
 """
 

@@ -9,8 +9,8 @@ cross-entropy of the scores against that mode. Trained on every agent of the tra
 of each validation scene with metrics.py (modes ranked by score for K = 1). The model sees nothing but the agent's own
 history: no other agent, no map.
 
-    python tools/reference/mlp_baseline.py --train /work/data/av1_train.tpcnd --val /work/data/av1_val.tpcnd \\
-        --out /work/runs/mlp --epochs 40 --seed 1
+    python tools/reference/mlp_baseline.py --train $DATA/av1_train.tpcnd --val $DATA/av1_val.tpcnd \\
+        --out $RUNS/mlp --epochs 40 --seed 1
 """
 
 from __future__ import annotations

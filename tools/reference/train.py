@@ -12,7 +12,7 @@ output layers at ``--head-lr-mult`` times that. Augmentation (data.augment) unle
 
 Example::
 
-    python tools/reference/train.py --data /work/data/synth_train.tpcnd --out /work/runs/synth \\
+    python tools/reference/train.py --data $DATA/synth_train.tpcnd --out $RUNS/synth \\
         --epochs 4 --batch 8 --threads 1 --width 32 --bottleneck 16 --temporal 16 --head 64
 """
 
