@@ -69,16 +69,17 @@ def fake_quantized(model, part: str, calib: str, n: int = 256):
     ranges the largest values over the first ``n`` scenes of ``calib`` (then frozen)."""
     head = {id(m) for m in model.head.modules()}
 
+    def in_part(is_head: bool) -> bool:
+        return part == "all" or is_head == (part == "head")
+
     class Part(Q.ActQuant):
         def __call__(self, mod, tag, x):
-            if part != "all" and (id(mod) in head) != (part == "head"):
-                return x
-            return super().__call__(mod, tag, x)
+            return super().__call__(mod, tag, x) if in_part(id(mod) in head) else x
 
     Part(decay=1.0).install()
     with torch.no_grad():
         for name, p in model.named_parameters():
-            if name.endswith(".weight") and (part == "all" or name.startswith("head.") == (part == "head")):
+            if name.endswith(".weight") and in_part(name.startswith("head.")):
                 p.copy_(Q.fake_quant_weight(name, p))
     ds = D.Dataset(calib)
     model.train()  # the hook observes ranges in training mode only
@@ -125,7 +126,8 @@ def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: in
             sets.append(h)
             changes.append(c)
     return {
-        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank, "fake_quant": fake_quant,
+        "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank,
+        "fake_quant": fake_quant,
         "top_move_mean": float(np.mean(tops)), "top_move_p99": float(np.quantile(tops, 0.99)),
         "set_move_mean": float(np.mean(sets)), "set_move_p99": float(np.quantile(sets, 0.99)),
         "top_change": float(np.mean(changes)),

@@ -5,6 +5,7 @@ The second implementation (:func:`literal_forward`) follows docs/MODEL.md point 
 dictionaries and numpy f32 arithmetic; it shares no code with model.py's batched torch version.
 """
 
+import contextlib
 import math
 import os
 import sys
@@ -460,12 +461,19 @@ def write_tpcnd(path, scenes):
     save_file(t, path, metadata={"format": "tpcn-dataset", "version": "1", "source": "test"})
 
 
-def test_dataset_round_trip_supervision_and_augmentation():
-    rng = np.random.default_rng(9)
-    scenes = [random_scene(rng, sid=10 + k) for k in range(3)]
+@contextlib.contextmanager
+def random_tpcnd(seed: int, first_id: int, n: int):
+    """A temporary ``.tpcnd`` file of ``n`` ``random_scene``s (ids ``first_id``...): yields (path, scenes)."""
+    rng = np.random.default_rng(seed)
+    scenes = [random_scene(rng, sid=first_id + k) for k in range(n)]
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "t.tpcnd")
         write_tpcnd(path, scenes)
+        yield path, scenes
+
+
+def test_dataset_round_trip_supervision_and_augmentation():
+    with random_tpcnd(9, 10, 3) as (path, scenes):
         ds = D.Dataset(path)
         assert len(ds) == 3
         s1 = ds.scene(1)
@@ -502,11 +510,7 @@ def test_partial_loss_and_mirror():
     loss counts only its known frames. --mirror reflects y about the target's t = 19 point."""
     import train as T
 
-    rng = np.random.default_rng(11)
-    scenes = [random_scene(rng, sid=20 + k) for k in range(3)]
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "t.tpcnd")
-        write_tpcnd(path, scenes)
+    with random_tpcnd(11, 20, 3) as (path, scenes):
         ds = D.Dataset(path)
         torch.manual_seed(0)
         m = M.TPCN(M.make_config(width=16, bottleneck=8, temporal=8, head=32))
@@ -930,11 +934,7 @@ def test_train_head_mirrored_rows():
     feature is the body's own on the reflected scene (a new input, not a transform of the old one)."""
     import train_head as TH
 
-    rng = np.random.default_rng(12)
-    scenes = [random_scene(rng, sid=30 + k) for k in range(3)]
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "t.tpcnd")
-        write_tpcnd(path, scenes)
+    with random_tpcnd(12, 30, 3) as (path, scenes):
         ds = D.Dataset(path)
         torch.manual_seed(0)
         body = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16)).eval()
@@ -958,11 +958,7 @@ def test_stability_fake_quant_parts_and_input_rounding():
     rounds exactly those feature columns to multiples of 0.5 and leaves the others."""
     import stability as S
 
-    rng = np.random.default_rng(13)
-    scenes = [random_scene(rng, sid=40 + k) for k in range(2)]
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "t.tpcnd")
-        write_tpcnd(path, scenes)
+    with random_tpcnd(13, 40, 2) as (path, scenes):
         for part in ("head", "body"):
             torch.manual_seed(0)
             net = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16))

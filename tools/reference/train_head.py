@@ -30,6 +30,7 @@ import data as D  # noqa: E402
 import evaluate as EV  # noqa: E402
 import metrics  # noqa: E402
 import model as M  # noqa: E402
+import stability as S  # noqa: E402
 import train as TR  # noqa: E402
 
 
@@ -131,8 +132,6 @@ def main(argv=None):
     rows = None
     for fq in bodies:
         if fq and fq_body is None:  # the blocks rounded as the int8 core rounds them (stability.fake_quantized)
-            import stability as S
-
             fq_body = S.fake_quantized(M.load_weights(a.body), "body", a.data)
         for std, c, mirror in sets:
             name = (f".noise{std}.{c}" if std > 0 else "") + (".mirror" if mirror else "") + (".fq" if fq else "")
