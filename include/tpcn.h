@@ -22,10 +22,10 @@
 
 // Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 // layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-#define TPCN_ABI_VERSION 4
+#define TPCN_ABI_VERSION 5
 
 // The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
-#define TPCN_BLOB_FORMAT_VERSION 3
+#define TPCN_BLOB_FORMAT_VERSION 4
 
 // The most modes (K) a forecast has.
 #define TPCN_MAX_MODES 6
@@ -57,12 +57,12 @@
 
 #if defined(TPCN_POINTER_64)
 // Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 64-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16083008
+#define TPCN_ENGINE_SIZE 17655872
 #endif
 
 #if defined(TPCN_POINTER_32)
 // Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 32-bit pointers (also `tpcn_engine_size`).
-#define TPCN_ENGINE_SIZE 16079552
+#define TPCN_ENGINE_SIZE 17652416
 #endif
 
 // The most points a scene may hold, `TPCN_ENGINE_INT8`.
@@ -79,12 +79,12 @@
 
 #if defined(TPCN_POINTER_64)
 // Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 64-bit pointers.
-#define TPCN_INT8_ENGINE_SIZE 2264896
+#define TPCN_INT8_ENGINE_SIZE 3575616
 #endif
 
 #if defined(TPCN_POINTER_32)
 // Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 32-bit pointers.
-#define TPCN_INT8_ENGINE_SIZE 2261440
+#define TPCN_INT8_ENGINE_SIZE 3572160
 #endif
 
 // The most points a scene may hold, `TPCN_ENGINE_INT8_SMALL`.
@@ -205,6 +205,9 @@ enum tpcn_status
     // The model's precision is not one the engine kind runs: the int8 kinds (`TPCN_ENGINE_INT8`,
     // `TPCN_ENGINE_INT8_SMALL`) run int8 models only (`tpcn_error_info.value`: the kind).
     TPCN_STATUS_MODEL_PRECISION = 61,
+    // The model's activation bits are more than the engine kind stores: `TPCN_ENGINE_INT8_SMALL` keeps 8-bit
+    // activations (`tpcn_error_info.limit`: 8, `value`: the model's `act_bits`, 12).
+    TPCN_STATUS_MODEL_ACTIVATION_BITS = 62,
     // Engine capacity exceeded: points surviving the crop.
     TPCN_STATUS_CAPACITY_POINTS = 70,
     // Engine capacity exceeded: instances surviving the crop.

@@ -70,7 +70,8 @@ pub type Int8Engine<
     const NS: usize = DEFAULT_NSAMPLE,
     const W: usize = DEFAULT_WIDTH,
     const H: usize = DEFAULT_HEAD,
-> = Engine<P, I, V, A, NS, W, H, Int8<P, V, W>>;
+    T = u16,
+> = Engine<P, I, V, A, NS, W, H, Int8<P, V, W, T>>;
 
 /// The backend of an engine that runs every precision: an f32 model (or f16, widened on the fly) on [`Float`], an
 /// int8 model on [`Int8`] (bit-identical to [`Int8Engine`]). Holds the buffers of both.

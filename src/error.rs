@@ -27,6 +27,9 @@ pub enum Resource {
     HeadWidth,
     /// The model's precision: [`crate::Int8Engine`] runs int8 models only (capacity 0 = float models unsupported).
     Precision,
+    /// The model's activation bits (`act_bits`, 8 or 12): an int8 engine whose activation word is `u8` runs
+    /// 8-bit models only (capacity 8; docs/QUANTIZATION.md "Activation bits").
+    ActivationBits,
 }
 
 /// Why a forecast failed (nothing is left half-done: the next call starts afresh), or, through `?`, why loading

@@ -7,12 +7,14 @@
 //! saturated explicitly).
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
+pub mod act;
 pub mod engine;
 pub(crate) mod net;
 pub mod plan;
 pub mod record;
 mod write;
 
+pub use act::{ActFormat, ActWord};
 pub use plan::{input_feature_scale, ActScales, BlockScales};
 pub use record::{Channel, Quant};
 pub use write::{encoded_len_int8, write_int8, BAD_SCALES, MAX_CHANNELS};
@@ -153,28 +155,15 @@ impl<const N: usize> Requant<N> {
         }
     }
 
-    /// `out = ReLU(requant(acc))` as uint8.
+    /// `out = ReLU(requant(acc))` in the activation format `a` ([`ActFormat::relu`]).
     #[inline]
-    pub(crate) fn relu_out<K: Kernel>(&self, kernel: &K, acc: &[i32], out: &mut [u8]) {
+    pub(crate) fn relu_out<K: Kernel, T: ActWord>(&self, kernel: &K, a: ActFormat, acc: &[i32], out: &mut [T]) {
         let mut r = [0i32; N];
         self.rq(kernel, acc, &mut r);
         for (d, &v) in out.iter_mut().zip(r.iter()).take(acc.len()) {
-            *d = relu_u8(v);
+            *d = T::of(a.relu(v));
         }
     }
-}
-
-/// Saturates to the int8 range `-128..=127`.
-#[inline]
-pub fn sat_i8(x: i32) -> i8 {
-    x.clamp(i8::MIN as i32, i8::MAX as i32) as i8
-}
-
-/// ReLU and saturation in one: `clamp(x, 0, 255)`, the unsigned 8-bit format of every ReLU output (zero point
-/// 0, so ReLU is a clamp at 0; the sign bit of an int8 would be wasted on values that are never negative).
-#[inline]
-pub fn relu_u8(x: i32) -> u8 {
-    x.clamp(0, u8::MAX as i32) as u8
 }
 
 /// The quantized multiplier of a positive real factor `m`: `(mult, shift)` with `mult` in `[2^30, 2^31)` and
@@ -264,18 +253,6 @@ impl RoundDiv {
         // q <= 2^31, and q = 2^31 (read as i32::MIN) only for sum = i32::MIN, n = 1: negated it stays i32::MIN
         let neg = sum >> 31;
         (q ^ neg).wrapping_sub(neg)
-    }
-}
-
-/// `round(v / scale)` (ties away from zero) saturated to int8: the quantization of a float activation at the
-/// network's input. Non-finite values give 0 (NaN) or saturate (infinities).
-#[inline]
-pub fn quantize(v: f32, inv_scale: f32) -> i8 {
-    let r = libm::roundf(v * inv_scale);
-    if r.is_nan() {
-        0
-    } else {
-        r.clamp(i8::MIN as f32, i8::MAX as f32) as i8
     }
 }
 
@@ -538,24 +515,6 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn saturation_and_relu() {
-        assert_eq!(sat_i8(128), 127);
-        assert_eq!(sat_i8(127), 127);
-        assert_eq!(sat_i8(-128), -128);
-        assert_eq!(sat_i8(-129), -128);
-        assert_eq!(sat_i8(i32::MIN), -128);
-        assert_eq!(sat_i8(i32::MAX), 127);
-        assert_eq!(relu_u8(-1), 0);
-        assert_eq!(relu_u8(i32::MIN), 0);
-        assert_eq!(relu_u8(55), 55);
-        assert_eq!(relu_u8(127), 127);
-        assert_eq!(relu_u8(128), 128);
-        assert_eq!(relu_u8(255), 255);
-        assert_eq!(relu_u8(256), 255);
-        assert_eq!(relu_u8(i32::MAX), 255);
-    }
-
-    #[test]
     fn rounding_division() {
         assert_eq!(div_round(7, 2), 4); // 3.5 -> 4
         assert_eq!(div_round(-7, 2), -4); // -3.5 -> -4
@@ -571,13 +530,13 @@ pub(crate) mod tests {
 
     #[test]
     fn float_quantization() {
-        assert_eq!(quantize(0.5, 1.0), 1); // tie away from zero
-        assert_eq!(quantize(-0.5, 1.0), -1);
-        assert_eq!(quantize(1.49, 1.0), 1);
-        assert_eq!(quantize(1000.0, 1.0), 127);
-        assert_eq!(quantize(-1000.0, 1.0), -128);
-        assert_eq!(quantize(f32::NAN, 1.0), 0);
-        assert_eq!(quantize(f32::INFINITY, 1.0), 127);
+        assert_eq!(ActFormat::A8.quantize(0.5, 1.0), 1); // tie away from zero
+        assert_eq!(ActFormat::A8.quantize(-0.5, 1.0), -1);
+        assert_eq!(ActFormat::A8.quantize(1.49, 1.0), 1);
+        assert_eq!(ActFormat::A8.quantize(1000.0, 1.0), 127);
+        assert_eq!(ActFormat::A8.quantize(-1000.0, 1.0), -128);
+        assert_eq!(ActFormat::A8.quantize(f32::NAN, 1.0), 0);
+        assert_eq!(ActFormat::A8.quantize(f32::INFINITY, 1.0), 127);
         assert_eq!(quantize_geo(1.0), 127);
         assert_eq!(quantize_geo(-1.0), -127);
         assert_eq!(quantize_geo(-2.0), -127);

@@ -538,20 +538,20 @@ fn default_capacity_engine_in_static_memory() {
         })
         .unwrap();
     t.join().unwrap();
-    // docs/ENGINE.md, "Memory": 12 W (P + V) + 2 W P + W V (int8 rows) + 53 P + 20 V + 24 I + 4408 A + 16 W + 8 H,
-    // plus < 64 bytes
+    // docs/ENGINE.md, "Memory": 12 W (P + V) + 4 W P + 2 W V (int8 rows of 16-bit words) + 53 P + 20 V + 24 I
+    // + 4408 A + 16 W + 8 H, plus < 64 bytes
     let formula = |p: usize, v: usize, i: usize, a: usize, w: usize, h: usize| {
-        12 * w * (p + v) + 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4408 * a + 16 * w + 8 * h
+        12 * w * (p + v) + 4 * w * p + 2 * w * v + 53 * p + 20 * v + 24 * i + 4408 * a + 16 * w + 8 * h
     };
     for (size, f) in [
         (<Engine>::MEMORY_BYTES, formula(8192, 8192, 1024, 256, 64, 512)),
-        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 7_673_344),
-        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 3_837_696),
+        (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, 8_459_776),
+        (<Engine<2048, 256, 2048, 32, 16, 64, 128>>::MEMORY_BYTES, 4_230_912),
         (<Engine<4096, 512, 4096, 64, 16, 64, 128>>::MEMORY_BYTES, formula(4096, 4096, 512, 64, 64, 128)),
     ] {
         assert!(size >= f && size < f + 64, "{size} vs {f}");
     }
-    assert_eq!(<Engine>::MEMORY_BYTES, 15_911_976);
+    assert_eq!(<Engine>::MEMORY_BYTES, 17_484_840);
     println!("Engine (defaults) = {} bytes; Scene = {} bytes", <Engine>::MEMORY_BYTES, std::mem::size_of::<Scene>());
 }
 
@@ -654,8 +654,9 @@ fn blob_corruption_is_rejected() {
     b[0] = b'X';
     assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::BadMagic));
     let mut b = good.clone();
-    // version 1 (signed int8 ReLU activations), version 2 (no head switches) and a future version 4 are refused
-    for v in [1u8, 2, 4] {
+    // version 1 (signed int8 ReLU activations), 2 (no head switches), 3 (no activation bits) and a future version 5
+    // are refused
+    for v in [1u8, 2, 3, 5] {
         b[8] = v;
         assert_eq!(Model::from_bytes(&b).err(), Some(ModelError::Version { found: v as u32 }));
     }
@@ -672,6 +673,11 @@ fn blob_corruption_is_rejected() {
     b[60..64].copy_from_slice(&7u32.to_le_bytes()); // modes = 7
     reseal(&mut b);
     assert!(matches!(Model::from_bytes(&b), Err(ModelError::Config(e)) if e.key == "modes"));
+    // act_bits: 0 in a float blob
+    let mut b = good.clone();
+    b[156..160].copy_from_slice(&8u32.to_le_bytes());
+    reseal(&mut b);
+    assert!(matches!(Model::from_bytes(&b), Err(ModelError::Config(e)) if e.key == "act_bits"));
 
     // first table entry: blocks.0.point.weight
     let e0 = blob::HEADER_LEN;

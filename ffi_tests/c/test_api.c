@@ -51,6 +51,10 @@ static void put_u32(unsigned char *p, uint32_t v) {
     p[3] = (unsigned char)(v >> 24);
 }
 
+static uint32_t get_u32(const unsigned char *p) {
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
+
 static void fix_crc(unsigned char *blob, size_t len) {
     put_u32(blob + 16, crc32(blob + 20, len - 20));
 }
@@ -171,13 +175,26 @@ static void test_init_errors(const unsigned char *model, size_t len, const char 
             CHECK(info.tensor >= 0 && strstr(info.message, "blob tensor") != NULL);
         }
     }
-    /* a reserved header byte (156..160) or padding byte set, checksum right */
+    /* activation bits (header 156..160) neither 8 nor 12, checksum right */
     memcpy(bad, model, len);
-    bad[157] = 0x5A;
+    bad[156] = 9;
     fix_crc(bad, len);
-    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_PADDING);
-    CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_PADDING);
-    CHECK(info.value == 157 && strstr(info.message, "padding") != NULL);
+    CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_CONFIG);
+    CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_CONFIG);
+    CHECK(strstr(info.message, "act_bits") != NULL);
+    /* a padding byte set (the last byte before the data section, past the table), checksum right */
+    {
+        size_t table_end = 160 + 32 * (size_t)get_u32(model + 24), data = get_u32(model + 28);
+        CHECK(table_end < data && data <= len);
+        if (table_end < data && data <= len) {
+            memcpy(bad, model, len);
+            bad[data - 1] = 0x5A;
+            fix_crc(bad, len);
+            CHECK_STATUS(init_status(mem, TPCN_ENGINE_SIZE, bad, len), TPCN_STATUS_MODEL_PADDING);
+            CHECK_STATUS(tpcn_model_check(bad, len, &info), TPCN_STATUS_MODEL_PADDING);
+            CHECK(info.value == (int64_t)(data - 1) && strstr(info.message, "padding") != NULL);
+        }
+    }
     /* a NaN weight of a float model */
     {
         char path[4096];
@@ -571,7 +588,7 @@ static void test_misaligned_message_names_argument(tpcn_engine *e) {
     }
 }
 
-/* Issue #20: the hints for version 1 and version 2 blobs fit tpcn_error_info.message whole: never cut mid-word. */
+/* Issue #20: the hints for version 1, 2 and 3 blobs fit tpcn_error_info.message whole: never cut mid-word. */
 static void test_version_messages(const unsigned char *model, size_t len) {
     unsigned char *bad = (unsigned char *)malloc(len);
     static const char *tail = "reconvert the model from its safetensors with this build's tpcn-tools convert";
@@ -579,7 +596,7 @@ static void test_version_messages(const unsigned char *model, size_t len) {
     uint32_t v;
     CHECK(bad != NULL);
     if (!bad) return;
-    for (v = 1; v <= 2; v++) {
+    for (v = 1; v <= 3; v++) {
         size_t n;
         memcpy(bad, model, len);
         put_u32(bad + 8, v);
@@ -711,6 +728,16 @@ static void test_kind_errors(const unsigned char *model, size_t len, const char 
                                        &e),
                  TPCN_STATUS_MISALIGNED);
 
+    if (get_u32(model + 156) != 8) {
+        /* a 12-bit model: the small kind (8-bit activation words) refuses it, naming the bits */
+        CHECK_STATUS(
+            tpcn_engine_init_kind(TPCN_ENGINE_INT8_SMALL, int8_small_mem, sizeof int8_small_mem, model, len, &e),
+            TPCN_STATUS_MODEL_ACTIVATION_BITS);
+        CHECK_STATUS(tpcn_model_check_kind(TPCN_ENGINE_INT8_SMALL, model, len, &info),
+                     TPCN_STATUS_MODEL_ACTIVATION_BITS);
+        CHECK(info.limit == 8 && info.value == (int64_t)get_u32(model + 156));
+        return;
+    }
     CHECK_STATUS(tpcn_engine_init_kind(TPCN_ENGINE_INT8_SMALL, int8_small_mem, sizeof int8_small_mem, model, len, &e),
                  TPCN_STATUS_OK);
     if (e == NULL) return;
@@ -750,12 +777,18 @@ static void run_kind(tpcn_engine_kind kind, unsigned char *mem, size_t mem_len, 
                      size_t len, const test_scenes *scenes, FILE *out) {
     tpcn_engine *e = NULL;
     size_t i;
-    CHECK_STATUS(tpcn_engine_init_kind(kind, mem, mem_len, model, len, &e), TPCN_STATUS_OK);
+    tpcn_status s = tpcn_engine_init_kind(kind, mem, mem_len, model, len, &e);
+    if (s == TPCN_STATUS_MODEL_ACTIVATION_BITS) {
+        /* the small kind and a 12-bit model */
+        for (i = 0; i < scenes->n; i++) fprintf(out, "scene %" PRId64 " rejected at init\n", scenes->scenes[i].id);
+        return;
+    }
+    CHECK_STATUS(s, TPCN_STATUS_OK);
     if (!e) return;
     for (i = 0; i < scenes->n; i++) {
         const test_scene *sc = &scenes->scenes[i];
         tpcn_scene_arrays arrays = scene_arrays(sc);
-        tpcn_status s = i % 2 == 0 ? tpcn_scene_set(e, &arrays) : add_scene(e, sc);
+        s = i % 2 == 0 ? tpcn_scene_set(e, &arrays) : add_scene(e, sc);
         if (s != TPCN_STATUS_OK) {
             fprintf(out, "scene %" PRId64 " rejected at scene_set\n", sc->id);
             continue;

@@ -129,6 +129,13 @@ static void run_kind(tpcn::basic_storage<K> &mem, const unsigned char *model, st
     if (!out) return;
     {
         auto created = tpcn::engine::create(mem, model, len);
+        if (created.status() == TPCN_STATUS_MODEL_ACTIVATION_BITS) {
+            // the small kind (8-bit activation words) and a 12-bit model
+            for (std::size_t i = 0; i < scenes.n; i++)
+                std::fprintf(out, "scene %" PRId64 " rejected at init\n", scenes.scenes[i].id);
+            std::fclose(out);
+            return;
+        }
         CHECK(created.ok());
         if (!created) {
             std::fclose(out);

@@ -3,7 +3,7 @@
 # runs it in QEMU mps2-an386 (Cortex-M4F), compares its report with the hosted Rust checker's (the same engine
 # capacities, on the x86_64 host) and with the golden int8 outputs, and prints its flash, RAM and stack.
 #
-# Usage: ffi_tests/firmware_c/run.sh [MODEL.tpcn] [--any]     (default: models/default.tpcn, an int8 model)
+# Usage: ffi_tests/firmware_c/run.sh [MODEL.tpcn] [--any]     (default: models/default-a8.tpcn, the 8-bit int8 model)
 #   default  the small int8 engine (TPCN_ENGINE_INT8_SMALL) in the memory of a Cortex-M4F microcontroller with
 #            2 MiB of flash and 640 KiB of SRAM (mps2-an386-640k.ld; the link fails if it does not fit)
 #   --any    the all-precision engine (tpcn_engine_init, 16 MB) in the board's 16 MiB PSRAM
@@ -14,7 +14,7 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
-model="$root/models/default.tpcn" any=""
+model="$root/models/default-a8.tpcn" any=""
 for arg in "$@"; do
   case "$arg" in
     --any) any=1 ;;
@@ -23,6 +23,10 @@ for arg in "$@"; do
   esac
 done
 model="$(realpath "$model")"
+# the goldens of the model's activation bits (header bytes 156..160, docs/FORMAT.md): 12 tests/golden/int8, 8 int8-a8
+bits="$(od -An -tu4 -j156 -N4 "$model" | tr -d ' ')"
+golden="$root/tests/golden/int8"
+[ "$bits" = 8 ] && golden="$root/tests/golden/int8-a8"
 out="${TPCN_FW_OUT:-/tmp/tpcn-firmware-c}"
 mkdir -p "$out"
 export CARGO_TERM_COLOR=never
@@ -65,7 +69,7 @@ if [ "$status" -ne 0 ]; then
   grep -v '^wval' "$log" | tail -5
   exit 1
 fi
-python3 "$here/../firmware/compare.py" "$host" "$log" --exact --golden "$root/tests/golden/int8"
+python3 "$here/../firmware/compare.py" "$host" "$log" --exact --golden "$golden"
 
 # Sizes (bytes): flash = code and constants + the model (+ the initial .data); RAM = .data + .bss; the stack is
 # the painted peak of tpcn_predict (the scene dump, test data, is counted nowhere).

@@ -248,15 +248,17 @@ pub fn expected_output_of(model: &[u8], scenes: &[&FlatScene]) -> String {
     s
 }
 
-/// The engine of the C ABI's `TPCN_ENGINE_INT8_SMALL`, as the firmware's int8-small configuration.
-pub type SmallEngine = Int8Engine<1024, 128, 1024, 16>;
+/// The engine of the C ABI's `TPCN_ENGINE_INT8_SMALL`, as the firmware's int8-small configuration (8-bit
+/// activation words: 8-bit models only).
+pub type SmallEngine = Int8Engine<1024, 128, 1024, 16, 32, 64, 512, u8>;
 /// The scene of `TPCN_ENGINE_INT8_SMALL`.
 pub type SmallScene = Scene<2048, 128>;
 
 /// What the C ABI's engine kind `kind` (`tpcn::ffi::TPCN_ENGINE_INT8` or `TPCN_ENGINE_INT8_SMALL`) gives for
 /// `scenes`, computed with the Rust engine and scene of that kind's capacities ([`Int8Engine`] and [`Scene`];
 /// [`SmallEngine`] and [`SmallScene`]): as [`expected_output`], and a scene the kind cannot hold is the line
-/// `scene ID rejected at scene_set` (the scene's capacity) or `scene ID rejected at predict` (the engine's).
+/// `scene ID rejected at scene_set` (the scene's capacity) or `scene ID rejected at predict` (the engine's), and
+/// every scene `rejected at init` where the kind refuses the model (the small kind and a 12-bit model).
 pub fn expected_output_kind(model: &[u8], scenes: &[FlatScene], kind: u32) -> String {
     static INT8: std::sync::Mutex<Int8Engine> = std::sync::Mutex::new(Int8Engine::new());
     static SCENE: std::sync::Mutex<Scene> = std::sync::Mutex::new(Scene::new());
@@ -268,7 +270,13 @@ pub fn expected_output_kind(model: &[u8], scenes: &[FlatScene], kind: u32) -> St
         ($engine:expr, $scene:expr) => {{
             let mut engine = $engine.lock().unwrap_or_else(|e| e.into_inner());
             let mut scene = $scene.lock().unwrap_or_else(|e| e.into_inner());
+            // a model the kind does not run at all (the small kind and a 12-bit model): refused at init
+            let refused = engine.check(&model).is_err();
             for sc in scenes {
+                if refused {
+                    let _ = writeln!(s, "scene {} rejected at init", sc.id);
+                    continue;
+                }
                 scene.clear();
                 if sc.instances.iter().any(|(k, t, p)| scene.add(*k, *t, p).is_err()) {
                     let _ = writeln!(s, "scene {} rejected at scene_set", sc.id);

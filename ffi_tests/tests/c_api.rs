@@ -22,11 +22,18 @@ fn os(p: &Path) -> &OsStr {
     p.as_os_str()
 }
 
+/// The shipped model (12-bit activations: the small kind, 8-bit words, refuses it at predict) and its 8-bit
+/// conversion (`models/default-a8.tpcn`, which the small kind runs).
 #[test]
 fn c_and_cpp_programs_match_the_rust_api() {
+    programs_match("c_api", model_blob());
+    programs_match("c_api_a8", std::fs::read(root().join("models/default-a8.tpcn")).unwrap());
+}
+
+fn programs_match(name: &str, model: Vec<u8>) {
     let root = root();
-    let work = work_dir("c_api");
-    let model = model_blob();
+    let work = work_dir(name);
+    let bits = tpcn::Model::from_bytes(&model).unwrap().act_format().bits();
     std::fs::write(work.join("model.tpcn"), &model).unwrap();
     std::fs::write(work.join("model_blob.h"), embed_header("tpcn_test_model", &model)).unwrap();
     let capacity = work.join("capacity");
@@ -88,7 +95,11 @@ fn c_and_cpp_programs_match_the_rust_api() {
     println!(
         "TPCN_ENGINE_INT8_SMALL: {held} fixture scenes predicted as TPCN_ENGINE_ANY, {rejected} over its capacity"
     );
-    assert!(held > 0, "the small kind predicts some fixture scene");
+    if bits == 8 {
+        assert!(held > 0, "the small kind predicts some fixture scene");
+    } else {
+        assert!(held == 0 && rejected == scenes.len(), "the small kind refuses a {bits}-bit model");
+    }
 
     let cpp_bin = work.join("test_api_cpp");
     compile("c++", &[root.join("ffi_tests/cpp/test_api.cpp")], &[&c_dir], &cpp_bin);

@@ -79,7 +79,7 @@ fn main() {
     let v = 0.05;
     let mut bs = BlockScales { proj: v, down: v, conv: v, vout: v, pv: v, spatial: v, out: v, ..Default::default() };
     bs.mil.iter_mut().take(cfg.n_intervals).for_each(|m| *m = v);
-    let act = ActScales { input: v, blocks: [bs; 4], h1: v, h2: v };
+    let act = ActScales { format: tpcn::quant::ActFormat::A8, input: v, blocks: [bs; 4], h1: v, h2: v };
     let mut b8 = vec![0u8; tpcn::quant::encoded_len_int8(&cfg)];
     let n = tpcn::quant::write_int8(&cfg, &Tiny(cfg), &act, &mut b8).unwrap();
     tpcn::Model::from_bytes(&b8[..n]).expect("the tiny int8 seed model is valid");

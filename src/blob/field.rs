@@ -74,12 +74,12 @@ pub mod config {
     pub const HEAD_HISTORY: Field = 148..152;
     /// `mode_scores`, 0 or 1.
     pub const MODE_SCORES: Field = 152..156;
+    /// `act_bits`: an int8 blob's activation bits, 8 or 12 (`quant::ActFormat`); 0 in a float blob.
+    pub const ACT_BITS: Field = 156..160;
 }
 
-/// Reserved header bytes (0).
-pub const RESERVED: Field = 156..160;
 /// Bytes of the fixed header; the tensor table starts here.
-pub const HEADER_LEN: usize = RESERVED.end;
+pub const HEADER_LEN: usize = config::ACT_BITS.end;
 
 /// One entry of the tensor table (offsets from the entry's start).
 pub mod entry {
@@ -163,7 +163,7 @@ pub mod record {
 
 const _: () = {
     assert!(config::INTERVALS.end == config::HEAD_HISTORY.start);
-    assert!(config::MODE_SCORES.end == RESERVED.start);
+    assert!(config::MODE_SCORES.end == config::ACT_BITS.start);
     assert!(config::RADII.end - config::RADII.start == 4 * crate::config::BLOCKS);
     assert!(config::INTERVALS.end - config::INTERVALS.start == 4 * crate::config::MAX_INTERVALS);
 };
@@ -219,7 +219,7 @@ mod tests {
                 c::INTERVALS,
                 c::HEAD_HISTORY,
                 c::MODE_SCORES,
-                RESERVED,
+                c::ACT_BITS,
             ],
             HEADER_LEN,
         );

@@ -27,11 +27,12 @@ use crate::kernels::DType;
 
 /// First 8 bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"TPCNBLOB";
-/// The format version this build reads and writes. Version 3 (this one) records the head switches
-/// `head_history` and `mode_scores` in the header (docs/FORMAT.md) and may hold `head.score`; version 2 had
-/// neither, version 1 had signed int8 activations. Older blobs are refused (`ModelError::Version`, naming what
-/// changed): reconvert them from their safetensors.
-pub const FORMAT_VERSION: u32 = 3;
+/// The format version this build reads and writes. Version 4 (this one) records an int8 blob's activation bits
+/// (`act_bits`, 8 or 12) in the header (docs/FORMAT.md); version 3 had 8-bit activations only and no such field,
+/// version 2 no head switches (`head_history`, `mode_scores`) and no `head.score`, version 1 signed int8
+/// activations. Older blobs are refused (`ModelError::Version`, naming what changed): reconvert them from their
+/// safetensors.
+pub const FORMAT_VERSION: u32 = 4;
 /// Bytes of the fixed header (magic .. config); the tensor table starts here.
 pub const HEADER_LEN: usize = field::HEADER_LEN;
 /// Bytes per tensor table entry.

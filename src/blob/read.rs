@@ -7,7 +7,7 @@ use super::naming::{Shape, Slot, ID_LIMIT};
 use super::{tensor_bytes, View, ALIGN, ENTRY_LEN, FORMAT_VERSION, HEADER_LEN, MAX_TENSORS};
 use crate::config::{Config, ConfigError, BLOCKS, MAX_INTERVALS};
 use crate::kernels::{DType, Layer, Matrix, Vector};
-use crate::quant::Quant;
+use crate::quant::{ActFormat, Quant};
 use crate::TensorId;
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -84,7 +84,7 @@ pub enum ModelError {
         /// What is wrong.
         fault: TensorFault,
     },
-    /// A byte that the format reserves or leaves as padding is not zero: the 12 reserved header bytes, the gap
+    /// A byte that the format reserves or leaves as padding is not zero: the gap
     /// between the table and the data section, or a byte of the data section outside every tensor and
     /// quantization record. The core never reads these bytes, but a valid writer zeroes them, so a non-zero one
     /// means corruption the checksum did not catch (or a foreign writer).
@@ -109,6 +109,11 @@ impl fmt::Display for ModelError {
                 f,
                 "blob format version 2 (no head switches), this build reads {FORMAT_VERSION}: reconvert the model \
                  from its safetensors with this build's tpcn-tools convert"
+            ),
+            ModelError::Version { found: 3 } => write!(
+                f,
+                "blob format version 3 (no activation bits), this build reads {FORMAT_VERSION}: reconvert the \
+                 model from its safetensors with this build's tpcn-tools convert"
             ),
             ModelError::Version { found } => {
                 write!(f, "blob format version {found}, this build reads {FORMAT_VERSION}")
@@ -196,6 +201,7 @@ const EMPTY_BLOCK: BlockWeights<'static> = BlockWeights {
 pub struct Model<'a> {
     config: Config,
     int8: bool,
+    act: ActFormat,
     /// Per-block weights.
     pub blocks: [BlockWeights<'a>; BLOCKS],
     /// Head weights.
@@ -212,6 +218,12 @@ impl<'a> Model<'a> {
     /// on the integer path (docs/QUANTIZATION.md).
     pub fn is_int8(&self) -> bool {
         self.int8
+    }
+
+    /// The int8 activation format (`act_bits`, docs/QUANTIZATION.md "Activation bits"); [`ActFormat::A8`] for a
+    /// float model, which has none.
+    pub fn act_format(&self) -> ActFormat {
+        self.act
     }
 
     /// Parses and validates a blob: magic, version, length, checksum, config, and every tensor's id, dtype, shape,
@@ -237,6 +249,7 @@ impl<'a> Model<'a> {
         let mut model = Model {
             config,
             int8: false,
+            act: ActFormat::A8,
             blocks: [EMPTY_BLOCK; BLOCKS],
             head: HeadWeights {
                 fc1: Layer::EMPTY,
@@ -327,6 +340,7 @@ impl<'a> Model<'a> {
             model.place(id, dtype, &expect, raw, qrec).ok_or(err(TensorFault::Shape))?;
         }
         model.int8 = int8.unwrap_or(false);
+        model.act = act_format(&blob, &config, model.int8)?;
         for (id, _) in TensorId::all(&config) {
             if !seen.get(id.0 as usize).copied().unwrap_or(false) {
                 return Err(ModelError::Tensor { id, fault: TensorFault::Missing });
@@ -375,7 +389,28 @@ impl<'a> Model<'a> {
     }
 }
 
-/// The first non-zero byte among those no field covers (validation step 8): the reserved header bytes, the gap
+/// The blob's `act_bits` checked against its tensors: 8 or 12 in an int8 blob, 0 in a float one; with 12 bits every
+/// layer's input count must keep the int32 sums of 12-bit activations and int8 weights from overflowing
+/// (`K * 4095 * 128 < 2^31`: `K <= 4096`; the conv's `K` is `9 Cb`).
+fn act_format(blob: &View<&[u8]>, cfg: &Config, int8: bool) -> Result<ActFormat, ModelError> {
+    let bad = |reason| ModelError::Config(ConfigError { key: "act_bits", reason });
+    let bits = blob.u32(field::config::ACT_BITS).unwrap_or(u32::MAX);
+    if !int8 {
+        return if bits == 0 { Ok(ActFormat::A8) } else { Err(bad("must be 0 in a float blob")) };
+    }
+    let a = ActFormat::new(bits).ok_or(bad("must be 8 or 12 in an int8 blob"))?;
+    let widest = [2 * cfg.width, 9 * cfg.bottleneck, 4 * cfg.temporal, cfg.head, cfg.head_input()]
+        .into_iter()
+        .max()
+        .unwrap_or(0);
+    let limit = (i32::MAX as i64 / (a.relu_max() as i64 * 128)) as usize;
+    if widest > limit {
+        return Err(bad("12-bit activations need every layer input <= 4096 (2 width, 9 bottleneck, 4 temporal, head)"));
+    }
+    Ok(a)
+}
+
+/// The first non-zero byte among those no field covers (validation step 8): the gap
 /// from the table's end to `data`, and the bytes of `data..len` outside every tensor's data and quantization
 /// record (spans may overlap: a blob may share data between tensors). Called after every entry was validated, so
 /// each span lies inside the blob. No allocation: for each uncovered stretch the entries are scanned again
@@ -384,9 +419,6 @@ fn first_nonzero_padding(blob: &View<&[u8]>, count: usize, data: usize) -> Optio
     let bytes = blob.bytes();
     let nonzero =
         |from: usize, to: usize| bytes.get(from..to).and_then(|b| b.iter().position(|&v| v != 0)).map(|i| from + i);
-    if let Some(o) = nonzero(field::RESERVED.start, field::RESERVED.end) {
-        return Some(o);
-    }
     if let Some(o) = nonzero(blob.table() + count * ENTRY_LEN, data) {
         return Some(o);
     }

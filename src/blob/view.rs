@@ -227,8 +227,8 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
     }
 
     /// Zeroes the bytes and writes the fixed header and config for `count` tensors and `total` bytes (the table
-    /// and the data follow).
-    pub(crate) fn emit_header(&mut self, cfg: &Config, count: usize, total: usize) {
+    /// and the data follow); `act_bits` 0 for a float blob.
+    pub(crate) fn emit_header(&mut self, cfg: &Config, count: usize, total: usize, act_bits: u32) {
         self.buf.as_mut().fill(0);
         self.put(field::MAGIC, &MAGIC);
         self.put_u32(field::VERSION, FORMAT_VERSION);
@@ -254,6 +254,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> View<T> {
         }
         self.put_u32(cf::HEAD_HISTORY, cfg.head_history as u32);
         self.put_u32(cf::MODE_SCORES, cfg.mode_scores as u32);
+        self.put_u32(cf::ACT_BITS, act_bits);
         self.put_usize(cf::N_INTERVALS, cfg.n_intervals);
         for (k, t) in cfg.intervals.iter().enumerate() {
             self.put_u32(item(cf::INTERVALS, k), *t);

@@ -90,7 +90,7 @@ pub fn write(cfg: &Config, precision: Precision, src: &dyn TensorSource, out: &m
     let out = out.get_mut(..total).ok_or(WriteError::BufferTooSmall { needed: total })?;
     let count = TensorId::all(cfg).count();
     let mut blob = View::new_unchecked(out);
-    blob.emit_header(cfg, count, total);
+    blob.emit_header(cfg, count, total, 0);
     let mut at = data_offset(count);
     for (e, (id, shape)) in TensorId::all(cfg).enumerate() {
         let vals = source_tensor(src, id, &shape)?;

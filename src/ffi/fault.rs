@@ -74,6 +74,7 @@ pub(super) fn engine_info(e: &Error) -> TpcnErrorInfo {
                 Resource::HeadWidth => S::CapacityHeadWidth,
                 // only the int8 kinds report it, and only for a float model
                 Resource::Precision => S::ModelPrecision,
+                Resource::ActivationBits => S::ModelActivationBits,
             };
             TpcnErrorInfo { limit: *capacity as i64, value: *needed as i64, ..TpcnErrorInfo::new(status) }
                 .with_message(format_args!("{e}"))

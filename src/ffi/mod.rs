@@ -57,9 +57,9 @@ use types::kind_of;
 
 /// Version of this C ABI; changes whenever a signature, a struct layout, a status value or the engine's memory
 /// layout changes incompatibly. Compare with `tpcn_abi_version` to detect a header/library mismatch.
-pub const TPCN_ABI_VERSION: u32 = 4;
+pub const TPCN_ABI_VERSION: u32 = 5;
 /// The model blob format version this library reads (`docs/FORMAT.md`); also `tpcn_blob_format_version`.
-pub const TPCN_BLOB_FORMAT_VERSION: u32 = 3;
+pub const TPCN_BLOB_FORMAT_VERSION: u32 = 4;
 /// The most modes (K) a forecast has.
 pub const TPCN_MAX_MODES: usize = 6;
 /// Future points per trajectory (T, 10 Hz, 3 s).
@@ -97,10 +97,10 @@ pub const TPCN_MAX_AGENTS: usize = 256;
 pub const TPCN_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 64-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_ENGINE_SIZE: usize = 16_083_008;
+pub const TPCN_ENGINE_SIZE: usize = 17_655_872;
 /// Bytes of engine memory of `TPCN_ENGINE_ANY` on targets with 32-bit pointers (also `tpcn_engine_size`).
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_ENGINE_SIZE: usize = 16_079_552;
+pub const TPCN_ENGINE_SIZE: usize = 17_652_416;
 
 /// The most points a scene may hold, `TPCN_ENGINE_INT8`.
 pub const TPCN_INT8_SCENE_MAX_POINTS: usize = 8192;
@@ -112,10 +112,10 @@ pub const TPCN_INT8_MAX_AGENTS: usize = 55;
 pub const TPCN_INT8_ENGINE_ALIGN: usize = 16;
 /// Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 64-bit pointers.
 #[cfg(target_pointer_width = "64")]
-pub const TPCN_INT8_ENGINE_SIZE: usize = 2_264_896;
+pub const TPCN_INT8_ENGINE_SIZE: usize = 3_575_616;
 /// Bytes of engine memory of `TPCN_ENGINE_INT8` on targets with 32-bit pointers.
 #[cfg(target_pointer_width = "32")]
-pub const TPCN_INT8_ENGINE_SIZE: usize = 2_261_440;
+pub const TPCN_INT8_ENGINE_SIZE: usize = 3_572_160;
 
 /// The most points a scene may hold, `TPCN_ENGINE_INT8_SMALL`.
 pub const TPCN_INT8_SMALL_SCENE_MAX_POINTS: usize = 2048;

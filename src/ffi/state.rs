@@ -36,7 +36,16 @@ pub(super) type Int8State = State<TPCN_INT8_SCENE_MAX_POINTS, TPCN_INT8_SCENE_MA
 pub(super) type Int8SmallState = State<
     TPCN_INT8_SMALL_SCENE_MAX_POINTS,
     TPCN_INT8_SMALL_SCENE_MAX_INSTANCES,
-    Int8Engine<SMALL_POINTS, SMALL_INSTANCES, SMALL_VOXELS, SMALL_AGENTS>,
+    Int8Engine<
+        SMALL_POINTS,
+        SMALL_INSTANCES,
+        SMALL_VOXELS,
+        SMALL_AGENTS,
+        DEFAULT_NSAMPLE,
+        DEFAULT_WIDTH,
+        DEFAULT_HEAD,
+        u8,
+    >,
 >;
 
 /// An engine with the same model capacities (nsample, widths) and minimal buffers: checks a model against
@@ -172,7 +181,7 @@ kind_state!(
     TPCN_ENGINE_INT8_SMALL,
     false,
     [TPCN_INT8_SMALL_SCENE_MAX_POINTS, TPCN_INT8_SMALL_SCENE_MAX_INSTANCES],
-    Int8Engine<SMALL_POINTS, SMALL_INSTANCES, SMALL_VOXELS, SMALL_AGENTS>
+    Int8Engine<SMALL_POINTS, SMALL_INSTANCES, SMALL_VOXELS, SMALL_AGENTS, DEFAULT_NSAMPLE, DEFAULT_WIDTH, DEFAULT_HEAD, u8>
 );
 
 /// The description of engine kind `kind`, if it is one.

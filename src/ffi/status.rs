@@ -138,6 +138,9 @@ statuses! {
         /// The model's precision is not one the engine kind runs: the int8 kinds (`TPCN_ENGINE_INT8`,
         /// `TPCN_ENGINE_INT8_SMALL`) run int8 models only (`tpcn_error_info.value`: the kind).
         ModelPrecision = 61 => "model precision not run by this engine kind (the int8 kinds run int8 models only)",
+        /// The model's activation bits are more than the engine kind stores: `TPCN_ENGINE_INT8_SMALL` keeps 8-bit
+        /// activations (`tpcn_error_info.limit`: 8, `value`: the model's `act_bits`, 12).
+        ModelActivationBits = 62 => "model activation bits not run by this engine kind (the small kind runs 8-bit only)",
 
         /// Engine capacity exceeded: points surviving the crop.
         CapacityPoints = 70 => "engine capacity exceeded: points after the crop",

@@ -560,7 +560,7 @@ fn model_messages_fit_the_error_info() {
         ModelError::Table,
         ModelError::Padding { offset: usize::MAX },
     ];
-    for found in [0, 1, 2, 4, u32::MAX] {
+    for found in [0, 1, 2, 3, 5, u32::MAX] {
         errors.push(ModelError::Version { found });
     }
     for fault in [
@@ -595,9 +595,14 @@ fn model_messages_fit_the_error_info() {
 
 const KINDS: [TpcnEngineKind; 3] = [TPCN_ENGINE_ANY, TPCN_ENGINE_INT8, TPCN_ENGINE_INT8_SMALL];
 
-/// The shipped int8 model.
+/// The shipped int8 model (12-bit activations).
 fn int8_blob() -> Vec<u8> {
     std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default.tpcn")).unwrap()
+}
+
+/// Its 8-bit conversion (the small kind's).
+fn int8_a8_blob() -> Vec<u8> {
+    std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/models/default-a8.tpcn")).unwrap()
 }
 
 fn init_kind(kind: TpcnEngineKind, mem: &mut Mem, model: &[u8]) -> (TpcnStatus, *mut TpcnEngine) {
@@ -632,7 +637,7 @@ fn kinds_have_their_sizes_and_capacities() {
     let parts = [
         size_of::<Engine>() + size_of::<Scene<8192, 1024>>(),
         size_of::<Int8Engine>() + size_of::<Scene<8192, 1024>>(),
-        size_of::<Int8Engine<1024, 128, 1024, 16>>() + size_of::<Scene<2048, 128>>(),
+        size_of::<Int8Engine<1024, 128, 1024, 16, 32, 64, 512, u8>>() + size_of::<Scene<2048, 128>>(),
     ];
     for (kind, part) in KINDS.into_iter().zip(parts) {
         let size = tpcn_engine_size_of(kind);
@@ -715,8 +720,15 @@ fn int8_kinds_reject_a_float_model() {
 #[test]
 #[cfg_attr(miri, ignore)] // fills a scene of 2048 points
 fn small_kind_rejects_a_scene_over_its_capacity() {
-    let model = int8_blob();
     let mut mem = Mem::of(TPCN_ENGINE_INT8_SMALL);
+    // the 12-bit shipped model is refused (8-bit activation words), naming the bits
+    let (s, e) = init_kind(TPCN_ENGINE_INT8_SMALL, &mut mem, &int8_blob());
+    assert_eq!((s, e), (TpcnStatus::ModelActivationBits, ptr::null_mut()));
+    let mut info = TpcnErrorInfo::new(TpcnStatus::Ok);
+    let m = int8_blob();
+    let st = unsafe { tpcn_model_check_kind(TPCN_ENGINE_INT8_SMALL, m.as_ptr().cast(), m.len(), &mut info) };
+    assert_eq!((st, info.limit, info.value), (TpcnStatus::ModelActivationBits, 8, 12));
+    let model = int8_a8_blob();
     let (s, e) = init_kind(TPCN_ENGINE_INT8_SMALL, &mut mem, &model);
     assert_eq!(s, TpcnStatus::Ok);
     let mut info = core::mem::MaybeUninit::<TpcnEngineInfo>::uninit();
@@ -755,7 +767,8 @@ fn small_kind_rejects_a_scene_over_its_capacity() {
 #[test]
 #[cfg_attr(miri, ignore)] // whole scenes through three engines
 fn every_kind_predicts_as_the_rust_api() {
-    let model_bytes = int8_blob();
+    // the 8-bit conversion of the shipped model: every kind runs it (the 12-bit one: the C tests, ffi_tests)
+    let model_bytes = int8_a8_blob();
     let model = Model::from_bytes(&model_bytes).unwrap();
     let mut rust_engine = ENGINE.lock().unwrap();
     let mut rust = SCENE.lock().unwrap();

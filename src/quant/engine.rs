@@ -1,4 +1,4 @@
-//! The int8 backend (docs/QUANTIZATION.md): the activations of every block in 8-bit rows, the layers through the
+//! The int8 backend (docs/QUANTIZATION.md): the activations of every block in rows of 8- or 12-bit words, the layers through the
 //! tiled integer kernels of `quant/net.rs`. [`crate::Int8Engine`] is the engine with this backend alone (docs/ENGINE.md);
 //! [`crate::Engine`] holds it beside the f32 one.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
@@ -11,6 +11,7 @@ use crate::geometry::Block;
 use crate::head::Agents;
 use crate::kernels::Kernel;
 use crate::observer::Observer;
+use crate::quant::ActWord;
 
 use super::net::{self, Rows};
 
@@ -21,24 +22,33 @@ pub const INT8_DEFAULT_VOXELS: usize = 4096;
 /// is 4,408 bytes; 55 leaves 3,280 bytes).
 pub const INT8_DEFAULT_AGENTS: usize = 55;
 
-/// The int8 activation buffers of an engine of `P` points, `V` voxels and row width `W`: two per-point row arrays
-/// that swap roles every block and one per-voxel array (8-bit activations: unsigned ReLU outputs, signed input
-/// features).
+/// The int8 activation buffers of an engine of `P` points, `V` voxels and row width `W`, one word `T` per
+/// activation ([`ActWord`]: `u16` runs 8- and 12-bit models, `u8` 8-bit ones in half the memory): two per-point
+/// row arrays that swap roles every block and one per-voxel array (unsigned ReLU outputs, signed input features).
 #[derive(Clone, Debug)]
-pub struct Int8<const P: usize, const V: usize, const W: usize> {
-    fa: [[u8; W]; P],
-    fb: [[u8; W]; P],
-    xv: [[u8; W]; V],
+pub struct Int8<const P: usize, const V: usize, const W: usize, T = u16> {
+    fa: [[T; W]; P],
+    fb: [[T; W]; P],
+    xv: [[T; W]; V],
 }
 
-impl<const P: usize, const V: usize, const W: usize, const H: usize> Arith<P, V, W, H> for Int8<P, V, W> {
-    const ZERO: Self = Int8 { fa: [[0; W]; P], fb: [[0; W]; P], xv: [[0; W]; V] };
+impl<const P: usize, const V: usize, const W: usize, const H: usize, T: ActWord> Arith<P, V, W, H>
+    for Int8<P, V, W, T>
+{
+    const ZERO: Self = Int8 { fa: [[T::ZERO; W]; P], fb: [[T::ZERO; W]; P], xv: [[T::ZERO; W]; V] };
 
     fn accepts(model: &Model<'_>) -> Result<(), Error> {
-        if model.is_int8() {
-            Ok(())
-        } else {
+        let bits = model.act_format().bits();
+        if !model.is_int8() {
             Err(Error::Capacity { resource: Resource::Precision, capacity: 0, needed: 1 })
+        } else if bits > T::MAX_BITS {
+            Err(Error::Capacity {
+                resource: Resource::ActivationBits,
+                capacity: T::MAX_BITS as usize,
+                needed: bits as usize,
+            })
+        } else {
+            Ok(())
         }
     }
 
@@ -60,13 +70,14 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize> Arith<P, V,
         mut geo: Block<'_, P, V>,
         obs: &mut O,
     ) -> usize {
-        let cfg = model.config();
-        let Some(w) = model.blocks.get(geo.b) else { return 0 };
+        if model.blocks.get(geo.b).is_none() {
+            return 0;
+        }
         // block b reads F_b from one point array and writes F_{b+1} into the other
         let (f, g) = if geo.b % 2 == 0 { (&mut self.fa, &mut self.fb) } else { (&mut self.fb, &mut self.fa) };
         let rows = Rows { f: &mut *f, g: &mut *g, xv: &mut self.xv };
-        let kept = net::spatial::<K, O, P, V, NS, W>(kernel, w, cfg, &mut geo, rows, obs);
-        net::temporal::<K, O, P, V, W>(kernel, w, cfg, &geo, g, f, obs);
+        let kept = net::spatial::<K, O, T, P, V, NS, W>(kernel, model, &mut geo, rows, obs);
+        net::temporal::<K, O, T, P, V, W>(kernel, model, &geo, g, f, obs);
         kept
     }
 
@@ -78,6 +89,6 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize> Arith<P, V,
         obs: &mut O,
     ) -> Result<usize, Error> {
         // F_4 is in `fa` (blocks 0, 2 write `fb`, blocks 1, 3 write `fa`)
-        net::head_run::<K, O, W, H>(kernel, model, &self.fa, agents, obs)
+        net::head_run::<K, O, T, W, H>(kernel, model, &self.fa, agents, obs)
     }
 }

@@ -16,15 +16,15 @@
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
 use crate::ball_query::Neighbours;
-use crate::blob::{BlockWeights, Model};
-use crate::config::{Config, HISTORY_INPUTS, HORIZON, IN_FEATURES};
+use crate::blob::Model;
+use crate::config::{HISTORY_INPUTS, HORIZON, IN_FEATURES};
 use crate::error::Error;
 use crate::geometry::Block;
 use crate::head::{each_agent, traj_mode, Agents};
 use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
 use crate::observer::{Observer, Tap};
 use crate::quant::input_feature_scale;
-use crate::quant::{quantize, quantize_geo, relu_u8, sat_i8, Multiplier, Requant, RoundDiv};
+use crate::quant::{quantize_geo, ActFormat, ActWord, Multiplier, Requant, RoundDiv};
 use crate::scatter::for_each_run;
 
 #[inline]
@@ -33,7 +33,7 @@ fn sat32(x: i64) -> i32 {
 }
 
 #[inline]
-fn head<const W: usize>(r: &[u8; W], n: usize) -> &[u8] {
+fn head<T: ActWord, const W: usize>(r: &[T; W], n: usize) -> &[T] {
     r.get(..n).unwrap_or(&[])
 }
 
@@ -44,8 +44,8 @@ const AFFINE_MAX: usize = 512;
 /// `parts` (unsigned ReLU outputs); geometry terms added by the caller. The input goes through the tile kernel
 /// (one row) in pieces of up to [`AFFINE_MAX`] columns widened on the stack.
 #[inline]
-fn affine<K: Kernel>(kernel: &K, l: &Layer<'_>, parts: &[&[u8]], acc: &mut [i32]) {
-    product(kernel, l, parts.iter().flat_map(|p| p.iter().map(|&v| v as i16)), acc);
+fn affine<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, parts: &[&[T]], acc: &mut [i32]) {
+    product(kernel, l, parts.iter().flat_map(|p| p.iter().map(|&v| v.widen(false))), acc);
     add_bias(l, acc);
 }
 
@@ -76,6 +76,25 @@ fn product<K: Kernel>(kernel: &K, l: &Layer<'_>, xs: impl Iterator<Item = i16>, 
     }
 }
 
+/// `acc = W s` for column sums `s` of up to `top` each (non-negative): the kernel takes i16 inputs, so where `top`
+/// exceeds `i16::MAX` (an agent's 20 rows of 12-bit activations: 81,900) the product is split exactly as
+/// `2^k W (s >> k) + W (s mod 2^k)` with the smallest `k` that makes `s >> k` fit (8-bit: 20 * 255 fits, one
+/// product).
+fn pooled_product<K: Kernel, const H: usize>(kernel: &K, l: &Layer<'_>, s: &[i32], top: i64, acc: &mut [i32]) {
+    let k = (0..16u32).find(|&k| top >> k <= i16::MAX as i64).unwrap_or(15);
+    product(kernel, l, s.iter().map(|&v| (v.max(0) >> k).min(i16::MAX as i32) as i16), acc);
+    if k == 0 {
+        return;
+    }
+    let mut lo = [0i32; H];
+    let lo = lo.get_mut(..acc.len()).unwrap_or(&mut []);
+    let mask = (1i32 << k) - 1;
+    product(kernel, l, s.iter().map(|&v| (v.max(0) & mask) as i16), lo);
+    for (a, &l) in acc.iter_mut().zip(lo.iter()) {
+        *a = a.saturating_mul(1 << k).saturating_add(l);
+    }
+}
+
 /// `acc += b` (saturating).
 fn add_bias(l: &Layer<'_>, acc: &mut [i32]) {
     for (o, a) in acc.iter_mut().enumerate() {
@@ -83,70 +102,66 @@ fn add_bias(l: &Layer<'_>, acc: &mut [i32]) {
     }
 }
 
-/// How an activation row's bytes are read: every ReLU output (and every mean or max of ReLU outputs) is unsigned
-/// 8-bit, `0..=255`; the network's input features (and block 0's voxel means of them) are signed int8.
+/// How an activation row's words are read: every ReLU output (and every mean or max of ReLU outputs) is unsigned,
+/// `0..=relu_max`; the network's input features (and block 0's voxel means of them) are signed (two's complement).
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Act {
-    /// `u8`, `0..=255`.
-    U8,
-    /// `i8` in two's complement, `-128..=127`.
-    I8,
+    /// Unsigned, `0..=relu_max` ([`ActFormat::relu`]).
+    Relu,
+    /// Signed ([`ActFormat::sat`]).
+    Signed,
 }
 
 impl Act {
-    /// The stored byte's value.
+    /// Read as two's complement.
     #[inline(always)]
-    fn widen(self, v: u8) -> i16 {
-        match self {
-            Act::U8 => v as i16,
-            Act::I8 => v as i8 as i16,
-        }
+    fn signed(self) -> bool {
+        self == Act::Signed
     }
 
-    /// `x` saturated to this format, as its byte.
+    /// `x` saturated to this kind in format `a`, as its word.
     #[inline(always)]
-    fn store(self, x: i32) -> u8 {
-        match self {
-            Act::U8 => relu_u8(x),
-            Act::I8 => sat_i8(x) as u8,
-        }
+    fn store<T: ActWord>(self, a: ActFormat, x: i32) -> T {
+        T::of(match self {
+            Act::Relu => a.relu(x),
+            Act::Signed => a.sat(x),
+        })
     }
 }
 
 /// Reports a row of ReLU outputs (unsigned) to the observer, dequantized with `scale` (dead code with
 /// [`crate::NoObserver`]).
 #[inline(always)]
-fn tap<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[u8], scale: f32) {
-    tap_as::<O, N>(obs, t, i, row, scale, Act::U8);
-}
-
-/// [`tap`] for a row stored in format `fmt`.
-#[inline(always)]
-fn tap_as<O: Observer, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[u8], scale: f32, fmt: Act) {
+fn tap<O: Observer, T: ActWord, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[T], scale: f32) {
     let mut buf = [0f32; N];
     for (d, &v) in buf.iter_mut().zip(row) {
-        *d = fmt.widen(v) as f32 * scale;
+        *d = v.widen(false) as f32 * scale;
     }
     obs.row(t, i, buf.get(..row.len()).unwrap_or(&[]));
 }
 
 /// Quantizes the input features `f` of one point (MODEL.md 2.7) into `row` at the input scales of `model`
-/// (`quant::input_feature_scale`): signed int8, stored as bytes.
+/// (`quant::input_feature_scale`): signed, in the model's activation format.
 #[inline]
-pub(crate) fn quantize_input(model: &Model<'_>, f: &[f32; IN_FEATURES], row: &mut [u8]) {
-    let s_in0 = model.blocks[0].point.q.s_in();
+pub(crate) fn quantize_input<T: ActWord>(model: &Model<'_>, f: &[f32; IN_FEATURES], row: &mut [T]) {
+    let (s_in0, a) = (model.blocks[0].point.q.s_in(), model.act_format());
     for (k, (d, &s)) in row.iter_mut().zip(f).enumerate() {
-        *d = quantize(s, 1.0 / input_feature_scale(k, s_in0)) as u8;
+        *d = T::of(a.quantize(s, 1.0 / input_feature_scale(k, s_in0, a)));
     }
 }
 
 /// Reports the quantized input features of the first `n` rows of `fa` to `obs`, dequantized.
-pub(crate) fn observe_input<O: Observer, const W: usize>(model: &Model<'_>, fa: &[[u8; W]], n: usize, obs: &mut O) {
-    let s_in0 = model.blocks[0].point.q.s_in();
+pub(crate) fn observe_input<O: Observer, T: ActWord, const W: usize>(
+    model: &Model<'_>,
+    fa: &[[T; W]],
+    n: usize,
+    obs: &mut O,
+) {
+    let (s_in0, a) = (model.blocks[0].point.q.s_in(), model.act_format());
     for (i, row) in fa.iter().enumerate().take(n) {
         let mut buf = [0f32; IN_FEATURES];
         for (k, (d, &v)) in buf.iter_mut().zip(row.iter()).enumerate() {
-            *d = Act::I8.widen(v) as f32 * input_feature_scale(k, s_in0);
+            *d = v.widen(true) as f32 * input_feature_scale(k, s_in0, a);
         }
         obs.row(Tap::Input, i, &buf);
     }
@@ -154,13 +169,13 @@ pub(crate) fn observe_input<O: Observer, const W: usize>(model: &Model<'_>, fa: 
 
 /// The rows one block works in: `f` the block input `F_b`, `g` the other per-point array (`S_b`, then
 /// `F_{b+1}`), `xv` the per-voxel rows.
-pub(crate) struct Rows<'a, const P: usize, const V: usize, const W: usize> {
+pub(crate) struct Rows<'a, T, const P: usize, const V: usize, const W: usize> {
     /// `F_b`.
-    pub f: &'a mut [[u8; W]; P],
+    pub f: &'a mut [[T; W]; P],
     /// `S_b`, `F_{b+1}`.
-    pub g: &'a mut [[u8; W]; P],
+    pub g: &'a mut [[T; W]; P],
     /// Per-voxel rows.
-    pub xv: &'a mut [[u8; W]; V],
+    pub xv: &'a mut [[T; W]; V],
 }
 
 /// A tile of rows (points or voxels) for the int8 tile kernel: each row's input widened to i16 (up to `2 W`
@@ -178,22 +193,18 @@ impl<const W: usize> Tile<W> {
     /// Widens the concatenation of `parts` into input row `p` and returns the columns to multiply: the inputs,
     /// zero padded to a multiple of [`KSTEP`](crate::kernels::KSTEP) where the row has room.
     #[inline]
-    fn put(&mut self, p: usize, parts: &[&[u8]]) -> usize {
-        self.put_as(p, parts, Act::U8)
+    fn put<T: ActWord>(&mut self, p: usize, parts: &[&[T]]) -> usize {
+        self.put_as(p, parts, Act::Relu)
     }
 
-    /// [`Tile::put`] for rows stored in format `fmt`.
+    /// [`Tile::put`] for rows of kind `kind`.
     #[inline]
-    fn put_as(&mut self, p: usize, parts: &[&[u8]], fmt: Act) -> usize {
+    fn put_as<T: ActWord>(&mut self, p: usize, parts: &[&[T]], kind: Act) -> usize {
         let stride = 2 * W;
         let Some(row) = self.x.as_flattened_mut().get_mut(p * stride..(p + 1) * stride) else { return 0 };
         let mut k = 0;
         for part in parts {
-            let dst = row.iter_mut().skip(k).zip(part.iter());
-            match fmt {
-                Act::U8 => dst.for_each(|(d, &v)| *d = v as i16),
-                Act::I8 => dst.for_each(|(d, &v)| *d = v as i8 as i16),
-            }
+            row.iter_mut().skip(k).zip(part.iter()).for_each(|(d, &v)| *d = v.widen(kind.signed()));
             k += part.len();
         }
         let k = k.min(stride);
@@ -249,36 +260,21 @@ impl<const W: usize> Tile<W> {
 }
 
 /// The point layer's feature part `Wp[:, 2:] F_j` of every point, kept in `count` slots laid over the free end of
-/// a row buffer (4 bytes per value, little-endian): a ring over the points' positions in the grid's row order
+/// a row buffer ([`ActWord::PER_I32`] words per value, low word first): a ring over the points' positions in the grid's row order
 /// (the point branch in [`spatial`] computes ahead and reads behind; a part that is not in the ring is recomputed
 /// per neighbour). In the fast case (bounded bias and geometry weights, so that no sum can overflow i32) a slot
 /// holds the part plus the bias; otherwise the part alone, and the bias is added in i64 as before.
-struct Parts<'s> {
-    slots: &'s mut [u8],
+struct Parts<'s, T> {
+    slots: &'s mut [T],
     size: usize,
     count: usize,
 }
 
-impl Parts<'_> {
+impl<T> Parts<'_, T> {
     #[inline]
-    fn slot(&mut self, j: usize) -> Option<&mut [u8]> {
+    fn slot(&mut self, j: usize) -> Option<&mut [T]> {
         let k = j.checked_rem(self.count)?;
         self.slots.get_mut(k * self.size..(k + 1) * self.size)
-    }
-}
-
-#[inline]
-fn put_i32(d: &mut [u8], v: i32) {
-    for (d, b) in d.iter_mut().zip(v.to_le_bytes()) {
-        *d = b;
-    }
-}
-
-#[inline]
-fn get_i32(c: &[u8]) -> i32 {
-    match *c {
-        [a, b, d, e, ..] => i32::from_le_bytes([a, b, d, e]),
-        _ => 0,
     }
 }
 
@@ -306,25 +302,34 @@ fn neighbour_max_fast(m: &mut [i32], part: &[i32], geo: &[[i16; 2]], qo: [i32; 2
 
 /// The spatial module of block `geo.b` on its plan: `F` in `rows.f`, `S_b` into `rows.g`; returns the kept
 /// neighbours.
-pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, const NS: usize, const W: usize>(
+pub(crate) fn spatial<
+    K: Kernel,
+    O: Observer,
+    T: ActWord,
+    const P: usize,
+    const V: usize,
+    const NS: usize,
+    const W: usize,
+>(
     kernel: &K,
-    w: &BlockWeights<'_>,
-    cfg: &Config,
+    model: &Model<'_>,
     geo: &mut Block<'_, P, V>,
-    rows: Rows<'_, P, V, W>,
+    rows: Rows<'_, T, P, V, W>,
     obs: &mut O,
 ) -> usize {
+    let (cfg, af) = (model.config(), model.act_format());
+    let Some(w) = model.blocks.get(geo.b) else { return 0 };
     let Rows { f, g, xv } = rows;
     let (b, n, radius) = (geo.b, geo.n, geo.radius);
     let bt = b as u8;
     let cin = if b == 0 { cfg.in_features } else { cfg.width };
     // the block's input: block 0's are the signed input features, the others a temporal module's ReLU output
-    let fmt = if b == 0 { Act::I8 } else { Act::U8 };
+    let fmt = if b == 0 { Act::Signed } else { Act::Relu };
     let (c, cb) = (cfg.width, cfg.bottleneck);
     let pos = geo.pos;
     let mut t: Tile<W> = Tile::new();
     let mut sum = [0i32; W];
-    let mut r0 = [0u8; W];
+    let mut r0 = [T::ZERO; W];
 
     // ---- voxel means (the points of each voxel from the plan) ----
     let nv = geo.voxels();
@@ -343,29 +348,29 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
             for &i in members {
                 if let Some(row) = f.get(i as usize) {
                     for (s, &x) in s.iter_mut().zip(row) {
-                        *s += fmt.widen(x) as i32;
+                        *s += x.widen(fmt.signed()) as i32;
                     }
                 }
             }
             let div = RoundDiv::new(members.len() as u32);
             for (d, &s) in r0.iter_mut().zip(s.iter()) {
-                *d = fmt.store(div.apply(s));
+                *d = fmt.store(af, div.apply(s));
             }
-            tap_as::<O, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f, fmt);
+            tap::<O, T, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f);
             kp = t.put_as(p, &[head(&r0, cin)], fmt);
         }
         t.dense(kernel, proj, &pproj, kp, m, c);
         for p in 0..m {
             let Some(x) = xv.get_mut(v0 + p) else { continue };
-            pproj.relu_out(kernel, t.acc(p, c), x.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::VoxelProj(bt), v0 + p, head(x, c), proj.q.s_out());
+            pproj.relu_out(kernel, af, t.acc(p, c), x.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, T, W>(obs, Tap::VoxelProj(bt), v0 + p, head(x, c), proj.q.s_out());
             kp = t.put(p, &[head(x, c)]);
         }
         t.dense(kernel, down, &pdown, kp, m, cb);
         for p in 0..m {
             let Some(u) = g.get_mut(v0 + p) else { continue };
-            pdown.relu_out(kernel, t.acc(p, cb), u.get_mut(..cb).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::VoxelDown(bt), v0 + p, head(u, cb), down.q.s_out());
+            pdown.relu_out(kernel, af, t.acc(p, cb), u.get_mut(..cb).unwrap_or(&mut []));
+            tap::<O, T, W>(obs, Tap::VoxelDown(bt), v0 + p, head(u, cb), down.q.s_out());
         }
     }
     // ---- submanifold conv and residual, per voxel ----
@@ -390,8 +395,8 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         }
         t.bias(&pconv, m, cb);
         for p in 0..m {
-            pconv.relu_out(kernel, t.acc(p, cb), r0.get_mut(..cb).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::VoxelConv(bt), v0 + p, head(&r0, cb), conv.q.s_out());
+            pconv.relu_out(kernel, af, t.acc(p, cb), r0.get_mut(..cb).unwrap_or(&mut []));
+            tap::<O, T, W>(obs, Tap::VoxelConv(bt), v0 + p, head(&r0, cb), conv.q.s_out());
             kp = t.put(p, &[head(&r0, cb)]);
         }
         t.dense(kernel, up, &pup, kp, m, c);
@@ -400,9 +405,9 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
             let mut z = [0i32; W];
             pup.rq(kernel, t.acc(p, c), &mut z);
             for (d, &zz) in x.iter_mut().zip(z.iter()).take(c) {
-                *d = relu_u8(zz.saturating_add(aux.apply(*d as i32)));
+                *d = T::of(af.relu(zz.saturating_add(aux.apply(d.widen(false) as i32))));
             }
-            tap::<O, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
+            tap::<O, T, W>(obs, Tap::VoxelOut(bt), v0 + p, head(x, c), up.q.s_out());
         }
     }
 
@@ -422,10 +427,10 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
     }
     let pgeo16: [[i16; 2]; W] = core::array::from_fn(|o| pgeo.get(o).map_or([0; 2], |g| g.map(|v| v as i16)));
     // S_b's rows hold the point branch's output first; the rows past the points are free for the parts: a ring of
-    // `count` slots (4 bytes per value, little-endian), the part of the point at position q of the grid's row order
+    // `count` slots (`PER_I32` words per value), the part of the point at position q of the grid's row order
     // in slot q % count
     let (pts, free) = g.split_at_mut(n.min(P));
-    let size = 4 * c;
+    let size = T::PER_I32 * c;
     let free = free.as_flattened_mut();
     let slots = free.len().checked_div(size).unwrap_or(0);
     // fewer slots than a tile and than the points: no ring (a tile could overwrite itself), every part is
@@ -443,7 +448,7 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         }
     }
     // the parts of the points at positions q0 .. q0 + m (m <= TILE, m <= count: distinct slots), tile kernel
-    let fill = |t: &mut Tile<W>, parts: &mut Parts<'_>, q0: usize, m: usize| {
+    let fill = |t: &mut Tile<W>, parts: &mut Parts<'_, T>, q0: usize, m: usize| {
         for p in 0..m {
             let j = order.get(q0 + p).map_or(usize::MAX, |&j| j as usize);
             t.put_as(p, &[f.get(j).map_or(&[][..], |r| head(r, cin))], fmt);
@@ -457,8 +462,8 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
         }
         for p in 0..m {
             let Some(s) = parts.slot(q0 + p) else { continue };
-            for (d, &v) in s.chunks_exact_mut(4).zip(t.acc(p, c)) {
-                put_i32(d, v);
+            for (d, &v) in s.chunks_exact_mut(T::PER_I32).zip(t.acc(p, c)) {
+                T::put_i32(d, v);
             }
         }
     };
@@ -502,8 +507,8 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
             let ring = count > 0 && qj < hi && hi - qj <= count;
             match if ring { parts.slot(qj) } else { None } {
                 Some(s) => {
-                    for (d, c4) in part.iter_mut().zip(s.chunks_exact(4)) {
-                        *d = get_i32(c4);
+                    for (d, cw) in part.iter_mut().zip(s.chunks_exact(T::PER_I32)) {
+                        *d = T::get_i32(cw);
                     }
                 }
                 None => {
@@ -529,8 +534,8 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
             }
         }
         let Some(pt) = pts.get_mut(i) else { continue };
-        ppl.relu_out(kernel, amax, pt.get_mut(..c).unwrap_or(&mut []));
-        tap::<O, W>(obs, Tap::PointBranch(bt), i, head(pt, c), s_pv);
+        ppl.relu_out(kernel, af, amax, pt.get_mut(..c).unwrap_or(&mut []));
+        tap::<O, T, W>(obs, Tap::PointBranch(bt), i, head(pt, c), s_pv);
     }
 
     // ---- voxel -> point once per voxel (its geometry term per point), fusion per point, tile by tile ----
@@ -538,16 +543,16 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
     // voxels), then each point of the voxel (in `vorder`) adds its in-voxel offset term and goes into the tile
     // `tf` of the fusion, which runs whenever it is full.
     let mut tf: Tile<W> = Tile::new();
-    let mut vx = [0u8; W];
+    let mut vx = [T::ZERO; W];
     let mut pending = [0usize; TILE];
     let mut m_f = 0;
     let mut kp_f = 0;
-    let flush = |tf: &mut Tile<W>, pending: &[usize], kp: usize, pts: &mut [[u8; W]], obs: &mut O| {
+    let flush = |tf: &mut Tile<W>, pending: &[usize], kp: usize, pts: &mut [[T; W]], obs: &mut O| {
         tf.dense(kernel, fu, &pfu, kp, pending.len(), c);
         for (p, &i) in pending.iter().enumerate() {
             let Some(s) = pts.get_mut(i) else { continue };
-            pfu.relu_out(kernel, tf.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::Spatial(bt), i, head(s, c), fu.q.s_out());
+            pfu.relu_out(kernel, af, tf.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, T, W>(obs, Tap::Spatial(bt), i, head(s, c), fu.q.s_out());
         }
     };
     let mut tgeo = [[0i64; 2]; W];
@@ -571,8 +576,8 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
                 for ((d, &x), gw) in a.iter_mut().zip(t.acc(p, c)).zip(tgeo.iter()) {
                     *d = sat32(x as i64 + gw[0] * qe[0] + gw[1] * qe[1]);
                 }
-                ptp.relu_out(kernel, a.get(..c).unwrap_or(&[]), vx.get_mut(..c).unwrap_or(&mut []));
-                tap::<O, W>(obs, Tap::VoxelToPoint(bt), i, head(&vx, c), s_pv);
+                ptp.relu_out(kernel, af, a.get(..c).unwrap_or(&[]), vx.get_mut(..c).unwrap_or(&mut []));
+                tap::<O, T, W>(obs, Tap::VoxelToPoint(bt), i, head(&vx, c), s_pv);
                 kp_f = tf.put(m_f, &[pts.get(i).map_or(&[][..], |r| head(r, c)), head(&vx, c)]);
                 if let Some(d) = pending.get_mut(m_f) {
                     *d = i;
@@ -592,21 +597,22 @@ pub(crate) fn spatial<K: Kernel, O: Observer, const P: usize, const V: usize, co
 }
 
 /// The temporal module of block `geo.b`: `S_b` in `s`, `O` in `o`, `F_{b+1}` into `s`.
-pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, const W: usize>(
+pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const V: usize, const W: usize>(
     kernel: &K,
-    w: &BlockWeights<'_>,
-    cfg: &Config,
+    model: &Model<'_>,
     geo: &Block<'_, P, V>,
-    s: &mut [[u8; W]],
-    o: &mut [[u8; W]],
+    s: &mut [[T; W]],
+    o: &mut [[T; W]],
     obs: &mut O,
 ) {
+    let (cfg, af) = (model.config(), model.act_format());
+    let Some(w) = model.blocks.get(geo.b) else { return };
     let (n, ins, kt, inst) = (geo.n, geo.ins, geo.kt, geo.inst);
     let bt = geo.b as u8;
     let (c, cm) = (cfg.width, cfg.temporal);
     let mut t: Tile<W> = Tile::new();
     let mut acc = [0i32; W];
-    let mut ft = [0u8; W];
+    let mut ft = [T::ZERO; W];
     let o = o.get_mut(..n).unwrap_or(&mut []);
     let mut s_last = 1.0;
     for (j, (&iv, layer)) in cfg.intervals().iter().zip(w.mil.iter()).enumerate() {
@@ -626,8 +632,8 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
             t.dense(kernel, layer, &pre, kp, m, cm);
             for p in 0..m {
                 let Some(row) = o.get_mut(i0 + p) else { continue };
-                pre.relu_out(kernel, t.acc(p, cm), row.get_mut(cm..2 * cm).unwrap_or(&mut []));
-                tap::<O, W>(obs, Tap::Mil(bt, j as u8), i0 + p, row.get(cm..2 * cm).unwrap_or(&[]), s_last);
+                pre.relu_out(kernel, af, t.acc(p, cm), row.get_mut(cm..2 * cm).unwrap_or(&mut []));
+                tap::<O, T, W>(obs, Tap::Mil(bt, j as u8), i0 + p, row.get(cm..2 * cm).unwrap_or(&[]), s_last);
             }
         }
         let iv = iv.max(1);
@@ -642,12 +648,12 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
             sum.fill(0);
             for row in rows.iter() {
                 for (d, &x) in sum.iter_mut().zip(row.iter().skip(cm)) {
-                    *d += x as i32;
+                    *d += x.widen(false) as i32;
                 }
             }
             let div = RoundDiv::new(rows.len() as u32);
             for (d, &x) in ft.iter_mut().zip(sum.iter()) {
-                *d = relu_u8(div.apply(x));
+                *d = T::of(af.relu(div.apply(x)));
             }
             for row in rows.iter_mut() {
                 for (d, &v) in row.iter_mut().zip(head(&ft, cm)) {
@@ -656,7 +662,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
             }
         });
     }
-    let mut pool = [0u8; W];
+    let mut pool = [T::ZERO; W];
     let out = &w.out;
     let pout = Requant::<W>::of(out);
     // `out`'s product with the pooled half of its input, `W[:, :2 Cm] pool`, once per instance (row 0 of `tp`);
@@ -667,7 +673,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
     let mut m = 0;
     let mut kp = 0;
     let k0 = 2 * cm;
-    let flush = |t: &mut Tile<W>, pterm: &[[i32; W]], pending: &[usize], kp: usize, s: &mut [[u8; W]], obs: &mut O| {
+    let flush = |t: &mut Tile<W>, pterm: &[[i32; W]], pending: &[usize], kp: usize, s: &mut [[T; W]], obs: &mut O| {
         for (a, pt) in t.acc.iter_mut().zip(pterm).take(pending.len()) {
             a.copy_from_slice(pt);
         }
@@ -675,20 +681,20 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
         t.bias(&pout, pending.len(), c);
         for (p, &i) in pending.iter().enumerate() {
             let Some(d) = s.get_mut(i) else { continue };
-            pout.relu_out(kernel, t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, W>(obs, Tap::Temporal(bt), i, head(d, c), out.q.s_out());
+            pout.relu_out(kernel, af, t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
+            tap::<O, T, W>(obs, Tap::Temporal(bt), i, head(d, c), out.q.s_out());
         }
     };
     for (q, ins) in inst.iter().enumerate() {
         let rows = o.get(ins.range()).unwrap_or(&[]);
         let pl = pool.get_mut(..2 * cm).unwrap_or(&mut []);
-        pl.fill(0);
+        pl.fill(T::ZERO);
         for row in rows {
             for (d, &x) in pl.iter_mut().zip(row.iter()) {
                 *d = (*d).max(x);
             }
         }
-        tap::<O, W>(obs, Tap::Pool(bt), q, pl, s_last);
+        tap::<O, T, W>(obs, Tap::Pool(bt), q, pl, s_last);
         // the pool's columns (the padding past 2 Cm is zero in the input, so the point's columns add nothing)
         let kq = tp.put(0, &[head(&pool, 2 * cm)]);
         if let Some(a) = tp.acc.get_mut(0) {
@@ -716,21 +722,21 @@ pub(crate) fn temporal<K: Kernel, O: Observer, const P: usize, const V: usize, c
 /// The head (int8) on `F_4` in `feat`; the trajectories, displacements and scores are dequantized from their
 /// int32 accumulators. With `head_history` the history input `x_h` enters `fc1` unquantized (f32): its columns of
 /// the int8 weight multiply it and the sum is rounded into the accumulator's units ([`history_into`]).
-pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
+pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const H: usize>(
     kernel: &K,
     model: &Model<'_>,
-    feat: &[[u8; W]],
+    feat: &[[T; W]],
     ag: Agents<'_, '_>,
     obs: &mut O,
 ) -> Result<usize, Error> {
     let cfg = model.config();
     let hw = &model.head;
-    let (c, h) = (cfg.width, cfg.head);
+    let (c, h, af) = (cfg.width, cfg.head, model.act_format());
     let mut sum = [0i32; W];
-    let mut gm = [0u8; W];
+    let mut gm = [T::ZERO; W];
     let mut acc = [0i32; H];
-    let mut h1 = [0u8; H];
-    let mut h2 = [0u8; H];
+    let mut h1 = [T::ZERO; H];
+    let mut h2 = [T::ZERO; H];
     let (r1, r2) = (Requant::<H>::of(&hw.fc1), Requant::<H>::of(&hw.fc2));
     each_agent(ag, cfg, |a, ins, hist, modes| {
         let rows = feat.get(ins.range()).unwrap_or(&[]);
@@ -738,31 +744,30 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
         s.fill(0);
         for row in rows {
             for (d, &x) in s.iter_mut().zip(row.iter()) {
-                *d += x as i32;
+                *d += x.widen(false) as i32;
             }
         }
         let div = RoundDiv::new(rows.len() as u32);
         for (d, &x) in gm.iter_mut().zip(s.iter()) {
-            *d = relu_u8(div.apply(x));
+            *d = T::of(af.relu(div.apply(x)));
         }
-        tap::<O, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
+        tap::<O, T, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
         if !hist.is_empty() {
             obs.row(Tap::HeadHistory, a, hist);
         }
         let ac = acc.get_mut(..h).unwrap_or(&mut []);
-        // W g = (W sum) / n, rounded once: the mean's own rounding (gm, the tap) stays out of the product. An
-        // agent has at most `history` points, so each sum (<= 20 * 255) fits i16.
-        product(kernel, &hw.fc1, s.iter().map(|&v| v.clamp(0, i16::MAX as i32) as i16), ac);
+        // W g = (W sum) / n, rounded once: the mean's own rounding (gm, the tap) stays out of the product
+        pooled_product::<K, H>(kernel, &hw.fc1, s, rows.len() as i64 * af.relu_max() as i64, ac);
         for v in ac.iter_mut() {
             *v = div.apply(*v);
         }
         add_bias(&hw.fc1, ac);
         history_into(&hw.fc1, c, hist, ac);
-        r1.relu_out(kernel, ac, h1.get_mut(..h).unwrap_or(&mut []));
-        tap::<O, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
+        r1.relu_out(kernel, af, ac, h1.get_mut(..h).unwrap_or(&mut []));
+        tap::<O, T, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
         affine(kernel, &hw.fc2, &[h1.get(..h).unwrap_or(&[])], ac);
-        r2.relu_out(kernel, ac, h2.get_mut(..h).unwrap_or(&mut []));
-        tap::<O, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
+        r2.relu_out(kernel, af, ac, h2.get_mut(..h).unwrap_or(&mut []));
+        tap::<O, T, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
         let x = h2.get(..h).unwrap_or(&[]);
         let k = modes.k;
         dequantized(kernel, &hw.disp, x, modes.disp.get_mut(..k).unwrap_or(&mut []));
@@ -781,7 +786,7 @@ pub(crate) fn head_run<K: Kernel, O: Observer, const W: usize, const H: usize>(
 
 /// `out = W x + b` of an output layer (`out.len()` <= 2T rows) on the `u8` row `x`, dequantized to f32: the int32
 /// accumulator times the row's weight scale times the input scale.
-fn dequantized<K: Kernel>(kernel: &K, l: &Layer<'_>, x: &[u8], out: &mut [f32]) {
+fn dequantized<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, x: &[T], out: &mut [f32]) {
     let mut a = [0i32; HORIZON * 2];
     let a = a.get_mut(..out.len()).unwrap_or(&mut []);
     affine(kernel, l, &[x], a);

@@ -4,7 +4,7 @@
 
 use crate::blob::naming::Slot;
 use crate::config::{Config, BLOCKS, MAX_INTERVALS};
-use crate::quant::GEO_ONE;
+use crate::quant::ActFormat;
 use crate::TensorId;
 
 /// Calibrated activation scales of one block (real value = scale * int8 value; docs/QUANTIZATION.md).
@@ -28,9 +28,11 @@ pub struct BlockScales {
     pub out: f32,
 }
 
-/// Every activation scale an int8 blob needs.
+/// Every activation scale an int8 blob needs, and the activation format they are scales of.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct ActScales {
+    /// The integer format the scales were calibrated for (`scale = amax / relu_max`): the blob's `act_bits`.
+    pub format: ActFormat,
     /// The input features `F_0`.
     pub input: f32,
     /// Per block.
@@ -57,13 +59,14 @@ pub(crate) struct LayerPlan {
     pub feat0: Option<usize>,
 }
 
-/// The scale of input feature `k` (MODEL.md 2.7): `dxdy` for the displacement / direction features 2 and 3, the fixed
-/// `1/127` for the others, which are bounded by `[-1, 1]` by construction.
-pub fn input_feature_scale(k: usize, dxdy: f32) -> f32 {
+/// The scale of input feature `k` (MODEL.md 2.7) in activation format `a`: `dxdy` for the displacement / direction
+/// features 2 and 3, the fixed `1 / signed_max` (`1/127`, `1/2047`) for the others, which are bounded by `[-1, 1]`
+/// by construction.
+pub fn input_feature_scale(k: usize, dxdy: f32, a: ActFormat) -> f32 {
     if k == 2 || k == 3 {
         dxdy
     } else {
-        1.0 / GEO_ONE as f32
+        1.0 / a.signed_max() as f32
     }
 }
 

@@ -62,7 +62,7 @@ pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &m
     let out = out.get_mut(..total).ok_or(WriteError::BufferTooSmall { needed: total })?;
     let count = TensorId::all(cfg).count();
     let mut blob = View::new_unchecked(out);
-    blob.emit_header(cfg, count, total);
+    blob.emit_header(cfg, count, total, act.format.bits());
     let mut at = data_offset(count);
     // the weight scales and input scale of the last weight, for its bias (ids list a weight right before its bias)
     let mut wscale = [0f64; MAX_CHANNELS];
@@ -117,7 +117,7 @@ pub fn write_int8(cfg: &Config, src: &dyn TensorSource, act: &ActScales, out: &m
         let eff = |k: usize, v: f32| -> f32 {
             let col = k % cols.max(1);
             match feat0.and_then(|f0| col.checked_sub(f0)) {
-                Some(f) if f < in_features => (v as f64 * input_feature_scale(f, dxdy) as f64) as f32,
+                Some(f) if f < in_features => (v as f64 * input_feature_scale(f, dxdy, act.format) as f64) as f32,
                 _ => v,
             }
         };

@@ -4,8 +4,9 @@ What it simulates, so that training sees the noise the int8 engine adds:
 
 - **activations**: every tensor that the core gives its own per-tensor int8 scale (``model.ACT_HOOK`` call sites:
   each block's ``[pt ; vx]`` group, ``S``, ``V1``, ``U``, ``W2``, ``V2``, each MIL ``Ft_j``, the temporal output,
-  the head's two hidden layers; all of them ReLU outputs, which the core stores unsigned, ``0..=255``) is replaced
-  by ``s * clamp(round(x / s), 0, 255)`` with ``s = amax / 255``. The
+  the head's two hidden layers; all of them ReLU outputs, which the core stores unsigned, ``0..=L`` with
+  ``L = 2^bits - 1``: 255 for 8-bit activations, 4095 for 12-bit ones, the blob's ``act_bits``) is replaced
+  by ``s * clamp(round(x / s), 0, L)`` with ``s = amax / L``. The
   forward pass sees the rounded value, the backward pass the identity inside ``[0, amax]`` and 0 outside
   (straight-through estimator for the rounding, the true gradient of the clip). ``amax`` tracks
   the converter's ``--calib-method max`` (the largest ``|x|`` over a few hundred calibration scenes) as a decaying
@@ -38,10 +39,12 @@ import model as M
 class ActQuant:
     """The activation observer + fake quantizer, installed as ``model.ACT_HOOK`` by :meth:`install`."""
 
-    def __init__(self, decay: float = 0.995, observer: str = "max"):
+    def __init__(self, decay: float = 0.995, observer: str = "max", bits: int = 8):
         if observer not in ("max", "ema"):
             raise ValueError(f"observer {observer!r}: max or ema")
-        self.decay, self.observer = decay, observer
+        if bits not in (8, 12):
+            raise ValueError(f"bits {bits}: 8 or 12 (the core's act_bits)")
+        self.decay, self.observer, self.levels = decay, observer, float(2**bits - 1)
         self.amax: dict[tuple[int, str], torch.Tensor] = {}
 
     def __call__(self, mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
@@ -55,16 +58,16 @@ class ActQuant:
                     m = torch.maximum(m, d * old) if self.observer == "max" else d * old + (1.0 - d) * m
                 self.amax[key] = m
             amax = self.amax[key]
-        out = self.grid(x, amax)
+        out = self.grid(x, amax, levels=self.levels)
         out._tpcn_amax = amax  # for the means of this tensor (:meth:`mean`)
         return out
 
     @staticmethod
-    def grid(x: torch.Tensor, amax: torch.Tensor, clip: bool = True) -> torch.Tensor:
-        """``x`` clipped to ``[0, amax]`` (true gradient: 0 outside) and rounded to its 256 levels, the core's uint8
-        (gradient: straight through); with ``clip=False`` rounded to the same grid only."""
+    def grid(x: torch.Tensor, amax: torch.Tensor, clip: bool = True, levels: float = 255.0) -> torch.Tensor:
+        """``x`` clipped to ``[0, amax]`` (true gradient: 0 outside) and rounded to its ``levels + 1`` values, the
+        core's unsigned activations (gradient: straight through); with ``clip=False`` rounded to the same grid only."""
         amax = amax.clamp_min(1e-8)
-        s = amax / 255.0
+        s = amax / levels
         if clip:  # where, not clamp: the gradient is 1 on the whole closed interval (clamp gives 1/2 at its ends)
             xc = torch.where(x < 0, torch.zeros_like(x), torch.where(x <= amax, x, amax.expand_as(x)))
         else:
@@ -76,13 +79,13 @@ class ActQuant:
         """A scatter-mean of ``src``, rounded to ``src``'s grid as the core's ``div_round`` does (identity where
         ``src`` was not fake-quantized: the input features)."""
         amax = getattr(src, "_tpcn_amax", None)
-        return m if amax is None else self.grid(m, amax)
+        return m if amax is None else self.grid(m, amax, levels=self.levels)
 
     def like(self, mod: nn.Module, tag: str, x: torch.Tensor) -> torch.Tensor:
         """``x`` rounded to the grid of tensor ``tag`` of ``mod`` (the residual's addends, requantized to ``V2``'s
         scale before the add); the identity before that tensor has a range."""
         amax = self.amax.get((id(mod), tag))
-        return x if amax is None else self.grid(x, amax, clip=False)
+        return x if amax is None else self.grid(x, amax, clip=False, levels=self.levels)
 
     def install(self) -> "ActQuant":
         M.ACT_HOOK = self

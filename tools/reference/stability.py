@@ -63,7 +63,7 @@ def compare(old: np.ndarray, new: np.ndarray) -> tuple[float, float, bool]:
     return top, haus, bool(np.argmin(d[:, 0]) != 0)
 
 
-def fake_quantized(model, part: str, calib: str, n: int = 256):
+def fake_quantized(model, part: str, calib: str, n: int = 256, bits: int = 8):
     """``model`` with ``part`` (``head``, ``body`` or ``all``) fake-quantized as the int8 core rounds it: the weights
     in place (``qat.fake_quant_weight``), the activations by a ``qat.ActQuant`` hook limited to that part, its
     ranges the largest values over the first ``n`` scenes of ``calib`` (then frozen)."""
@@ -76,7 +76,7 @@ def fake_quantized(model, part: str, calib: str, n: int = 256):
         def __call__(self, mod, tag, x):
             return super().__call__(mod, tag, x) if in_part(id(mod) in head) else x
 
-    Part(decay=1.0).install()
+    Part(decay=1.0, bits=bits).install()
     with torch.no_grad():
         for name, p in model.named_parameters():
             if name.endswith(".weight") and in_part(name.startswith("head.")):
@@ -107,10 +107,10 @@ def quantize_inputs(spec: str) -> None:
 
 
 def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0, rank: str = "disp",
-        fake_quant: str = "", calib: str = "") -> dict:
+        fake_quant: str = "", calib: str = "", act_bits: int = 8) -> dict:
     model = M.load_weights(weights)
     if fake_quant:
-        model = fake_quantized(model, fake_quant, calib)
+        model = fake_quantized(model, fake_quant, calib, bits=act_bits)
     ds = D.Dataset(dataset)
     base = [ds.scene(i) for i in range(min(scenes, len(ds)))]
     base = [s for s in base if D.make_sample(s, model.cfg["crop"]).mask[0]]
@@ -127,7 +127,7 @@ def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: in
             changes.append(c)
     return {
         "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank,
-        "fake_quant": fake_quant,
+        "fake_quant": fake_quant, "act_bits": act_bits if fake_quant else None,
         "top_move_mean": float(np.mean(tops)), "top_move_p99": float(np.quantile(tops, 0.99)),
         "set_move_mean": float(np.mean(sets)), "set_move_p99": float(np.quantile(sets, 0.99)),
         "top_change": float(np.mean(changes)),
@@ -146,6 +146,8 @@ def main(argv=None):
                    help="rank the modes by disp (the core's rule) or by the mode scores")
     p.add_argument("--fake-quant", choices=["head", "body", "all"], help="round that part as the int8 core does")
     p.add_argument("--calib", help="dataset whose first 256 scenes give --fake-quant its activation ranges")
+    p.add_argument("--act-bits", type=int, choices=[8, 12], default=8,
+                   help="--fake-quant: activation bits (the converter's --act-bits; the shipped model has 12)")
     p.add_argument("--quantize-inputs", help="COLS:STEP, e.g. 2,3:0.083: round those input features to that step")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
@@ -154,7 +156,8 @@ def main(argv=None):
         p.error("--fake-quant needs --calib (e.g. the train split)")
     if a.quantize_inputs:
         quantize_inputs(a.quantize_inputs)
-    out = run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed, a.rank, a.fake_quant or "", a.calib or "")
+    out = run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed, a.rank, a.fake_quant or "", a.calib or "",
+              a.act_bits)
     print(json.dumps(dict(out, quantize_inputs=a.quantize_inputs or "")))
 
 

@@ -636,6 +636,17 @@ def test_qat_fake_quant_values_and_gradients():
     assert torch.allclose(y, torch.tensor([0.5, 128 * 0.5 / 255]), atol=1e-7), y  # saturated; 127.6 levels -> 128
     y.sum().backward()
     assert torch.equal(x.grad, torch.tensor([0.0, 1.0]))  # no gradient through the clip
+    # 12-bit activations (the converter's --act-bits 12): 4095 levels on the same range
+    a12 = Q.ActQuant(decay=0.5, bits=12)
+    y = a12(mod, "t", torch.tensor([1.0, 0.3, 0.30002, -0.1]))
+    s12 = 1.0 / 4095
+    # 1228.5 levels is a tie -> 1229; 1228.58 -> 1229; the negative value clips to 0
+    assert torch.allclose(y, torch.tensor([4095 * s12, 1229 * s12, 1229 * s12, 0.0]), atol=1e-7), y
+    try:
+        Q.ActQuant(bits=16)
+        raise AssertionError("16 bits accepted")
+    except ValueError:
+        pass
 
 
 def test_qat_weight_swap_restores_float_weights():

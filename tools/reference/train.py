@@ -158,6 +158,8 @@ def parse_args(argv=None):
                    help="quantization-aware training: int8 fake quantization of weights and activations (qat.py)")
     p.add_argument("--qat-decay", type=float, default=0.995,
                    help="--qat: per-step decay of each activation's running max (qat.ActQuant)")
+    p.add_argument("--qat-act-bits", type=int, choices=[8, 12], default=8,
+                   help="--qat: activation bits simulated (the converter's --act-bits)")
     p.add_argument("--qat-observer", choices=["max", "ema"], default="max",
                    help="--qat: activation range as a decaying running max or a moving average of batch maxima")
     p.add_argument("--epochs", type=float, default=4.0)
@@ -318,7 +320,7 @@ def main(argv=None):
     t_start = time.time() - state["wall_s"]
     t_ckpt = time.time()
     if a.qat:
-        Q.ActQuant(a.qat_decay, a.qat_observer).install()
+        Q.ActQuant(a.qat_decay, a.qat_observer, a.qat_act_bits).install()
     # --qat: forward and backward on the int8-rounded weights (qat.WeightQuant); otherwise a no-op context
     wq = Q.WeightQuant(model) if a.qat else contextlib.nullcontext()
     model.train()

@@ -11,7 +11,7 @@ use std::sync::Mutex;
 use anyhow::{anyhow, Result};
 use tpcn::blob::TensorSource;
 use tpcn::config::{BLOCKS, MAX_INTERVALS};
-use tpcn::quant::ActScales;
+use tpcn::quant::{ActFormat, ActScales};
 use tpcn::{Config, Model, Observer, Tap};
 
 use crate::dataset::Scene;
@@ -67,13 +67,14 @@ pub enum Group {
 }
 
 impl Group {
-    /// The positive levels of the group's integer format: 127 for the signed input features, 255 for every
-    /// other group (ReLU outputs, unsigned 8-bit in the core): the scale of a clip value `c` is `c / levels`.
-    pub fn levels(self) -> f64 {
+    /// The positive levels of the group's integer format `a`: `signed_max` (127, 2047) for the signed input
+    /// features, `relu_max` (255, 4095) for every other group (ReLU outputs, unsigned in the core): the scale of a
+    /// clip value `c` is `c / levels`.
+    pub fn levels(self, a: ActFormat) -> f64 {
         if self == Group::Input {
-            127.0
+            a.signed_max() as f64
         } else {
-            255.0
+            a.relu_max() as f64
         }
     }
 
@@ -197,7 +198,7 @@ pub fn load_core(scene: &Scene, core: &mut tpcn::Scene) -> Result<()> {
 }
 
 /// Activation scales from the f32 `model` over `scenes`, for each of `methods` (in that order).
-pub fn scales(model: &Model<'_>, scenes: &[Scene], methods: &[Method]) -> Result<Vec<ActScales>> {
+pub fn scales(model: &Model<'_>, scenes: &[Scene], methods: &[Method], a: ActFormat) -> Result<Vec<ActScales>> {
     let mut engine = F32_ENGINE.lock().unwrap_or_else(|e| e.into_inner());
     let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
     let mut col = Collector::default();
@@ -210,12 +211,14 @@ pub fn scales(model: &Model<'_>, scenes: &[Scene], methods: &[Method]) -> Result
         }
     }
     let cfg = *model.config();
-    Ok(methods.iter().map(|&m| act_scales(&cfg, &col.hist, m)).collect())
+    Ok(methods.iter().map(|&m| act_scales(&cfg, &col.hist, m, a)).collect())
 }
 
-fn act_scales(cfg: &Config, hist: &BTreeMap<Group, Hist>, m: Method) -> ActScales {
-    let s = |g: Group| hist.get(&g).map_or(1.0, |h| (h.clip(m, g.levels()) / g.levels()) as f32).max(1e-8);
-    let mut a = ActScales { input: s(Group::Input), h1: s(Group::H1), h2: s(Group::H2), ..ActScales::default() };
+fn act_scales(cfg: &Config, hist: &BTreeMap<Group, Hist>, m: Method, format: ActFormat) -> ActScales {
+    let lv = |g: Group| g.levels(format);
+    let s = |g: Group| hist.get(&g).map_or(1.0, |h| (h.clip(m, lv(g)) / lv(g)) as f32).max(1e-8);
+    let mut a =
+        ActScales { format, input: s(Group::Input), h1: s(Group::H1), h2: s(Group::H2), ..ActScales::default() };
     for (b, bs) in a.blocks.iter_mut().enumerate().take(BLOCKS) {
         let b = b as u8;
         bs.proj = s(Group::Proj(b));
@@ -298,6 +301,8 @@ pub struct Options {
     pub bias: equalize::BcOptions,
     /// Calibration scenes (the first ones) that measure the bias errors.
     pub bias_scenes: usize,
+    /// The activation format the scales are for (`convert --act-bits`).
+    pub act: ActFormat,
 }
 
 impl Default for Options {
@@ -308,6 +313,7 @@ impl Default for Options {
             bias_rounds: 0,
             bias: equalize::BcOptions::default(),
             bias_scenes: 64,
+            act: ActFormat::A12,
         }
     }
 }
@@ -336,7 +342,7 @@ pub fn calibrate(
     let base_model = Model::from_bytes(&base_blob).map_err(|e| anyhow!("{e}"))?;
     let methods: Vec<Method> =
         if opt.method == Method::Auto { vec![Method::Max, Method::Percentile, Method::Mse] } else { vec![opt.method] };
-    let sc = scales(&base_model, calib, &methods)?;
+    let sc = scales(&base_model, calib, &methods, opt.act)?;
     let bias_scenes = &calib[..opt.bias_scenes.min(calib.len())];
     let mut out = Vec::new();
     for (m, s) in methods.iter().zip(&sc) {
@@ -390,13 +396,14 @@ pub fn intrinsic_sqnr(model: &Model<'_>, a: &ActScales, scenes: &[Scene]) -> Res
             let s = scale_of(self.0, g);
             let e = self.1.entry(format!("{tap:?}")).or_default();
             for (k, &x) in values.iter().enumerate() {
+                let (f, lo, hi) = (self.0.format, -(self.0.format.signed_max() as f32) - 1.0, 0.0);
                 let (q, u) = if g == Group::Input {
-                    let s = tpcn::quant::input_feature_scale(k, s);
-                    let q = (x / s).round().clamp(-128.0, 127.0) * s;
+                    let s = tpcn::quant::input_feature_scale(k, s, f);
+                    let q = (x / s).round().clamp(lo, -lo - 1.0) * s;
                     (q, q)
                 } else {
                     let h = s * 2.0;
-                    ((x / s).round().clamp(0.0, 255.0) * s, (x / h).round().clamp(-128.0, 127.0) * h)
+                    ((x / s).round().clamp(hi, f.relu_max() as f32) * s, (x / h).round().clamp(lo, -lo - 1.0) * h)
                 };
                 e[0] += (x as f64).powi(2);
                 e[1] += (x as f64 - q as f64).powi(2);

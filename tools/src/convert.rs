@@ -48,6 +48,11 @@ pub struct Args {
     /// candidates against f32.
     #[arg(long, default_value_t = 256)]
     pub calib_scenes: usize,
+    /// int8: activation bits, 8 or 12 (docs/QUANTIZATION.md "Activation bits"): 12 is as stable as f32 under
+    /// tiny input changes and runs on every engine except the small int8 kind (`TPCN_ENGINE_INT8_SMALL`, `u8`
+    /// words), which takes 8.
+    #[arg(long, default_value_t = 12)]
+    pub act_bits: u32,
     /// int8: how scales are chosen (`auto` builds max, percentile and mse and keeps the closest to f32).
     #[arg(long, value_enum, default_value_t = Method::Auto)]
     pub calib_method: Method,
@@ -270,6 +275,7 @@ fn run_int8(a: &Args) -> Result<()> {
         bias_rounds: a.bias_correct,
         bias: calib::equalize::BcOptions { gain: a.bias_gain, all_rows: a.bias_all_rows, head_fit: a.head_fit },
         bias_scenes: a.bias_scenes,
+        act: tpcn::quant::ActFormat::new(a.act_bits).ok_or_else(|| anyhow!("--act-bits must be 8 or 12"))?,
     };
     let (cands, best, reference) = calib::calibrate(&cfg, &tensors, &f32_blob, calib_scenes, held, &opt)?;
     eprintln!(

@@ -249,6 +249,8 @@ pub struct Report {
     pub header_length: u32,
     /// `f32`, `f16`, `int8`, `mixed` (a blob the core rejects) or `none` (no tensor).
     pub precision: String,
+    /// The header's `act_bits` as stored: an int8 blob's activation bits (8 or 12), 0 in a float blob.
+    pub act_bits: u32,
     /// `OK` or the mismatch (stored and computed CRC-32).
     pub checksum: String,
     /// Stored CRC-32.
@@ -428,6 +430,7 @@ pub fn inspect(path: &Path, bytes: &[u8]) -> anyhow::Result<Report> {
         format_version: blob.version(),
         header_length: blob.length(),
         precision,
+        act_bits: blob.u32(field::config::ACT_BITS).unwrap_or(0),
         checksum,
         crc_stored,
         crc_computed,
@@ -467,6 +470,9 @@ fn print_text(r: &Report) {
     println!("{}: tpcn model blob, {} bytes", r.file, thousands(r.file_bytes as u64));
     println!("format version  {}", r.format_version);
     println!("precision       {}", r.precision);
+    if r.act_bits != 0 {
+        println!("activation bits {} (int8 weights, activations in {}-bit steps)", r.act_bits, r.act_bits);
+    }
     if r.checksum == "OK" {
         println!("checksum        OK (CRC-32 {:#010x})", r.crc_stored);
     } else {

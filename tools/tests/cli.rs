@@ -69,9 +69,11 @@ fn inspect_reports_the_shipped_model() {
     assert_eq!(r["precision"], "int8");
     assert_eq!(r["checksum"], "OK");
     assert_eq!(r["validation"], "OK");
-    // version 3: the head switches in the header (docs/FORMAT.md), read at offset 8 of the file too
-    assert_eq!(r["format_version"], 3);
-    assert_eq!(u32_at(&blob, 8), 3);
+    // version 4: the head switches and act_bits in the header (docs/FORMAT.md), read at offsets 8, 156 too
+    assert_eq!(r["format_version"], 4);
+    assert_eq!(u32_at(&blob, 8), 4);
+    assert_eq!(r["act_bits"], 12);
+    assert_eq!(u32_at(&blob, 156), 12);
     assert_eq!(r["file_bytes"].as_u64(), Some(blob.len() as u64));
     // The config, read independently at the offsets of docs/FORMAT.md.
     let cfg = &r["config"];

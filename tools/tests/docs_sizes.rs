@@ -4,7 +4,8 @@
 //! The form, documented in docs/ENGINE.md: a size the docs state for a type is written as digits with thousands
 //! commas followed by ` B` (`2,096,936 B`), on a line that names the type before it: `` `Int8Engine` ``,
 //! `` `Engine` `` or `` `Scene` `` for the default capacities, or the type with its capacities written out
-//! (`` `Int8Engine<1024, 128, 1024, 16, 32, 64, 512>` ``, `` `Scene<8192, 1024>` ``). The nearest such name before
+//! (`` `Int8Engine<1024, 128, 1024, 16, 32, 64, 512>` ``, `` `Scene<8192, 1024>` ``; `Int8Engine`'s activation word
+//! last where it is `u8`: `` `Int8Engine<1024, 128, 1024, 16, 32, 64, 512, u8>` ``). The nearest such name before
 //! the number is the one it is checked against. `N B` is used for nothing else in these files; other byte counts
 //! (blobs, 32-bit firmware measurements) are written `N bytes`. The firmware's measured sections
 //! (`ffi_tests/firmware/measure.sh` under QEMU) are not checked here: there is no cheap way to rerun them.
@@ -21,6 +22,17 @@ fn known() -> Vec<(&'static str, Vec<usize>, usize)> {
     vec![
         ("Int8Engine", vec![8192, 1024, 4096, 55, 32, 64, 512], size_of::<Int8Engine>()),
         ("Int8Engine", vec![1024, 128, 1024, 16, 32, 64, 512], size_of::<Int8Engine<1024, 128, 1024, 16>>()),
+        // 8-bit activation words (a last capacity `u8`, read as the word's size 1)
+        (
+            "Int8Engine",
+            vec![8192, 1024, 4096, 55, 32, 64, 512, 1],
+            size_of::<Int8Engine<8192, 1024, 4096, 55, 32, 64, 512, u8>>(),
+        ),
+        (
+            "Int8Engine",
+            vec![1024, 128, 1024, 16, 32, 64, 512, 1],
+            size_of::<Int8Engine<1024, 128, 1024, 16, 32, 64, 512, u8>>(),
+        ),
         ("Engine", vec![8192, 1024, 8192, 256, 32, 64, 512], size_of::<Engine>()),
         ("Engine", vec![4096, 512, 4096, 64, 16, 64, 128], size_of::<Engine<4096, 512, 4096, 64, 16, 64, 128>>()),
         ("Engine", vec![2048, 256, 2048, 32, 16, 64, 128], size_of::<Engine<2048, 256, 2048, 32, 16, 64, 128>>()),
@@ -90,7 +102,13 @@ fn named_type(line: &str, end: usize) -> Option<(&'static str, Vec<usize>)> {
     let (at, name) = best?;
     let rest = &head[at + name.len()..];
     let caps = match rest.strip_prefix('<').and_then(|r| r.split_once('>')) {
-        Some((args, _)) => args.split(',').map(|a| a.trim().parse().expect("a capacity list of numbers")).collect(),
+        Some((args, _)) => args
+            .split(',')
+            .map(|a| match a.trim() {
+                "u8" => 1, // the activation word (Int8Engine's last parameter): its size
+                a => a.parse().expect("a capacity list of numbers (and an activation word u8)"),
+            })
+            .collect(),
         None => defaults(name),
     };
     Some((name, caps))

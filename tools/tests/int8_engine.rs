@@ -105,18 +105,28 @@ fn golden_text(model: &Model<'_>, name: &str) -> String {
     out
 }
 
+/// The shipped models and their goldens: `default.tpcn` (12-bit activations) in `tests/golden/int8`, its 8-bit
+/// conversion `default-a8.tpcn` (the small int8 kind's) in `tests/golden/int8-a8`.
 #[test]
 fn golden_int8_outputs_match_exactly() {
-    let bytes = default_blob();
-    let model = Model::from_bytes(&bytes).unwrap();
-    assert!(model.is_int8());
-    let dir = repo().join("tests/golden/int8");
+    for (file, golden, bits) in
+        [("models/default.tpcn", "tests/golden/int8", 12), ("models/default-a8.tpcn", "tests/golden/int8-a8", 8)]
+    {
+        let bytes = std::fs::read(repo().join(file)).unwrap();
+        let model = Model::from_bytes(&bytes).unwrap();
+        assert!(model.is_int8());
+        assert_eq!(model.act_format().bits(), bits, "{file}");
+        golden_matches(&model, &repo().join(golden));
+    }
+}
+
+fn golden_matches(model: &Model<'_>, dir: &Path) {
     let bless = std::env::var_os("TPCN_BLESS").is_some();
     for name in FIXTURES {
-        let got = golden_text(&model, name);
+        let got = golden_text(model, name);
         let path = dir.join(format!("{}.txt", name.trim_end_matches(".tpcnd")));
         if bless {
-            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::create_dir_all(dir).unwrap();
             std::fs::write(&path, &got).unwrap();
             continue;
         }
@@ -131,7 +141,7 @@ fn golden_int8_outputs_match_exactly() {
             panic!("{}: line count differs", path.display());
         }
         // run to run: the same bits again
-        assert_eq!(golden_text(&model, name), got, "{name}: second run differs");
+        assert_eq!(golden_text(model, name), got, "{name}: second run differs");
     }
 }
 
@@ -237,16 +247,22 @@ fn int8_close_to_f32() {
 
 #[test]
 fn int8_engine_memory() {
+    // docs/ENGINE.md's formula for a 64-bit host: 2 W P + W V activation words of `s` bytes each, 53 P + 20 V + 24 I
+    // of geometry and tables, 4408 A of outputs, under 64 bytes of padding and counters
+    let (p, i, v, a, w) = (8192, 1024, 4096, 55, 64);
+    let formula = |s: usize| (2 * w * p + w * v) * s + 53 * p + 20 * v + 24 * i + 4408 * a;
+    // 8-bit words (8-bit models only): under 2 MiB
+    type Argo8 = Int8Engine<8192, 1024, 4096, 55, 32, 64, 512, u8>;
+    let m8 = Argo8::MEMORY_BYTES;
+    println!("Int8Engine<8192, 1024, 4096, 55, 32, 64, 512, u8>: {m8} bytes");
+    assert!(m8 <= 2 << 20, "{m8} bytes > 2 MiB");
+    assert!(m8 >= formula(1) && m8 < formula(1) + 64, "{m8} vs formula {}", formula(1));
+    // the default, 16-bit words (8- and 12-bit models)
     type Argo = Int8Engine<8192, 1024, 4096, 55, 32, 64, 512>;
     let m = Argo::MEMORY_BYTES;
     println!("Int8Engine<8192, 1024, 4096, 55, 32, 64, 512>: {m} bytes");
-    assert!(m <= 2 << 20, "{m} bytes > 2 MiB");
     assert_eq!(m, std::mem::size_of::<Int8Engine>());
-    // docs/ENGINE.md's formula for a 64-bit host: 2 W P + W V int8 rows, 53 P + 20 V + 24 I of geometry and tables,
-    // 4408 A of outputs, under 64 bytes of padding and counters
-    let (p, i, v, a, w) = (8192, 1024, 4096, 55, 64);
-    let formula = 2 * w * p + w * v + 53 * p + 20 * v + 24 * i + 4408 * a;
-    assert!(m >= formula && m < formula + 64, "{m} vs formula {formula}");
+    assert!(m >= formula(2) && m < formula(2) + 64, "{m} vs formula {}", formula(2));
 }
 
 fn small_cfg() -> Config {
@@ -258,7 +274,7 @@ fn scales(cfg: &Config, v: f32) -> ActScales {
     for m in bs.mil.iter_mut().take(cfg.n_intervals) {
         *m = v;
     }
-    ActScales { input: v, blocks: [bs; 4], h1: v, h2: v }
+    ActScales { format: tpcn::quant::ActFormat::A8, input: v, blocks: [bs; 4], h1: v, h2: v }
 }
 
 fn int8(cfg: &Config, seed: u64) -> Vec<u8> {
@@ -427,10 +443,10 @@ fn int8_parts_cache_paths_are_bit_identical() {
     let base = &fixture("av1_val.tpcnd")[0];
     let target = base.instances.iter().find(|i| i.kind == dataset::Kind::Target).unwrap();
     let now = target.points.iter().find(|p| p.frame == 19).unwrap();
-    // free rows for parts in the small engine: (SMALL - n) * W bytes, 4 C bytes per part (C = 64): 100 spare
-    // points -> a ring of 25 slots (smaller than three grid rows of the lane below: hits, and misses recomputed),
-    // 20 -> 5 slots (fewer than a tile: no ring, every part per neighbour) and 4 -> 1 slot (the same)
-    for (want, path) in [(SMALL - 100, "ring of 25"), (SMALL - 20, "5 slots"), (SMALL - 4, "1 slot")] {
+    // free rows for parts in the small engine: (SMALL - n) * W words of 16 bits, 2 C words per part (C = 64): 50
+    // spare points -> a ring of 25 slots (smaller than three grid rows of the lane below: hits, and misses
+    // recomputed), 10 -> 5 slots (fewer than a tile: no ring, every part per neighbour) and 2 -> 1 slot (the same)
+    for (want, path) in [(SMALL - 50, "ring of 25"), (SMALL - 10, "5 slots"), (SMALL - 2, "1 slot")] {
         load(base, &mut core);
         let n0 = big.predict(&model, &core).unwrap().counters.points_used;
         assert!(n0 < want, "{n0}");
@@ -447,4 +463,49 @@ fn int8_parts_cache_paths_are_bit_identical() {
         assert_eq!(b.counters, ca, "{path}");
         assert_eq!(hash_prediction(&b), ha, "{path}: cache path differs from the up-front parts");
     }
+}
+
+/// The activation word (`quant::ActWord`): an engine of `u8` words gives the same bits as the default `u16` one on
+/// an 8-bit model, refuses a 12-bit model naming the activation bits, and the 12-bit conversion of the same weights
+/// gives other (finer) results on the `u16` engine.
+#[test]
+fn activation_words_agree_on_8_bit_models_and_u8_refuses_12_bits() {
+    static WORD8: Mutex<Int8Engine<8192, 1024, 4096, 55, 32, 64, 512, u8>> = Mutex::new(Int8Engine::new());
+    let cfg = small_cfg();
+    let t = random_weights(&cfg, 7);
+    let blob_of = |s: &ActScales| {
+        let mut buf = vec![0u8; quant::encoded_len_int8(&cfg)];
+        let n = quant::write_int8(&cfg, &t, s, &mut buf).unwrap();
+        buf.truncate(n);
+        buf
+    };
+    let s8 = scales(&cfg, 0.05);
+    let s12 = ActScales { format: quant::ActFormat::A12, ..scales(&cfg, 0.05 / 16.0) };
+    let (b8, b12) = (blob_of(&s8), blob_of(&s12));
+    // the header records the bits
+    assert_eq!((b8[156], b12[156]), (8, 12));
+    let (m8, m12) = (Model::from_bytes(&b8).unwrap(), Model::from_bytes(&b12).unwrap());
+    assert_eq!((m8.act_format(), m12.act_format()), (quant::ActFormat::A8, quant::ActFormat::A12));
+    let mut wide = ENGINE8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut narrow = WORD8.lock().unwrap_or_else(|e| e.into_inner());
+    let mut core = SCENE.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut n, mut differ) = (0, 0);
+    for name in FIXTURES {
+        for s in fixture(name) {
+            load(&s, &mut core);
+            let a = wide.predict(&m8, &core).unwrap();
+            let ha = hash_prediction(&a);
+            let b = narrow.predict(&m8, &core).unwrap();
+            assert_eq!(hash_prediction(&b), ha, "{name} scene {}", s.id);
+            let c = wide.predict(&m12, &core).unwrap();
+            differ += (hash_prediction(&c) != ha) as usize;
+            n += 1;
+        }
+    }
+    assert!(n >= 5 && differ == n, "{n} scenes, {differ} differ between 8 and 12 bits");
+    assert_eq!(
+        narrow.check(&m12),
+        Err(tpcn::Error::Capacity { resource: tpcn::Resource::ActivationBits, capacity: 8, needed: 12 })
+    );
+    assert!(wide.check(&m12).is_ok());
 }

@@ -169,7 +169,7 @@ fn bias_correction_reduces_the_mean_output_error() {
     let sc = scenes();
     let f = to_blob(&cfg, &t, Precision::F32).unwrap();
     let fm = Model::from_bytes(&f).unwrap();
-    let s = scales(&fm, &sc, &[Method::Max]).unwrap().remove(0);
+    let s = scales(&fm, &sc, &[Method::Max], tpcn::quant::ActFormat::A8).unwrap().remove(0);
     let q0 = int8_blob(&cfg, &t, &s).unwrap();
     let before = traj_mean_error(&fm, &Model::from_bytes(&q0).unwrap(), &sc);
     // the head's traj bias alone: no downstream layer, so one correction removes the mean error
@@ -210,7 +210,7 @@ fn head_fit_removes_the_mean_error_and_lowers_the_squared_error() {
     let sc = scenes();
     let f = to_blob(&cfg, &t, Precision::F32).unwrap();
     let fm = Model::from_bytes(&f).unwrap();
-    let s = scales(&fm, &sc, &[Method::Max]).unwrap().remove(0);
+    let s = scales(&fm, &sc, &[Method::Max], tpcn::quant::ActFormat::A8).unwrap().remove(0);
     let q0 = int8_blob(&cfg, &t, &s).unwrap();
     let qm = Model::from_bytes(&q0).unwrap();
     let (mean0, mse0) = (traj_mean_error(&fm, &qm, &sc), traj_mse(&fm, &qm, &sc));

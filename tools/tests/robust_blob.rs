@@ -187,7 +187,7 @@ fn flips_behind_the_checksum_hit_the_named_check() {
                 }
             }
             (None, None) => {
-                // header fields 20..156 (config and head switches), reserved 156..160 or padding
+                // header fields 20..160 (config, head switches, act_bits) or padding
                 match got {
                     Ok(m) => {
                         m.config().validate().unwrap();
@@ -198,8 +198,13 @@ fn flips_behind_the_checksum_hit_the_named_check() {
                             panic!("accepted a flip at {at}");
                         }
                     }
-                    Err(e) if (156..HEADER_LEN).contains(&at) || at >= table_end => {
-                        // reserved header bytes, the gap before the data and the padding: each must be zero
+                    Err(e) if (156..HEADER_LEN).contains(&at) => {
+                        // act_bits: 0 in a float blob
+                        assert!(matches!(e, ModelError::Config(c) if c.key == "act_bits"), "flip of act_bits: {e:?}");
+                        rejected += 1;
+                    }
+                    Err(e) if at >= table_end => {
+                        // the gap before the data and the padding: each must be zero
                         assert_eq!(e, ModelError::Padding { offset: at }, "flip of reserved/padding byte {at}");
                         rejected_padding += 1;
                     }
@@ -340,12 +345,12 @@ fn int8_flips_behind_the_checksum_hit_the_named_check() {
                 assert!(got.is_err(), "accepted a flip of header word {}", at / 4 * 4);
                 rejected += 1;
             }
-            (None, None, None) if (32..156).contains(&at) => match got {
-                Ok(_) => accepted_config += 1, // a config value still in range
+            (None, None, None) if (32..HEADER_LEN).contains(&at) => match got {
+                Ok(_) => accepted_config += 1, // a config value still in range (act_bits 12 -> 8 too)
                 Err(_) => rejected += 1,
             },
             (None, None, None) => {
-                // reserved header bytes, the gap before the data, padding between tensors and records
+                // the gap before the data, padding between tensors and records
                 assert_eq!(got.err(), Some(ModelError::Padding { offset: at }), "flip of reserved/padding byte {at}");
                 rejected_padding += 1;
             }
@@ -361,7 +366,7 @@ fn int8_flips_behind_the_checksum_hit_the_named_check() {
     assert!(rejected > 300 && rejected_record > 100 && rejected_padding > 10 && accepted_value > 100);
 }
 
-/// Every reserved and padding byte of the int8 default model and of the tiny f32 blob (the coverage computed here
+/// Every padding byte of the int8 default model and of the tiny f32 blob (the coverage computed here
 /// from FORMAT.md's layout, independently of the reader), set to a non-zero value with the length and CRC fields
 /// rewritten: each is `Padding { offset }` naming that byte (validation step 8, finding F4).
 #[test]
@@ -369,7 +374,7 @@ fn every_reserved_and_padding_byte_must_be_zero() {
     for blob in [int8_blob(), &tiny_blob(Precision::F32)[..]] {
         let table = entries(blob);
         let mut covered = vec![false; blob.len()];
-        covered[..156].iter_mut().for_each(|c| *c = true); // fixed header fields and config
+        covered[..HEADER_LEN].iter_mut().for_each(|c| *c = true); // fixed header fields and config
         for e in &table {
             for r in [e.at..e.at + 32, e.offset..e.offset + e.length, e.q_off..e.q_off + e.q_len] {
                 covered[r].iter_mut().for_each(|c| *c = true);
@@ -377,7 +382,7 @@ fn every_reserved_and_padding_byte_must_be_zero() {
         }
         let free: Vec<usize> = (0..blob.len()).filter(|&i| !covered[i]).collect();
         assert!(free.iter().all(|&i| blob[i] == 0), "the writer leaves padding zero");
-        assert!(free.len() >= 4, "the reserved header bytes at least");
+        assert!(free.len() >= 4, "padding between the table and the data at least");
         let mut b = blob.to_vec();
         for (k, &at) in free.iter().enumerate() {
             b[at] = 1 + (k % 255) as u8;

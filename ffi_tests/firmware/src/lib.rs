@@ -28,6 +28,8 @@ pub mod caps {
     #[cfg(all(feature = "small", not(feature = "float")))]
     mod values {
         pub const NAME: &str = "int8-small";
+        /// 8-bit activation words (8-bit models: `models/default-a8.tpcn`), half the activation memory.
+        pub type Word = u8;
         pub const P: usize = 1024;
         pub const I: usize = 128;
         pub const V: usize = 1024;
@@ -38,6 +40,8 @@ pub mod caps {
     #[cfg(all(not(feature = "small"), not(feature = "float")))]
     mod values {
         pub const NAME: &str = "int8-default";
+        /// 16-bit activation words (8- and 12-bit models).
+        pub type Word = u16;
         pub const P: usize = tpcn::engine::DEFAULT_POINTS;
         pub const I: usize = tpcn::engine::DEFAULT_INSTANCES;
         pub const V: usize = tpcn::quant::engine::INT8_DEFAULT_VOXELS;
@@ -67,6 +71,9 @@ pub mod caps {
     }
     /// Configuration name printed in the report.
     pub const NAME: &str = values::NAME;
+    /// The int8 engine's activation word (`tpcn::quant::ActWord`).
+    #[cfg(not(feature = "float"))]
+    pub type Word = values::Word;
     /// Points after the crop.
     pub const P: usize = values::P;
     /// Instances after the crop.
@@ -90,7 +97,7 @@ pub mod caps {
 /// The engine of this build.
 #[cfg(not(feature = "float"))]
 pub type FwEngine =
-    tpcn::Int8Engine<{ caps::P }, { caps::I }, { caps::V }, { caps::A }, { caps::NS }, { caps::W }, { caps::H }>;
+    tpcn::Int8Engine<{ caps::P }, { caps::I }, { caps::V }, { caps::A }, { caps::NS }, { caps::W }, { caps::H }, caps::Word>;
 /// The engine of this build.
 #[cfg(feature = "float")]
 pub type FwEngine = Engine<{ caps::P }, { caps::I }, { caps::V }, { caps::A }, { caps::NS }, { caps::W }, { caps::H }>;
