@@ -58,10 +58,12 @@ pub struct Engine<
     agents: [AgentForecast; A],
 }
 
-/// An engine for int8 models only (docs/QUANTIZATION.md), its buffers in int8: at the Argoverse capacity (8192
-/// points, 1024 instances, 4096 voxels, 56 agents) it is under 2 MiB ([`Engine::MEMORY_BYTES`], docs/ENGINE.md).
-/// Capacities as [`Engine`]'s. Its results are bit-identical to [`Engine`]'s on the same int8 model. A float model
-/// is refused (`Error::Capacity { resource: Precision }`).
+/// An engine for int8 models only (docs/QUANTIZATION.md), its buffers integers, one word `T` per activation
+/// ([`crate::quant::ActWord`]): `u16` (the default) runs 8- and 12-bit models, 3.25 MiB at the Argoverse capacity
+/// (8192 points, 1024 instances, 4096 voxels, 55 agents); `u8` runs 8-bit models under 2 MiB
+/// ([`Engine::MEMORY_BYTES`], docs/ENGINE.md). Capacities as [`Engine`]'s. Its results are bit-identical to
+/// [`Engine`]'s on the same int8 model. A float model is refused (`Error::Capacity { resource: Precision }`), a
+/// 12-bit model by a `u8` engine (`resource: ActivationBits`).
 pub type Int8Engine<
     const P: usize = DEFAULT_POINTS,
     const I: usize = DEFAULT_INSTANCES,

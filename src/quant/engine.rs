@@ -18,8 +18,8 @@ use super::net::{self, Rows};
 /// Default voxel capacity of the int8 engine (per block; a block has at most as many voxels as points).
 pub const INT8_DEFAULT_VOXELS: usize = 4096;
 /// Default forecast agent capacity of the int8 engine: 55, above the 54 forecast agents of the densest AV1
-/// validation scene, and the most that keeps the engine under 2 MiB at the other defaults (each agent's forecast
-/// is 4,408 bytes; 55 leaves 3,280 bytes).
+/// validation scene, and the most that keeps the engine of 8-bit words under 2 MiB at the other defaults (each
+/// agent's forecast is 4,408 bytes; 55 leaves 3,280 bytes).
 pub const INT8_DEFAULT_AGENTS: usize = 55;
 
 /// The int8 activation buffers of an engine of `P` points, `V` voxels and row width `W`, one word `T` per

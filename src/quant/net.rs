@@ -1,10 +1,10 @@
-//! The int8 network (docs/QUANTIZATION.md): MODEL.md section 3 with 8-bit activations (every ReLU output
-//! unsigned `0..=255`, the input features signed int8), int8 weights, int32 accumulators and fixed-point
-//! requantization. Floating point only in the geometry (preprocessing, ball-query and
+//! The int8 network (docs/QUANTIZATION.md): MODEL.md section 3 with 8- or 12-bit activations (the model's
+//! [`ActFormat`]: every ReLU output unsigned `0..=relu_max`, the input features signed), stored one per word `T`
+//! ([`ActWord`]: `u8` or `u16`), int8 weights, int32 accumulators and fixed-point requantization. Floating point only in the geometry (preprocessing, ball-query and
 //! in-voxel offsets, once per point or neighbour, quantized at `1 / 127`) and in the dequantization of the head's
 //! outputs (metres).
 //!
-//! Buffers: two per-point 8-bit row arrays that swap roles every block, one per-voxel 8-bit row array, and the
+//! Buffers: two per-point row arrays that swap roles every block, one per-voxel row array, and the
 //! engine's geometry arrays. Within a block (`F` = the block input, `G` = the other point array):
 //!
 //! ```text
