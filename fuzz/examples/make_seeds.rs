@@ -86,6 +86,29 @@ fn main() {
     let mut mode8 = vec![0u8];
     mode8.extend(&b8[..n]);
     fs::write(corpus.join("blob/tiny_int8"), &mode8).unwrap();
+    // and with 12-bit activations (the shipped format): the same weights, scales 16 times finer
+    let act12 = ActScales { format: tpcn::quant::ActFormat::A12, ..act };
+    let act12 = ActScales {
+        input: v / 16.0,
+        h1: v / 16.0,
+        h2: v / 16.0,
+        blocks: act12.blocks.map(|b| BlockScales {
+            proj: b.proj / 16.0,
+            down: b.down / 16.0,
+            conv: b.conv / 16.0,
+            vout: b.vout / 16.0,
+            pv: b.pv / 16.0,
+            spatial: b.spatial / 16.0,
+            out: b.out / 16.0,
+            mil: b.mil.map(|m| m / 16.0),
+        }),
+        ..act12
+    };
+    let n = tpcn::quant::write_int8(&cfg, &Tiny(cfg), &act12, &mut b8).unwrap();
+    tpcn::Model::from_bytes(&b8[..n]).expect("the tiny 12-bit seed model is valid");
+    let mut mode12 = vec![0u8];
+    mode12.extend(&b8[..n]);
+    fs::write(corpus.join("blob/tiny_int8_a12"), &mode12).unwrap();
 
     // scene: the first scene of each fixture dataset
     for (name, file, flags, max) in [
