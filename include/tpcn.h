@@ -296,6 +296,9 @@ typedef struct tpcn_engine_info {
     size_t max_width;
     // The widest model head (`TPCN_STATUS_CAPACITY_HEAD_WIDTH`).
     size_t max_head;
+    // The most activation bits of an int8 model it runs (the blob's `act_bits`): 12, or 8 for
+    // `TPCN_ENGINE_INT8_SMALL`, whose engine stores 8-bit activations (`TPCN_STATUS_MODEL_ACTIVATION_BITS`).
+    uint32_t max_act_bits;
 } tpcn_engine_info;
 
 // Details of the last failed call on an engine (`tpcn_engine_last_error`) or of a blob check

@@ -35,6 +35,9 @@ pub trait Backend<const P: usize, const V: usize, const W: usize, const H: usize
     /// Every buffer zeroed (`const`, so that an engine can initialise a `static`).
     const ZERO: Self;
 
+    /// The most int8 activation bits (`act_bits`) it runs: 12 or 8 (its activation word), 0 for float only.
+    const MAX_ACT_BITS: u32;
+
     /// Refuses a model this backend cannot run (before any work).
     fn accepts(model: &Model<'_>) -> Result<(), Error>;
 
@@ -51,6 +54,9 @@ pub trait Backend<const P: usize, const V: usize, const W: usize, const H: usize
 pub trait Arith<const P: usize, const V: usize, const W: usize, const H: usize>: Sized {
     /// Every buffer zeroed.
     const ZERO: Self;
+
+    /// As [`Backend::MAX_ACT_BITS`].
+    const MAX_ACT_BITS: u32;
 
     /// Refuses a model of another number format.
     fn accepts(model: &Model<'_>) -> Result<(), Error>;

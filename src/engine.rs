@@ -88,6 +88,7 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize> Backend<P, 
         float: <Float<P, V, W, H> as Arith<P, V, W, H>>::ZERO,
         int8: <Int8<P, V, W> as Arith<P, V, W, H>>::ZERO,
     };
+    const MAX_ACT_BITS: u32 = <Int8<P, V, W> as Arith<P, V, W, H>>::MAX_ACT_BITS;
 
     fn accepts(_model: &Model<'_>) -> Result<(), Error> {
         Ok(())
@@ -110,6 +111,7 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize> Backend<P, 
 /// An engine with one number format runs it directly.
 impl<const P: usize, const V: usize, const W: usize, const H: usize, T: Arith<P, V, W, H>> Backend<P, V, W, H> for T {
     const ZERO: Self = <T as Arith<P, V, W, H>>::ZERO;
+    const MAX_ACT_BITS: u32 = <T as Arith<P, V, W, H>>::MAX_ACT_BITS;
 
     fn accepts(model: &Model<'_>) -> Result<(), Error> {
         <T as Arith<P, V, W, H>>::accepts(model)
@@ -198,6 +200,10 @@ impl<
 {
     /// Bytes of memory the engine occupies (all of it; nothing else is allocated).
     pub const MEMORY_BYTES: usize = core::mem::size_of::<Self>();
+
+    /// The most activation bits (`act_bits`) of an int8 model it runs: 12, or 8 for an [`Int8Engine`] of `u8` words
+    /// (0: float models only). A model with more is refused by [`Engine::check`] (`Resource::ActivationBits`).
+    pub const MAX_ACT_BITS: u32 = B::MAX_ACT_BITS;
 
     /// A new engine (all zeros; `const`, so it can initialise a `static`).
     pub const fn new() -> Self {

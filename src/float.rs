@@ -32,6 +32,7 @@ pub struct Float<const P: usize, const V: usize, const W: usize, const H: usize>
 }
 
 impl<const P: usize, const V: usize, const W: usize, const H: usize> Arith<P, V, W, H> for Float<P, V, W, H> {
+    const MAX_ACT_BITS: u32 = 0;
     const ZERO: Self = Float {
         feat: [[0.0; W]; P],
         pre: [[0.0; W]; P],

@@ -673,6 +673,7 @@ static void test_kind_sizes(const unsigned char *model, size_t len) {
         CHECK(ki.kind == kinds[k] && ki.size == sizes[k] && ki.align == aligns[k]);
         CHECK(ki.scene_max_points == scene_points[k] && ki.scene_max_instances == scene_instances[k]);
         CHECK(ki.max_agents == agents[k] && ki.runs_float == (k == 0 ? 1u : 0u));
+        CHECK(ki.max_act_bits == (k == 2 ? 8u : 12u));
     }
     CHECK_STATUS(tpcn_engine_kind_info(TPCN_ENGINE_INT8_SMALL, NULL), TPCN_STATUS_NULL_POINTER);
     for (k = 0; k < 3; k++) {

@@ -91,6 +91,8 @@ const ZERO_STATE_IS_VALID: (AnyState, Int8State, Int8SmallState) = unsafe { core
 pub(super) trait FfiEngine {
     /// The capacities `[P, I, V, A, NS, W, H]`.
     const CAPS: [usize; 7];
+    /// The most int8 activation bits it runs (`Backend::MAX_ACT_BITS`).
+    const ACT_BITS: u32;
     /// `Engine::check` without the engine.
     fn fits(model: &Model<'_>) -> Result<(), Error>;
     /// `Engine::predict`.
@@ -113,6 +115,7 @@ impl<
     > FfiEngine for Engine<P, I, V, A, NS, W, H, B>
 {
     const CAPS: [usize; 7] = [P, I, V, A, NS, W, H];
+    const ACT_BITS: u32 = B::MAX_ACT_BITS;
 
     fn fits(model: &Model<'_>) -> Result<(), Error> {
         Engine::<P, I, V, A, NS, W, H, B>::fits(model)
@@ -136,7 +139,13 @@ pub(super) trait KindState: Body + Sized {
 
 /// The description of a state `T` of scene capacity `scene` (points, instances) and engine capacities `caps`
 /// (`FfiEngine::CAPS`).
-const fn info_of<T>(kind: TpcnEngineKind, float: bool, scene: [usize; 2], caps: [usize; 7]) -> TpcnEngineInfo {
+const fn info_of<T>(
+    kind: TpcnEngineKind,
+    float: bool,
+    scene: [usize; 2],
+    caps: [usize; 7],
+    bits: u32,
+) -> TpcnEngineInfo {
     let [sp, si] = scene;
     let [p, i, v, a, ns, w, h] = caps;
     TpcnEngineInfo {
@@ -153,6 +162,7 @@ const fn info_of<T>(kind: TpcnEngineKind, float: bool, scene: [usize; 2], caps: 
         max_nsample: ns,
         max_width: w,
         max_head: h,
+        max_act_bits: bits,
     }
 }
 
@@ -160,7 +170,13 @@ macro_rules! kind_state {
     ($state:ty, $kind:expr, $float:expr, [$sp:expr, $si:expr], $engine:ty) => {
         impl KindState for $state {
             const KIND: TpcnEngineKind = $kind;
-            const INFO: TpcnEngineInfo = info_of::<$state>($kind, $float, [$sp, $si], <$engine as FfiEngine>::CAPS);
+            const INFO: TpcnEngineInfo = info_of::<$state>(
+                $kind,
+                $float,
+                [$sp, $si],
+                <$engine as FfiEngine>::CAPS,
+                <$engine as FfiEngine>::ACT_BITS,
+            );
             fn fits(model: &Model<'_>) -> Result<(), Error> {
                 <$engine as FfiEngine>::fits(model)
             }

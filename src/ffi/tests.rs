@@ -630,6 +630,7 @@ fn kinds_have_their_sizes_and_capacities() {
         assert_eq!((info.scene_max_points, info.scene_max_instances), (sp, si), "kind {kind}");
         assert_eq!((info.max_points, info.max_instances, info.max_voxels, info.max_agents), (p, i, v, a));
         assert_eq!((info.max_nsample, info.max_width, info.max_head), (32, 64, 512));
+        assert_eq!(info.max_act_bits, if kind == TPCN_ENGINE_INT8_SMALL { 8 } else { 12 }, "kind {kind}");
     }
     assert_eq!(tpcn_engine_size_of(TPCN_ENGINE_ANY), tpcn_engine_size());
     assert_eq!(tpcn_engine_align_of(TPCN_ENGINE_ANY), tpcn_engine_align());

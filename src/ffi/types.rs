@@ -285,4 +285,7 @@ pub struct TpcnEngineInfo {
     pub max_width: usize,
     /// The widest model head (`TPCN_STATUS_CAPACITY_HEAD_WIDTH`).
     pub max_head: usize,
+    /// The most activation bits of an int8 model it runs (the blob's `act_bits`): 12, or 8 for
+    /// `TPCN_ENGINE_INT8_SMALL`, whose engine stores 8-bit activations (`TPCN_STATUS_MODEL_ACTIVATION_BITS`).
+    pub max_act_bits: u32,
 }

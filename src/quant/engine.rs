@@ -36,6 +36,7 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize, T: ActWord>
     for Int8<P, V, W, T>
 {
     const ZERO: Self = Int8 { fa: [[T::ZERO; W]; P], fb: [[T::ZERO; W]; P], xv: [[T::ZERO; W]; V] };
+    const MAX_ACT_BITS: u32 = T::MAX_BITS;
 
     fn accepts(model: &Model<'_>) -> Result<(), Error> {
         let bits = model.act_format().bits();

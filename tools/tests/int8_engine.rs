@@ -508,4 +508,12 @@ fn activation_words_agree_on_8_bit_models_and_u8_refuses_12_bits() {
         Err(tpcn::Error::Capacity { resource: tpcn::Resource::ActivationBits, capacity: 8, needed: 12 })
     );
     assert!(wide.check(&m12).is_ok());
+    assert_eq!(
+        (
+            <Int8Engine<8192, 1024, 4096, 55, 32, 64, 512, u8>>::MAX_ACT_BITS,
+            <Int8Engine>::MAX_ACT_BITS,
+            <Engine>::MAX_ACT_BITS
+        ),
+        (8, 12, 12)
+    );
 }
