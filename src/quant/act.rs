@@ -47,16 +47,18 @@ impl ActFormat {
         (1 << (self.bits - 1)) - 1
     }
 
-    /// ReLU and saturation in one: `clamp(x, 0, relu_max)` (zero point 0, so ReLU is a clamp at 0).
+    /// ReLU and saturation in one: `clamp(x, 0, relu_max)` (zero point 0, so ReLU is a clamp at 0). Written as
+    /// `max` then `min`: `Ord::clamp` asserts its bounds, a panic path the optimiser cannot remove for bounds it
+    /// does not see as constants (the no-panic link check, docs/RELIABILITY.md).
     #[inline(always)]
     pub fn relu(self, x: i32) -> i32 {
-        x.clamp(0, self.relu_max())
+        x.max(0).min(self.relu_max())
     }
 
-    /// `x` saturated to `-signed_max - 1 ..= signed_max`.
+    /// `x` saturated to `-signed_max - 1 ..= signed_max` (`max` then `min`, as [`ActFormat::relu`]).
     #[inline(always)]
     pub fn sat(self, x: i32) -> i32 {
-        x.clamp(-self.signed_max() - 1, self.signed_max())
+        x.max(-self.signed_max() - 1).min(self.signed_max())
     }
 
     /// `round(v * inv_scale)` (ties away from zero) saturated as [`ActFormat::sat`]: the quantization of a float
@@ -68,7 +70,7 @@ impl ActFormat {
             0
         } else {
             let m = self.signed_max() as f32;
-            r.clamp(-m - 1.0, m) as i32
+            r.max(-m - 1.0).min(m) as i32
         }
     }
 }
