@@ -13,7 +13,7 @@ use std::sync::Mutex;
 use libfuzzer_sys::fuzz_target;
 use tpcn::ffi::*;
 use tpcn::{Engine, Error, Int8Engine, Kind, Model, Point, Resource, Scene, SceneError};
-use tpcn_fuzz::{model, model_blob, Reader};
+use tpcn_fuzz::{model_a8, model_a8_blob, Reader};
 
 #[repr(C, align(16))]
 #[derive(Clone, Copy)]
@@ -26,7 +26,7 @@ struct Buffers {
 }
 static BUF: Mutex<Option<Buffers>> = Mutex::new(None);
 /// The engine and scene of `TPCN_ENGINE_INT8_SMALL` (docs/C_API.md, "Which engine").
-type SmallEngine = Int8Engine<1024, 128, 1024, 16>;
+type SmallEngine = Int8Engine<1024, 128, 1024, 16, 32, 64, 512, u8>;
 type SmallScene = Scene<2048, 128>;
 
 /// The shadow: the Rust API on the same calls (statics: megabytes, never on the stack), the engine and scene of
@@ -112,8 +112,9 @@ fn engine_status(e: &Error) -> TpcnStatus {
             Resource::Nsample => S::CapacityNsample,
             Resource::Width => S::CapacityWidth,
             Resource::HeadWidth => S::CapacityHeadWidth,
-            // the model is int8: every kind runs it
+            // the model is int8 with 8-bit activations: every kind runs it
             Resource::Precision => panic!("a precision error on the int8 model"),
+            Resource::ActivationBits => panic!("an activation-bits error on the 8-bit model"),
         },
     }
 }
@@ -169,8 +170,9 @@ fn pts(xs: &[f64], ys: &[f64], fs: &[i32]) -> Vec<Point> {
 }
 
 fuzz_target!(|data: &[u8]| {
-    let model_bytes = model_blob();
-    let rust_model: &Model<'static> = model();
+    // the 8-bit model: every kind runs it (the 12-bit default is refused by the small kind: the oracle below)
+    let model_bytes = model_a8_blob();
+    let rust_model: &Model<'static> = model_a8();
     let mut guard = BUF.lock().unwrap();
     let bufs = guard.get_or_insert_with(|| {
         let n = tpcn_engine_size() / 16 + 8;
@@ -519,15 +521,18 @@ fuzz_target!(|data: &[u8]| {
                     unsafe { tpcn_model_check_kind(kind, bp, bytes.len(), ip) }
                 };
                 let known = tpcn_engine_size_of(kind) != 0;
-                // int8 kinds run int8 models only
+                // int8 kinds run int8 models only, the small kind 8-bit ones only
                 let precision = |m: &Model<'_>| kind == TPCN_ENGINE_ANY || m.is_int8();
-                let ok = known && !null && Model::from_bytes(&bytes).is_ok_and(|m| precision(&m));
+                let bits = |m: &Model<'_>| kind != TPCN_ENGINE_INT8_SMALL || m.act_format().bits() <= 8;
+                let ok = known && !null && Model::from_bytes(&bytes).is_ok_and(|m| precision(&m) && bits(&m));
                 if !known {
                     assert_eq!(got, TpcnStatus::InvalidEngineKind);
                 } else if null && !bytes.is_empty() {
                     assert_eq!(got, TpcnStatus::NullPointer);
                 } else if Model::from_bytes(&bytes).is_ok_and(|m| !precision(&m)) {
                     assert_eq!(got, TpcnStatus::ModelPrecision);
+                } else if Model::from_bytes(&bytes).is_ok_and(|m| !bits(&m)) {
+                    assert_eq!(got, TpcnStatus::ModelActivationBits);
                 }
                 assert_eq!(got == TpcnStatus::Ok, ok, "model_check: {got:?}");
                 if !ip.is_null() {

@@ -21,6 +21,21 @@ pub fn model() -> &'static tpcn::Model<'static> {
     })
 }
 
+/// The 8-bit conversion of the same weights, `models/default-a8.tpcn`, embedded: the `ffi` target's model, which
+/// every C engine kind runs (`TPCN_ENGINE_INT8_SMALL` stores 8-bit activations and refuses the 12-bit default).
+pub fn model_a8_blob() -> &'static [u8] {
+    include_bytes!("../../models/default-a8.tpcn")
+}
+
+/// The validated model of [`model_a8_blob`].
+pub fn model_a8() -> &'static tpcn::Model<'static> {
+    static MODEL: OnceLock<tpcn::Model<'static>> = OnceLock::new();
+    MODEL.get_or_init(|| match tpcn::Model::from_bytes(model_a8_blob()) {
+        Ok(m) => m,
+        Err(e) => panic!("the 8-bit fuzz model does not load: {e}"),
+    })
+}
+
 /// Reads values from a fuzz input; past its end every read gives 0.
 pub struct Reader<'a> {
     data: &'a [u8],
