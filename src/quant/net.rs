@@ -133,9 +133,15 @@ impl Act {
 /// [`crate::NoObserver`]).
 #[inline(always)]
 fn tap<O: Observer, T: ActWord, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[T], scale: f32) {
+    tap_as::<O, T, N>(obs, t, i, row, scale, Act::Relu);
+}
+
+/// [`tap`] for a row of kind `kind`.
+#[inline(always)]
+fn tap_as<O: Observer, T: ActWord, const N: usize>(obs: &mut O, t: Tap, i: usize, row: &[T], scale: f32, kind: Act) {
     let mut buf = [0f32; N];
     for (d, &v) in buf.iter_mut().zip(row) {
-        *d = v.widen(false) as f32 * scale;
+        *d = v.widen(kind.signed()) as f32 * scale;
     }
     obs.row(t, i, buf.get(..row.len()).unwrap_or(&[]));
 }
@@ -356,7 +362,7 @@ pub(crate) fn spatial<
             for (d, &s) in r0.iter_mut().zip(s.iter()) {
                 *d = fmt.store(af, div.apply(s));
             }
-            tap::<O, T, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f);
+            tap_as::<O, T, W>(obs, Tap::VoxelMean(bt), v, head(&r0, cin), s_f, fmt);
             kp = t.put_as(p, &[head(&r0, cin)], fmt);
         }
         t.dense(kernel, proj, &pproj, kp, m, c);

@@ -465,6 +465,18 @@ fn int8_parts_cache_paths_are_bit_identical() {
     }
 }
 
+/// Hashes every row an observer sees (tap, index, value bits) and counts the values.
+struct Taps(u64, usize);
+impl tpcn::Observer for Taps {
+    fn row(&mut self, tap: tpcn::Tap, index: usize, values: &[f32]) {
+        fnv(&mut self.0, format!("{tap:?} {index}").as_bytes());
+        for v in values {
+            fnv(&mut self.0, &v.to_bits().to_le_bytes());
+        }
+        self.1 += values.len();
+    }
+}
+
 /// The activation word (`quant::ActWord`): an engine of `u8` words gives the same bits as the default `u16` one on
 /// an 8-bit model, refuses a 12-bit model naming the activation bits, and the 12-bit conversion of the same weights
 /// gives other (finer) results on the `u16` engine.
@@ -497,6 +509,11 @@ fn activation_words_agree_on_8_bit_models_and_u8_refuses_12_bits() {
             let ha = hash_prediction(&a);
             let b = narrow.predict(&m8, &core).unwrap();
             assert_eq!(hash_prediction(&b), ha, "{name} scene {}", s.id);
+            // every activation the observer sees (dequantized: block 0's signed voxel means included) is the same
+            let (mut ow, mut on) = (Taps(FNV0, 0), Taps(FNV0, 0));
+            wide.predict_observed(&m8, &core, &mut ow).unwrap();
+            narrow.predict_observed(&m8, &core, &mut on).unwrap();
+            assert!(ow.1 > 0 && (ow.0, ow.1) == (on.0, on.1), "{name} scene {}: observed activations differ", s.id);
             let c = wide.predict(&m12, &core).unwrap();
             differ += (hash_prediction(&c) != ha) as usize;
             n += 1;
