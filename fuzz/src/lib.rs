@@ -15,9 +15,14 @@ pub fn model_blob() -> &'static [u8] {
 /// The validated model of [`model_blob`].
 pub fn model() -> &'static tpcn::Model<'static> {
     static MODEL: OnceLock<tpcn::Model<'static>> = OnceLock::new();
-    MODEL.get_or_init(|| match tpcn::Model::from_bytes(model_blob()) {
+    loaded(&MODEL, model_blob())
+}
+
+/// The model of `blob`, validated once into `cell`.
+fn loaded(cell: &'static OnceLock<tpcn::Model<'static>>, blob: &'static [u8]) -> &'static tpcn::Model<'static> {
+    cell.get_or_init(|| match tpcn::Model::from_bytes(blob) {
         Ok(m) => m,
-        Err(e) => panic!("the fuzz model does not load: {e}"),
+        Err(e) => panic!("a fuzz model does not load: {e}"),
     })
 }
 
@@ -30,10 +35,7 @@ pub fn model_a8_blob() -> &'static [u8] {
 /// The validated model of [`model_a8_blob`].
 pub fn model_a8() -> &'static tpcn::Model<'static> {
     static MODEL: OnceLock<tpcn::Model<'static>> = OnceLock::new();
-    MODEL.get_or_init(|| match tpcn::Model::from_bytes(model_a8_blob()) {
-        Ok(m) => m,
-        Err(e) => panic!("the 8-bit fuzz model does not load: {e}"),
-    })
+    loaded(&MODEL, model_a8_blob())
 }
 
 /// Reads values from a fuzz input; past its end every read gives 0.

@@ -91,8 +91,6 @@ const ZERO_STATE_IS_VALID: (AnyState, Int8State, Int8SmallState) = unsafe { core
 pub(super) trait FfiEngine {
     /// The capacities `[P, I, V, A, NS, W, H]`.
     const CAPS: [usize; 7];
-    /// The most int8 activation bits it runs (`Backend::MAX_ACT_BITS`).
-    const ACT_BITS: u32;
     /// `Engine::check` without the engine.
     fn fits(model: &Model<'_>) -> Result<(), Error>;
     /// `Engine::predict`.
@@ -115,7 +113,6 @@ impl<
     > FfiEngine for Engine<P, I, V, A, NS, W, H, B>
 {
     const CAPS: [usize; 7] = [P, I, V, A, NS, W, H];
-    const ACT_BITS: u32 = B::MAX_ACT_BITS;
 
     fn fits(model: &Model<'_>) -> Result<(), Error> {
         Engine::<P, I, V, A, NS, W, H, B>::fits(model)
@@ -170,13 +167,8 @@ macro_rules! kind_state {
     ($state:ty, $kind:expr, $float:expr, [$sp:expr, $si:expr], $engine:ty) => {
         impl KindState for $state {
             const KIND: TpcnEngineKind = $kind;
-            const INFO: TpcnEngineInfo = info_of::<$state>(
-                $kind,
-                $float,
-                [$sp, $si],
-                <$engine as FfiEngine>::CAPS,
-                <$engine as FfiEngine>::ACT_BITS,
-            );
+            const INFO: TpcnEngineInfo =
+                info_of::<$state>($kind, $float, [$sp, $si], <$engine as FfiEngine>::CAPS, <$engine>::MAX_ACT_BITS);
             fn fits(model: &Model<'_>) -> Result<(), Error> {
                 <$engine as FfiEngine>::fits(model)
             }

@@ -71,9 +71,6 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize, T: ActWord>
         mut geo: Block<'_, P, V>,
         obs: &mut O,
     ) -> usize {
-        if model.blocks.get(geo.b).is_none() {
-            return 0;
-        }
         // block b reads F_b from one point array and writes F_{b+1} into the other
         let (f, g) = if geo.b % 2 == 0 { (&mut self.fa, &mut self.fb) } else { (&mut self.fb, &mut self.fa) };
         let rows = Rows { f: &mut *f, g: &mut *g, xv: &mut self.xv };
