@@ -213,6 +213,7 @@ pub(crate) fn traj_mode<'a>(traj: &Layer<'a>, m: usize) -> Layer<'a> {
 /// `mlp(a, ins, x_h, modes)` (`x_h` the history input, empty without `head_history`), which fills the head's raw
 /// outputs (`modes.k` modes of the model's `modes`), then ranks and anchors them into the agent's slot; returns
 /// the number of forecast agents.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 pub(crate) fn each_agent(
     ag: Agents<'_, '_>,
     cfg: &Config,

@@ -74,6 +74,7 @@ pub fn copy(dst: &mut [f32], src: &[f32]) {
 }
 
 /// Calls `f(start, end)` for each maximal run of equal `key(i)` over `0..n`.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 pub fn for_each_run(n: usize, key: impl Fn(usize) -> u64, mut f: impl FnMut(usize, usize)) {
     let mut a = 0;
     while a < n {

@@ -229,6 +229,30 @@ pub trait Kernel {
     fn requant_right(&self, acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
         requant_right_loop(acc, mult, e, out);
     }
+
+    /// Runs `job` on this kernel, the whole job compiled for the kernel's instruction set: `Avx2` (and [`Native`]
+    /// where it picks AVX2, once per job) runs it in a function built with AVX2 enabled, so that the int8 code
+    /// around the tile products (means, requantization, the point branch's max, the head's f32 history term)
+    /// is vectorised with 256-bit registers as well; every other kernel runs it as it is. The same values either
+    /// way: the integer arithmetic is exact, and the f32 code is the same IEEE operations in the same order (Rust
+    /// never contracts `a * b + c` into a fused multiply-add, and AVX2 does not enable FMA).
+    #[inline(always)]
+    fn compiled<J: Compiled>(&self, job: J) -> J::Out
+    where
+        Self: Sized,
+    {
+        job.run(self)
+    }
+}
+
+/// A computation over the int8 kernels, generic in the kernel (a block of the int8 network, its head), for
+/// [`Kernel::compiled`]. `run` should be `#[inline(always)]` and inline the code it wants compiled for the
+/// kernel's instruction set: a function it calls that is not inlined keeps the build's baseline instructions.
+pub trait Compiled {
+    /// The result.
+    type Out;
+    /// Runs on `kernel`.
+    fn run<K: Kernel>(self, kernel: &K) -> Self::Out;
 }
 
 /// [`Kernel::requant_right`]'s loop, inlined into each implementation (and so compiled for its instruction set).
@@ -361,6 +385,18 @@ impl Kernel for Native {
         }
         #[cfg(not(target_arch = "x86_64"))]
         requant_right_loop(acc, mult, e, out);
+    }
+    #[inline(always)]
+    fn compiled<J: Compiled>(&self, job: J) -> J::Out {
+        // x86-64: the instruction set chosen once for the whole job (and the job compiled for it); elsewhere the
+        // job runs on `Native`, which picks per tile product (aarch64's `NeonDot` adds only `sdot`)
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::new() {
+            Some(k) => k.compiled(job),
+            None => job.run(&Sse2),
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        job.run(self)
     }
 }
 
@@ -558,7 +594,7 @@ mod tests {
     fn int8_tile_kernels_are_exact() {
         // pseudo-random int8 matrices and 8-bit inputs (int8 with -128, and uint8 with 255: the network's two
         // activation formats), shapes around the chunk sizes; the portable and the SIMD tile products against a
-        // naive i64 sum, for N = 1 and N = TILE rows
+        // naive i64 sum, for N = 1, 2 and TILE rows
         let mut s = 0x2545_f491_4f6c_dd1du64;
         let mut next = move || {
             s ^= s << 13;
@@ -591,18 +627,26 @@ mod tests {
                 };
                 let spec = TileSpec { w: &m, k0, kp, rows, xstride: stride, astride: rows };
                 // every kernel of this build, a whole tile and row by row
-                let check = |name: &str, tile: &dyn Fn(&mut [i32]), one: &dyn Fn(usize, &mut [i32])| {
+                // a whole tile, row by row, and in pairs of rows (the AVX2 kernel widens the weights in registers for
+                // one or two rows and into a buffer for more)
+                type One<'a> = &'a dyn Fn(usize, &mut [i32]);
+                let check = |name: &str, tile: &dyn Fn(&mut [i32]), one: One<'_>, two: One<'_>| {
                     let mut a = std::vec![7i32; TILE * rows];
                     tile(&mut a);
                     let mut c1 = std::vec![7i32; TILE * rows];
+                    let mut c2 = std::vec![7i32; TILE * rows];
                     for p in 0..TILE {
                         one(p, &mut c1[p * rows..]);
+                    }
+                    for p in (0..TILE).step_by(2) {
+                        two(p, &mut c2[p * rows..]);
                     }
                     for p in 0..TILE {
                         for o in 0..rows {
                             let want = 7 + naive(p, o);
                             assert_eq!(a[p * rows + o] as i64, want, "{name} rows {rows} cols {cols} kp {kp}");
                             assert_eq!(c1[p * rows + o] as i64, want, "{name} N=1 rows {rows} cols {cols} kp {kp}");
+                            assert_eq!(c2[p * rows + o] as i64, want, "{name} N=2 rows {rows} cols {cols} kp {kp}");
                         }
                     }
                 };
@@ -612,6 +656,7 @@ mod tests {
                             stringify!($k),
                             &|a| $k.tile_i8::<TILE>(&spec, &x, a),
                             &|p, a| $k.tile_i8::<1>(&spec, &x[p * stride..], a),
+                            &|p, a| $k.tile_i8::<2>(&spec, &x[p * stride..], a),
                         );
                     )*};
                 }

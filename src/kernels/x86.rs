@@ -1,7 +1,7 @@
 //! x86-64 int8 kernels: SSE2 (`pmaddwd`, every x86-64 CPU) and AVX2 (`vpmaddwd`, chosen at compile time with
 //! `-C target-feature=+avx2` or detected at run time with `cpuid`, no std needed).
 
-use super::{tile_core, Kernel, TileSpec};
+use super::{tile_core, Compiled, Kernel, TileSpec};
 
 /// x86-64 SSE2 (`pmaddwd`, in every x86-64 CPU): the weight chunk kept in a register across the `N` rows.
 #[derive(Clone, Copy, Debug, Default)]
@@ -47,6 +47,15 @@ impl Kernel for Avx2 {
         #[allow(unsafe_code)]
         unsafe {
             simd::requant_avx2(acc, mult, e, out)
+        }
+    }
+
+    #[inline]
+    fn compiled<J: Compiled>(&self, job: J) -> J::Out {
+        // SAFETY: `self` exists, so the CPU runs AVX2 (as for `tile_i8`), all `compiled_avx2` requires.
+        #[allow(unsafe_code)]
+        unsafe {
+            simd::compiled_avx2(*self, job)
         }
     }
 }
@@ -151,7 +160,13 @@ mod simd {
     pub(super) unsafe fn tile_avx2<const N: usize>(spec: &super::TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         let rows = spec.rows.min(spec.w.rows());
         // SAFETY: the CPU runs AVX2 (this function's contract), all `grouped` requires.
-        let done = unsafe { grouped::<N>(spec, rows, x, acc) };
+        let done = unsafe {
+            if N > 2 {
+                grouped_wide::<N>(spec, rows, x, acc)
+            } else {
+                grouped::<N>(spec, rows, x, acc)
+            }
+        };
         // the output rows `grouped` left (fewer than a group, or all of them for lengths it does not take), one
         // weight row at a time
         if done < rows {
@@ -177,6 +192,17 @@ mod simd {
         super::super::requant_right_loop(acc, mult, e, out);
     }
 
+    /// `job` on the AVX2 kernel, in a function compiled with AVX2 enabled: what the job inlines is compiled for
+    /// AVX2 too ([`super::Kernel::compiled`]).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn compiled_avx2<J: super::Compiled>(k: super::Avx2, job: J) -> J::Out {
+        job.run(&k)
+    }
+
     /// Output rows per group of [`grouped`]: four weight rows widened together, each input chunk loaded once for
     /// the four.
     const G: usize = 4;
@@ -185,7 +211,83 @@ mod simd {
     const KB: usize = 256;
 
     /// The tile product for the output rows `0 .. rows / G * G` in groups of [`G`]: per pass of up to [`KB`]
-    /// columns, the group's four weight rows widened once, then for each pair of input rows eight `vpmaddwd`
+    /// columns and per group of four weight rows, for each pair of input rows eight `vpmaddwd` accumulators (2 rows
+    /// x 4 outputs) and one horizontal reduction (`vphaddd`) that yields the four sums of a row in one register,
+    /// added to `acc` in one 128-bit add. The weights are widened in registers as they are loaded (`vpmovsxbw`
+    /// straight from the blob's int8 rows), only a last chunk of fewer than 16 weight columns through a small
+    /// zero-padded buffer; chunks past the matrix's columns have zero weights and are skipped. Returns the output
+    /// rows done: 0 (nothing added) unless `kp` is a multiple of 16 and every input row holds `kp` columns. The
+    /// same exact sums as the portable loop (integer additions in another order).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn grouped<const N: usize>(
+        spec: &super::TileSpec<'_, '_>,
+        rows: usize,
+        x: &[i16],
+        acc: &mut [i32],
+    ) -> usize {
+        let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
+        let groups = rows / G;
+        if groups == 0 || kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
+            return 0;
+        }
+        let mut tail = [[0i16; 16]; G];
+        let mut kb = 0;
+        while kb < kp {
+            let len = (kp - kb).min(KB);
+            // every row is long enough (checked above), so no input row is empty
+            let xr: [&[i16]; N] =
+                core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+            // the weight columns of this pass inside the matrix: `full` of them in whole chunks of 16, the rest (if
+            // any) in one chunk through `tail`
+            let real = w.cols().saturating_sub(k0 + kb).min(len);
+            let full = real / 16 * 16;
+            for g in 0..groups {
+                let o = g * G;
+                let mut wr: [&[u8]; G] = [&[]; G];
+                for (j, r) in wr.iter_mut().enumerate() {
+                    *r = w.row_i8(o + j).get(k0 + kb..k0 + kb + real).unwrap_or(&[]);
+                }
+                if wr.iter().any(|r| r.len() < real) {
+                    // not an int8 matrix of these rows (the caller checked): nothing to add
+                    continue;
+                }
+                if full < real {
+                    for (t, r) in tail.iter_mut().zip(&wr) {
+                        t.fill(0);
+                        for (d, &v) in t.iter_mut().zip(r.get(full..).unwrap_or(&[])) {
+                            *d = v as i8 as i16;
+                        }
+                    }
+                }
+                let wv = Weights { rows: &wr, full, tail: (full < real).then_some(&tail) };
+                // the input rows two at a time (8 accumulators), the last one alone where N is odd
+                let mut pairs = xr.chunks_exact(2);
+                let mut p = 0;
+                for pair in pairs.by_ref() {
+                    // SAFETY: AVX2 (this function's contract); both input rows hold `len >= full + 16` columns
+                    // where there is a tail (`real <= len`, `len` a multiple of 16), else `len >= full`.
+                    let s: [_; 2] = unsafe { dot4(&wv, pair) };
+                    // SAFETY: AVX2 (this function's contract).
+                    s.iter().enumerate().for_each(|(r, &s)| unsafe { add4(acc, (p + r) * astride + o, s) });
+                    p += 2;
+                }
+                if !pairs.remainder().is_empty() {
+                    // SAFETY: as above, one row.
+                    unsafe { add4(acc, p * astride + o, dot4::<1>(&wv, pairs.remainder())[0]) };
+                }
+            }
+            kb += len;
+        }
+        groups * G
+    }
+
+    /// [`grouped`] for tiles of more than two input rows (where widening the weights once per tile pays): per
+    /// pass of up to [`KB`] columns, the group's four weight rows widened once into a buffer, then for each pair of input rows eight `vpmaddwd`
     /// accumulators (2 rows x 4 outputs) and one horizontal reduction (`vphaddd`) that yields the four sums of a
     /// row in one register, added to `acc` in one 128-bit add. Returns the output rows done: 0 (nothing added)
     /// unless `kp` is a multiple of 16 and every input row holds `kp` columns. The same exact sums as the
@@ -196,7 +298,7 @@ mod simd {
     #[allow(unsafe_code)]
     #[target_feature(enable = "avx2")]
     #[inline]
-    unsafe fn grouped<const N: usize>(
+    unsafe fn grouped_wide<const N: usize>(
         spec: &super::TileSpec<'_, '_>,
         rows: usize,
         x: &[i16],
@@ -238,14 +340,14 @@ mod simd {
                 let mut p = 0;
                 for pair in pairs.by_ref() {
                     // SAFETY: AVX2 (this function's contract); `len <= KB` and both rows hold `len` columns.
-                    let s: [_; 2] = unsafe { dot4(&wb, pair, len) };
+                    let s: [_; 2] = unsafe { dot4_wide(&wb, pair, len) };
                     // SAFETY: AVX2 (this function's contract).
                     s.iter().enumerate().for_each(|(r, &s)| unsafe { add4(acc, (p + r) * astride + o, s) });
                     p += 2;
                 }
                 if !pairs.remainder().is_empty() {
                     // SAFETY: as above, one row.
-                    unsafe { add4(acc, p * astride + o, dot4::<1>(&wb, pairs.remainder(), len)[0]) };
+                    unsafe { add4(acc, p * astride + o, dot4_wide::<1>(&wb, pairs.remainder(), len)[0]) };
                 }
             }
             kb += len;
@@ -253,7 +355,74 @@ mod simd {
         groups * G
     }
 
-    /// The four sums `[sum_k wb[j][k] x_r[k] for j < 4]` of each of the `R` input rows `xs[..R]`, over `k < len`
+    /// The weights of one group of [`G`] output rows for one pass: `rows[j]` the int8 row (at least `full`
+    /// bytes), multiplied in chunks of 16 up to `full`; `tail` the widened, zero-padded chunk at `full` (the last
+    /// columns, fewer than 16) where there is one.
+    struct Weights<'a, 'w> {
+        rows: &'a [&'w [u8]; G],
+        full: usize,
+        tail: Option<&'a [[i16; 16]; G]>,
+    }
+
+    /// The four sums `[sum_k w_j[k] x_r[k] for j < 4]` of each of the `R` input rows `xs[..R]` over the columns of
+    /// `wv` ([`Weights`]): `R x 4` accumulators, each input chunk loaded once for the four weight rows, each
+    /// weight chunk widened in a register (`vpmovsxbw`) once for the `R` rows.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; each of the rows is at least `wv.full` long, and `wv.full + 16` where `wv.tail` is
+    /// `Some`.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn dot4<const R: usize>(wv: &Weights<'_, '_>, xs: &[&[i16]]) -> [core::arch::x86_64::__m128i; R] {
+        use core::arch::x86_64::{
+            __m128i, __m256i, _mm256_add_epi32, _mm256_cvtepi8_epi16, _mm256_loadu_si256, _mm256_madd_epi16,
+            _mm256_setzero_si256, _mm_loadu_si128,
+        };
+        // SAFETY: AVX2 (this function's contract). Every weight load reads 16 bytes at offset `c` with
+        // `c + 16 <= full`, inside each weight row (at least `full` bytes: `Weights`); every input load 16 i16 at
+        // `c <= full` with `c + 16` inside each input row (the contract); the tail loads read the 16 i16 of `tail`.
+        unsafe {
+            let mut acc = [[_mm256_setzero_si256(); G]; R];
+            let mut xv = [_mm256_setzero_si256(); R];
+            let mut c = 0;
+            while c + 16 <= wv.full {
+                for (v, x) in xv.iter_mut().zip(xs) {
+                    *v = _mm256_loadu_si256(x.as_ptr().add(c).cast::<__m256i>());
+                }
+                for (j, wr) in wv.rows.iter().enumerate() {
+                    let w = _mm256_cvtepi8_epi16(_mm_loadu_si128(wr.as_ptr().add(c).cast::<__m128i>()));
+                    for (a, v) in acc.iter_mut().zip(&xv) {
+                        if let Some(s) = a.get_mut(j) {
+                            *s = _mm256_add_epi32(*s, _mm256_madd_epi16(w, *v));
+                        }
+                    }
+                }
+                c += 16;
+            }
+            if let Some(tail) = wv.tail {
+                for (v, x) in xv.iter_mut().zip(xs) {
+                    *v = _mm256_loadu_si256(x.as_ptr().add(c).cast::<__m256i>());
+                }
+                for (j, t) in tail.iter().enumerate() {
+                    let w = _mm256_loadu_si256(t.as_ptr().cast::<__m256i>());
+                    for (a, v) in acc.iter_mut().zip(&xv) {
+                        if let Some(s) = a.get_mut(j) {
+                            *s = _mm256_add_epi32(*s, _mm256_madd_epi16(w, *v));
+                        }
+                    }
+                }
+            }
+            let mut out = [core::arch::x86_64::_mm_setzero_si128(); R];
+            for (o, a) in out.iter_mut().zip(&acc) {
+                *o = reduce4(a);
+            }
+            out
+        }
+    }
+
+    /// [`dot4`] on weights widened beforehand (`wb`, for tiles of more than 2 input rows, where widening once
+    /// per tile pays): the four sums `[sum_k wb[j][k] x_r[k] for j < 4]` of each of the `R` input rows `xs[..R]`, over `k < len`
     /// (a multiple of 16): `R x 4` accumulators, each input chunk loaded once for the four weight rows.
     ///
     /// # Safety
@@ -261,7 +430,11 @@ mod simd {
     #[allow(unsafe_code)]
     #[target_feature(enable = "avx2")]
     #[inline]
-    unsafe fn dot4<const R: usize>(wb: &[[i16; KB]; G], xs: &[&[i16]], len: usize) -> [core::arch::x86_64::__m128i; R] {
+    unsafe fn dot4_wide<const R: usize>(
+        wb: &[[i16; KB]; G],
+        xs: &[&[i16]],
+        len: usize,
+    ) -> [core::arch::x86_64::__m128i; R] {
         use core::arch::x86_64::{
             __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_setzero_si256,
         };

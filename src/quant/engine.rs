@@ -9,7 +9,7 @@ use crate::config::IN_FEATURES;
 use crate::error::{Error, Resource};
 use crate::geometry::Block;
 use crate::head::Agents;
-use crate::kernels::Kernel;
+use crate::kernels::{Compiled, Kernel};
 use crate::observer::Observer;
 use crate::quant::ActWord;
 
@@ -68,15 +68,12 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize, T: ActWord>
         &mut self,
         kernel: &K,
         model: &Model<'_>,
-        mut geo: Block<'_, P, V>,
+        geo: Block<'_, P, V>,
         obs: &mut O,
     ) -> usize {
         // block b reads F_b from one point array and writes F_{b+1} into the other
         let (f, g) = if geo.b % 2 == 0 { (&mut self.fa, &mut self.fb) } else { (&mut self.fb, &mut self.fa) };
-        let rows = Rows { f: &mut *f, g: &mut *g, xv: &mut self.xv };
-        let kept = net::spatial::<K, O, T, P, V, NS, W>(kernel, model, &mut geo, rows, obs);
-        net::temporal::<K, O, T, P, V, W>(kernel, model, &geo, g, f, obs);
-        kept
+        kernel.compiled(BlockJob::<O, T, P, V, W, NS> { model, geo, f, g, xv: &mut self.xv, obs })
     }
 
     fn head<K: Kernel, O: Observer>(
@@ -87,6 +84,49 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize, T: ActWord>
         obs: &mut O,
     ) -> Result<usize, Error> {
         // F_4 is in `fa` (blocks 0, 2 write `fb`, blocks 1, 3 write `fa`)
-        net::head_run::<K, O, T, W, H>(kernel, model, &self.fa, agents, obs)
+        kernel.compiled(HeadJob::<O, T, W, H> { model, feat: &self.fa, agents, obs })
+    }
+}
+
+/// One block of the int8 network (spatial then temporal module) as a [`Compiled`] job: run on the kernel the
+/// engine was given, compiled for its instruction set.
+struct BlockJob<'a, 'm, 'g, O, T, const P: usize, const V: usize, const W: usize, const NS: usize> {
+    model: &'a Model<'m>,
+    geo: Block<'g, P, V>,
+    f: &'a mut [[T; W]; P],
+    g: &'a mut [[T; W]; P],
+    xv: &'a mut [[T; W]; V],
+    obs: &'a mut O,
+}
+
+impl<O: Observer, T: ActWord, const P: usize, const V: usize, const W: usize, const NS: usize> Compiled
+    for BlockJob<'_, '_, '_, O, T, P, V, W, NS>
+{
+    type Out = usize;
+
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    fn run<K: Kernel>(self, kernel: &K) -> usize {
+        let BlockJob { model, mut geo, f, g, xv, obs } = self;
+        let rows = Rows { f: &mut *f, g: &mut *g, xv };
+        let kept = net::spatial::<K, O, T, P, V, NS, W>(kernel, model, &mut geo, rows, obs);
+        net::temporal::<K, O, T, P, V, W>(kernel, model, &geo, g, f, obs);
+        kept
+    }
+}
+
+/// The int8 head on `F_4` as a [`Compiled`] job.
+struct HeadJob<'a, 'm, 'g, 'o, O, T, const W: usize, const H: usize> {
+    model: &'a Model<'m>,
+    feat: &'a [[T; W]],
+    agents: Agents<'g, 'o>,
+    obs: &'a mut O,
+}
+
+impl<O: Observer, T: ActWord, const W: usize, const H: usize> Compiled for HeadJob<'_, '_, '_, '_, O, T, W, H> {
+    type Out = Result<usize, Error>;
+
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    fn run<K: Kernel>(self, kernel: &K) -> Result<usize, Error> {
+        net::head_run::<K, O, T, W, H>(kernel, self.model, self.feat, self.agents, self.obs)
     }
 }

@@ -43,7 +43,8 @@ const AFFINE_MAX: usize = 512;
 /// `acc = W x + b` (int32, saturating bias add) for the first `acc.len()` outputs, `x` the concatenation of
 /// `parts` (unsigned ReLU outputs); geometry terms added by the caller. The input goes through the tile kernel
 /// (one row) in pieces of up to [`AFFINE_MAX`] columns widened on the stack.
-#[inline]
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline)]
 fn affine<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, parts: &[&[T]], acc: &mut [i32]) {
     product(kernel, l, parts.iter().flat_map(|p| p.iter().map(|&v| v.widen(false))), acc);
     add_bias(l, acc);
@@ -51,15 +52,20 @@ fn affine<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, parts: &[&[T]], acc:
 
 /// `acc = W x` (int32, no bias) for the first `acc.len()` outputs and the first columns of `W`, `x` given as
 /// i16 values (through the tile kernel, one row, pieces of up to [`AFFINE_MAX`] columns).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 fn product<K: Kernel>(kernel: &K, l: &Layer<'_>, xs: impl Iterator<Item = i16>, acc: &mut [i32]) {
     acc.fill(0);
     let mut x = [0i16; AFFINE_MAX];
     let rows = acc.len();
     let (mut k0, mut k) = (0, 0);
     let mut run = |x: &mut [i16; AFFINE_MAX], k0: usize, k: usize| {
-        let spec = TileSpec { w: &l.weight, k0, kp: padded(k), rows, xstride: AFFINE_MAX, astride: rows };
+        // the columns past the inputs up to the padded length are zero (the kernel multiplies them)
+        let kp = padded(k).min(AFFINE_MAX);
+        if let Some(pad) = x.get_mut(k..kp) {
+            pad.fill(0);
+        }
+        let spec = TileSpec { w: &l.weight, k0, kp, rows, xstride: AFFINE_MAX, astride: rows };
         kernel.tile_i8::<1>(&spec, x, acc);
-        x.fill(0);
     };
     for v in xs {
         if let Some(d) = x.get_mut(k) {
@@ -80,6 +86,7 @@ fn product<K: Kernel>(kernel: &K, l: &Layer<'_>, xs: impl Iterator<Item = i16>, 
 /// exceeds `i16::MAX` (an agent's 20 rows of 12-bit activations: 81,900) the product is split exactly as
 /// `2^k W (s >> k) + W (s mod 2^k)` with the smallest `k` that makes `s >> k` fit (8-bit: 20 * 255 fits, one
 /// product).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 fn pooled_product<K: Kernel, const H: usize>(kernel: &K, l: &Layer<'_>, s: &[i32], top: i64, acc: &mut [i32]) {
     let k = (0..16u32).find(|&k| top >> k <= i16::MAX as i64).unwrap_or(15);
     product(kernel, l, s.iter().map(|&v| (v.max(0) >> k).min(i16::MAX as i32) as i16), acc);
@@ -96,6 +103,7 @@ fn pooled_product<K: Kernel, const H: usize>(kernel: &K, l: &Layer<'_>, s: &[i32
 }
 
 /// `acc += b` (saturating).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 fn add_bias(l: &Layer<'_>, acc: &mut [i32]) {
     for (o, a) in acc.iter_mut().enumerate() {
         *a = a.saturating_add(l.bias.get_i32(o));
@@ -249,7 +257,8 @@ impl<const W: usize> Tile<W> {
     }
 
     /// Adds the bias to the first `m` accumulator rows (saturating).
-    #[inline]
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     fn bias(&mut self, pre: &Requant<W>, m: usize, rows: usize) {
         for a in self.acc.iter_mut().take(m) {
             for (x, &b) in a.iter_mut().zip(pre.bias.iter()).take(rows) {
@@ -308,6 +317,7 @@ fn neighbour_max_fast(m: &mut [i32], part: &[i32], geo: &[[i16; 2]], qo: [i32; 2
 
 /// The spatial module of block `geo.b` on its plan: `F` in `rows.f`, `S_b` into `rows.g`; returns the kept
 /// neighbours.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 pub(crate) fn spatial<
     K: Kernel,
     O: Observer,
@@ -603,6 +613,7 @@ pub(crate) fn spatial<
 }
 
 /// The temporal module of block `geo.b`: `S_b` in `s`, `O` in `o`, `F_{b+1}` into `s`.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const V: usize, const W: usize>(
     kernel: &K,
     model: &Model<'_>,
@@ -728,6 +739,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
 /// The head (int8) on `F_4` in `feat`; the trajectories, displacements and scores are dequantized from their
 /// int32 accumulators. With `head_history` the history input `x_h` enters `fc1` unquantized (f32): its columns of
 /// the int8 weight multiply it and the sum is rounded into the accumulator's units ([`history_into`]).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const H: usize>(
     kernel: &K,
     model: &Model<'_>,
@@ -792,6 +804,7 @@ pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const
 
 /// `out = W x + b` of an output layer (`out.len()` <= 2T rows) on the `u8` row `x`, dequantized to f32: the int32
 /// accumulator times the row's weight scale times the input scale.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 fn dequantized<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, x: &[T], out: &mut [f32]) {
     let mut a = [0i32; HORIZON * 2];
     let a = a.get_mut(..out.len()).unwrap_or(&mut []);
@@ -805,6 +818,7 @@ fn dequantized<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, x: &[T], out: &
 /// Adds the history input's part of `fc1` (columns `c..c + x_h.len()` of its int8 weight) to the accumulators:
 /// per output `o`, `t = sum_j w[o][c + j] * x_h[j]` (f32, `j` ascending), then `acc[o] += round(t / s_in)` (ties
 /// away from zero, saturated), `s_in` the pooled input's scale. Nothing without `head_history` (`x_h` empty).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
 fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
     if x_h.is_empty() {
         return;
