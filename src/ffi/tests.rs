@@ -131,6 +131,8 @@ fn last_error(e: *mut TpcnEngine) -> TpcnErrorInfo {
 }
 
 fn message(info: &TpcnErrorInfo) -> std::string::String {
+    // `c_char` is `i8` on x86-64 and `u8` on aarch64 (where the cast is the identity)
+    #[allow(clippy::unnecessary_cast)]
     let bytes: Vec<u8> = info.message.iter().take_while(|&&c| c != 0).map(|&c| c as u8).collect();
     std::string::String::from_utf8(bytes).unwrap()
 }

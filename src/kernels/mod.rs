@@ -592,8 +592,8 @@ mod tests {
 
     #[test]
     fn int8_tile_kernels_are_exact() {
-        // pseudo-random int8 matrices and 8-bit inputs (int8 with -128, and uint8 with 255: the network's two
-        // activation formats), shapes around the chunk sizes; the portable and the SIMD tile products against a
+        // pseudo-random int8 matrices and inputs in the network's formats (int8 with -128, uint8 with 255, 12-bit
+        // unsigned and signed), shapes around the chunk sizes; the portable and the SIMD tile products against a
         // naive i64 sum, for N = 1, 2 and TILE rows
         let mut s = 0x2545_f491_4f6c_dd1du64;
         let mut next = move || {
@@ -613,13 +613,19 @@ mod tests {
             let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
             let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
             let k = cols - k0;
-            for (kp, unsigned) in [(k, false), (padded(k), false), (k, true), (padded(k), true)] {
+            // input formats: int8, uint8, the 12-bit ReLU outputs (0..=4095) and signed 12-bit inputs
+            for (kp, fmt) in [(k, 0), (padded(k), 0), (k, 1), (padded(k), 1), (padded(k), 2), (k, 3), (padded(k), 3)] {
                 let stride = kp + 3;
                 let mut x = std::vec![0i16; TILE * stride];
                 for p in 0..TILE {
                     for j in 0..k {
-                        let v = next() as u8;
-                        x[p * stride + j] = if unsigned { v as i16 } else { v as i8 as i16 };
+                        let v = next();
+                        x[p * stride + j] = match fmt {
+                            0 => v as u8 as i8 as i16,
+                            1 => v as u8 as i16,
+                            2 => (v % 4096) as i16,
+                            _ => (v % 4096) as i16 - 2048,
+                        };
                     }
                 }
                 let naive = |p: usize, o: usize| -> i64 {

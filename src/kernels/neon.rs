@@ -380,8 +380,8 @@ mod simd {
 /// The `SDOT` tile product ([`NeonDot`]).
 mod dot {
     use core::arch::aarch64::{
-        int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vcombine_s8, vdupq_n_s16, vdupq_n_s32, vdupq_n_s8, vmaxq_s16,
-        vmaxvq_s16, vminq_s16, vminvq_s16, vmovn_s16, vpaddq_s32, vsubq_s16,
+        int32x4_t, int8x16_t, vaddq_s32, vaddvq_s32, vandq_s16, vcombine_s8, vdupq_n_s16, vdupq_n_s32, vdupq_n_s8,
+        vmaxq_s16, vmaxvq_s16, vminq_s16, vminvq_s16, vmovn_s16, vpaddq_s32, vshlq_n_s32, vshrq_n_s16, vsubq_s16,
     };
 
     use super::simd::{load_i16, load_i32, load_i8, store_i32, store_i8};
@@ -406,8 +406,15 @@ mod dot {
         a
     }
 
+    /// Bits of an input's low part in the split form of [`tile_dot`]: `x = 2^SPLIT h + l`, `l` in `0..2^SPLIT`.
+    const SPLIT: i32 = 6;
+
     /// The tile product of `spec` with `SDOT`; `false` (nothing written) where an input row or accumulator is out
-    /// of range or an input is neither int8 (`-128..=127`) nor uint8 (`0..=255`): the caller runs [`super::Neon`].
+    /// of range or an input is outside `-8192..=8191`: the caller runs [`super::Neon`]. int8 inputs (`-128..=127`)
+    /// go through one `sdot` as they are, uint8 ones (`0..=255`) minus 128 (the shift corrected per output); wider
+    /// ones (the 12-bit activations, `0..=4095`, and signed inputs in `-2048..=2047`) are split exactly into
+    /// `x = 64 h + l` (`h = x >> 6` in `-128..=127`, `l = x & 63`), two int8 planes, two `sdot` per chunk, and
+    /// `sum w x = 64 sum w h + sum w l` (wrapping i32 arithmetic: exact wherever the sum fits i32).
     ///
     /// # Safety
     /// The CPU must run `dotprod` (`super::dotprod_available()`).
@@ -453,13 +460,20 @@ mod dot {
             }
             (vminvq_s16(lo), vmaxvq_s16(hi))
         };
-        let shift: i16 = if lim == 0 || (lo >= -128 && hi <= 127) {
-            0
+        let (shift, split): (i16, bool) = if lim == 0 || (lo >= -128 && hi <= 127) {
+            (0, false)
         } else if lo >= 0 && hi <= 255 {
-            128
+            (128, false)
+        } else if lo >= -(128 << SPLIT) && hi < (128 << SPLIT) {
+            (0, true)
         } else {
             return false;
         };
+        if split {
+            // SAFETY: the CPU runs `dotprod` (this function's contract); the range checks above hold.
+            unsafe { tile_split::<N>(spec, x, acc, real, lim) };
+            return true;
+        }
         // the narrowed inputs of one pass, row `p` at `p * KB`: only the `len` bytes a pass writes are read, so
         // the buffer is not cleared (2 KiB per tile product)
         let mut xbuf = core::mem::MaybeUninit::<[[i8; KB]; N]>::uninit();
@@ -510,7 +524,16 @@ mod dot {
             }
             kb += len;
         }
-        // the columns left (`kp` not a multiple of 16), one by one, from the i16 inputs
+        tail_columns::<N>(spec, x, acc, real, lim);
+        true
+    }
+
+    /// The columns `lim .. real` of [`tile_dot`] (those past the whole chunks: `kp` not a multiple of 16), one by
+    /// one from the i16 inputs.
+    #[inline(always)]
+    fn tail_columns<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32], real: usize, lim: usize) {
+        let TileSpec { w, k0, kp, rows, xstride, astride } = *spec;
+        let rows = rows.min(w.rows());
         let end = real.min(kp);
         if lim < end {
             for o in 0..rows {
@@ -527,7 +550,185 @@ mod dot {
                 }
             }
         }
-        true
+    }
+
+    /// [`tile_dot`]'s split form (inputs in `-8192..=8191`): per pass the inputs narrowed into two int8 planes,
+    /// the high parts `x >> 6` and the low parts `x & 63`, then per output row and input row two `sdot` per
+    /// chunk, combined as `64 hi + lo` once per output.
+    ///
+    /// # Safety
+    /// The CPU must run `dotprod`; `tile_dot`'s range checks hold (every input row holds `kp` values, every
+    /// accumulator is in `acc`, the matrix holds `rows * cols` bytes), `lim <= kp` a multiple of 16, and every
+    /// input in the chunks below `lim` is in `-8192..=8191`.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "dotprod")]
+    unsafe fn tile_split<const N: usize>(spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32], real: usize, lim: usize) {
+        let TileSpec { w, k0, rows, xstride, .. } = *spec;
+        let rows = rows.min(w.rows());
+        // the two planes of one pass, row `p` at `p * KB` of each: only the `len` bytes a pass writes are read
+        let mut hbuf = core::mem::MaybeUninit::<[[i8; KB]; N]>::uninit();
+        let mut lbuf = core::mem::MaybeUninit::<[[i8; KB]; N]>::uninit();
+        let (hb, lb) = (hbuf.as_mut_ptr().cast::<i8>(), lbuf.as_mut_ptr().cast::<i8>());
+        let mut kb = 0;
+        while kb < lim {
+            let len = (lim - kb).min(KB);
+            // SAFETY: NEON is baseline; the loads read 16 i16 at `p * xstride + kb + c` with `kb + c + 16 <= lim
+            // <= kp` and `p * xstride + kp <= x.len()` (this function's contract); the stores write 16 bytes at
+            // `p * KB + c` of each plane (`p < N`, `c + 16 <= len <= KB`). Each value is in `-8192..=8191`, so its
+            // high part fits i8 and the narrowing keeps it.
+            unsafe {
+                let mask = vdupq_n_s16((1 << SPLIT) - 1);
+                for p in 0..N {
+                    let xp = x.as_ptr().wrapping_add(p * xstride + kb);
+                    let mut c = 0;
+                    while c < len {
+                        let (a, b) = (load_i16(xp.add(c)), load_i16(xp.add(c + 8)));
+                        let h = vcombine_s8(vmovn_s16(vshrq_n_s16::<SPLIT>(a)), vmovn_s16(vshrq_n_s16::<SPLIT>(b)));
+                        let l = vcombine_s8(vmovn_s16(vandq_s16(a, mask)), vmovn_s16(vandq_s16(b, mask)));
+                        store_i8(hb.add(p * KB + c), h);
+                        store_i8(lb.add(p * KB + c), l);
+                        c += CHUNK;
+                    }
+                }
+            }
+            let pass = Pass { k0: k0 + kb, len, real: real.saturating_sub(kb).min(len), shift: false };
+            // register blocks: 4 outputs of one input row, or 2 outputs of 4 input rows (two accumulators per
+            // output and row: 16 of the 32 registers)
+            let mut o = 0;
+            if N == 1 {
+                while o + 4 <= rows {
+                    // SAFETY: both planes have `N` rows of `KB` bytes, the first `len` of each written above.
+                    unsafe { rows_split::<1, 4>(spec, &pass, o, 0, hb, lb, acc) };
+                    o += 4;
+                }
+            } else if N % 4 == 0 {
+                while o + 2 <= rows {
+                    for p0 in (0..N).step_by(4) {
+                        // SAFETY: as above (input rows `p0 .. p0 + 4` of the `N`).
+                        unsafe { rows_split::<4, 2>(spec, &pass, o, p0, hb, lb, acc) };
+                    }
+                    o += 2;
+                }
+            }
+            while o < rows {
+                // SAFETY: as above.
+                unsafe { rows_split::<N, 1>(spec, &pass, o, 0, hb, lb, acc) };
+                o += 1;
+            }
+            kb += len;
+        }
+        tail_columns::<N>(spec, x, acc, real, lim);
+    }
+
+    /// `hi[p][r] += sdot(w_r, hb_p[c..c + 16])`, `lo[p][r] += sdot(w_r, lb_p[c..c + 16])`.
+    ///
+    /// # Safety
+    /// Each `w[r]` must be readable for 16 bytes, and `hb + p * KB + c`, `lb + p * KB + c` for 16 bytes (`p < N`);
+    /// the CPU must run `dotprod` (only inlined into [`tile_split`]).
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    unsafe fn split_chunk<const N: usize, const R: usize>(
+        w: &[*const i8; R],
+        hb: *const i8,
+        lb: *const i8,
+        c: usize,
+        hi: &mut [[int32x4_t; R]; N],
+        lo: &mut [[int32x4_t; R]; N],
+    ) {
+        // SAFETY: the loads are inside what this function's contract makes readable; NEON is baseline.
+        unsafe {
+            let wv: [int8x16_t; R] = w.map(|p| load_i8(p));
+            for (p, (hp, lp)) in hi.iter_mut().zip(lo.iter_mut()).enumerate() {
+                let (hv, lv) = (load_i8(hb.add(p * KB + c)), load_i8(lb.add(p * KB + c)));
+                for ((h, l), &wr) in hp.iter_mut().zip(lp.iter_mut()).zip(&wv) {
+                    *h = sdot(*h, wr, hv);
+                    *l = sdot(*l, wr, lv);
+                }
+            }
+        }
+    }
+
+    /// Output rows `o0 .. o0 + R` of input rows `p0 .. p0 + M` of one pass of [`tile_split`]: `hi[p][r]`,
+    /// `lo[p][r]` the `sdot` sums of the two planes, added to the accumulators as `64 hi + lo`.
+    ///
+    /// # Safety
+    /// `hb` and `lb` must point at rows of `KB` bytes (row `p` at `p * KB`), rows `p0 .. p0 + M` among the
+    /// tile's, the first `pass.len` of each written; [`tile_split`]'s contract holds (only inlined into it).
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    unsafe fn rows_split<const M: usize, const R: usize>(
+        spec: &TileSpec<'_, '_>,
+        pass: &Pass,
+        o0: usize,
+        p0: usize,
+        hb: *const i8,
+        lb: *const i8,
+        acc: &mut [i32],
+    ) {
+        // the planes from input row `p0` on
+        let (hb, lb) = (hb.wrapping_add(p0 * KB), lb.wrapping_add(p0 * KB));
+        let w = spec.w;
+        let Pass { k0, len, real, .. } = *pass;
+        let full = real / CHUNK * CHUNK;
+        // row `o0 + r`'s weights are `w.bytes[off[r] .. off[r] + real]` (inside the matrix, as in `rows_dot`)
+        let (wb, cols) = (w.bytes, w.cols);
+        let off: [usize; R] = core::array::from_fn(|r| (o0 + r) * cols + k0);
+        // SAFETY: NEON is baseline; this only sets a register.
+        #[allow(unused_unsafe)]
+        let zero = unsafe { vdupq_n_s32(0) };
+        let mut hi = [[zero; R]; M];
+        let mut lo = [[zero; R]; M];
+        let mut c = 0;
+        while c < full {
+            let ws = off.map(|o| wb.as_ptr().wrapping_add(o + c).cast::<i8>());
+            // SAFETY: each `ws[r]` points at 16 readable bytes (`c + 16 <= full <= real`: inside row `o0 + r`);
+            // each plane's row `p` has its first `len >= full` bytes written (this function's contract).
+            unsafe { split_chunk::<M, R>(&ws, hb, lb, c, &mut hi, &mut lo) };
+            c += CHUNK;
+        }
+        if c < real.min(len) {
+            // the last real weights (fewer than 16) zero-padded
+            let mut wt = [[0u8; CHUNK]; R];
+            for (d, &o) in wt.iter_mut().zip(&off) {
+                let src = wb.get(o + c..o + real).unwrap_or(&[]);
+                if let Some(d) = d.get_mut(..src.len()) {
+                    d.copy_from_slice(src);
+                }
+            }
+            let ws: [*const i8; R] = core::array::from_fn(|r| wt.as_ptr().wrapping_add(r).cast::<i8>());
+            // SAFETY: each `ws[r]` points at the 16 bytes of `wt[r]`; each plane's row `p` has its first `len >= c
+            // + 16` bytes written (`c < len`, both multiples of 16; this function's contract).
+            unsafe { split_chunk::<M, R>(&ws, hb, lb, c, &mut hi, &mut lo) };
+        }
+        let astride = spec.astride;
+        for (p, (hp, lp)) in hi.iter().zip(lo.iter()).enumerate() {
+            let base = (p0 + p) * astride + o0;
+            if R % 4 == 0 {
+                if let Some(out) = acc.get_mut(base..base + R) {
+                    for ((o4, h4), l4) in out.chunks_exact_mut(4).zip(hp.chunks_exact(4)).zip(lp.chunks_exact(4)) {
+                        if let ([h0, h1, h2, h3], [l0, l1, l2, l3]) = (h4, l4) {
+                            // SAFETY: NEON is baseline; `o4` has 4 i32 (the load and the store stay inside it).
+                            unsafe {
+                                let th = vpaddq_s32(vpaddq_s32(*h0, *h1), vpaddq_s32(*h2, *h3));
+                                let tl = vpaddq_s32(vpaddq_s32(*l0, *l1), vpaddq_s32(*l2, *l3));
+                                let d = o4.as_mut_ptr();
+                                let t = vaddq_s32(vshlq_n_s32::<SPLIT>(th), tl);
+                                store_i32(d, vaddq_s32(load_i32(d), t));
+                            }
+                        }
+                    }
+                    continue;
+                }
+            }
+            for (r, (h, l)) in hp.iter().zip(lp).enumerate() {
+                // SAFETY: NEON is baseline; `addv` reads a register.
+                #[allow(unused_unsafe)]
+                let v = unsafe { vaddvq_s32(*h).wrapping_shl(SPLIT as u32).wrapping_add(vaddvq_s32(*l)) };
+                if let Some(d) = acc.get_mut(base + r) {
+                    *d = d.wrapping_add(v);
+                }
+            }
+        }
     }
 
     /// `s[p][r] += sdot(w_r, xb_p[c..c + 16])`, and `corr[r] += sdot(w_r, -128)` where `shift`.
@@ -660,8 +861,8 @@ mod tests {
 
     #[test]
     fn wide_and_mixed_inputs_match_portable() {
-        // inputs that are neither int8 nor uint8 (the head's first layer reads values up to i16::MAX; `NeonDot`
-        // hands them to `Neon`), uint8 with one negative value, and a short input (the portable fallback)
+        // inputs that are neither int8 nor uint8 (the head's first layer reads values up to i16::MAX), uint8 with
+        // one negative value, a short input (the portable fallback), and the 12-bit formats
         let mut s = 0x9e37_79b9_7f4a_7c15u64;
         let mut next = move || {
             s ^= s << 13;
@@ -673,16 +874,24 @@ mod tests {
         let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
         let m = Matrix::new(DType::I8, rows, cols, &w).unwrap();
         let kp = padded(cols);
-        for case in 0..3 {
+        // cases: wide (to `Neon`), uint8 with a negative value, short, 12-bit unsigned and signed (`NeonDot`'s
+        // split form), the split form's limits -8192 and 8191, and just past them (8192: to `Neon`)
+        for case in 0..7 {
             let mut x = std::vec![0i16; TILE * kp];
             for v in x.iter_mut().take(TILE * kp - (kp - cols)) {
                 *v = match case {
                     0 => (next() % 32_768) as i16,
+                    3 => (next() % 4096) as i16,
+                    4 => (next() % 4096) as i16 - 2048,
+                    5 | 6 => (next() % 16_384) as i16 - 8192,
                     _ => (next() % 256) as i16,
                 };
             }
-            if case == 1 {
-                x[5] = -3;
+            match case {
+                1 => x[5] = -3,
+                5 => (x[7], x[kp + 9]) = (-8192, 8191),
+                6 => x[kp + 9] = 8192,
+                _ => {}
             }
             let spec = TileSpec { w: &m, k0: 0, kp, rows, xstride: kp, astride: rows };
             let short = if case == 2 { &x[..x.len() - 40] } else { &x[..] };
