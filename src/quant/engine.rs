@@ -84,7 +84,13 @@ impl<const P: usize, const V: usize, const W: usize, const H: usize, T: ActWord>
         obs: &mut O,
     ) -> Result<usize, Error> {
         // F_4 is in `fa` (blocks 0, 2 write `fb`, blocks 1, 3 write `fa`)
-        kernel.compiled(HeadJob::<O, T, W, H> { model, feat: &self.fa, agents, obs })
+        kernel.compiled(HeadJob::<O, T, W, H> {
+            model,
+            feat: &self.fa,
+            scratch: self.fb.as_flattened_mut(),
+            agents,
+            obs,
+        })
     }
 }
 
@@ -118,6 +124,8 @@ impl<O: Observer, T: ActWord, const P: usize, const V: usize, const W: usize, co
 struct HeadJob<'a, 'm, 'g, 'o, O, T, const W: usize, const H: usize> {
     model: &'a Model<'m>,
     feat: &'a [[T; W]],
+    /// The other point array, free once the blocks are done.
+    scratch: &'a mut [T],
     agents: Agents<'g, 'o>,
     obs: &'a mut O,
 }
@@ -127,6 +135,6 @@ impl<O: Observer, T: ActWord, const W: usize, const H: usize> Compiled for HeadJ
 
     #[cfg_attr(target_arch = "x86_64", inline(always))]
     fn run<K: Kernel>(self, kernel: &K) -> Result<usize, Error> {
-        net::head_run::<K, O, T, W, H>(kernel, self.model, self.feat, self.agents, self.obs)
+        net::head_run::<K, O, T, W, H>(kernel, self.model, self.feat, self.scratch, self.agents, self.obs)
     }
 }

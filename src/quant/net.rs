@@ -736,7 +736,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
     }
 }
 
-/// The head (int8) on `F_4` in `feat`; the trajectories, displacements and scores are dequantized from their
+/// The head (int8) on `F_4` in `feat` (`scratch`: free activation words, for [`HistoryT`]); the trajectories, displacements and scores are dequantized from their
 /// int32 accumulators. With `head_history` the history input `x_h` enters `fc1` unquantized (f32): its columns of
 /// the int8 weight multiply it and the sum is rounded into the accumulator's units ([`history_into`]).
 #[cfg_attr(target_arch = "x86_64", inline(always))]
@@ -744,12 +744,15 @@ pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const
     kernel: &K,
     model: &Model<'_>,
     feat: &[[T; W]],
+    scratch: &mut [T],
     ag: Agents<'_, '_>,
     obs: &mut O,
 ) -> Result<usize, Error> {
     let cfg = model.config();
     let hw = &model.head;
     let (c, h, af) = (cfg.width, cfg.head, model.act_format());
+    // the history part of fc1's weight transposed once for every agent (where `scratch` has room)
+    let hist_t = HistoryT::of(&hw.fc1, c, h, cfg.head_history, scratch);
     let mut sum = [0i32; W];
     let mut gm = [T::ZERO; W];
     let mut acc = [0i32; H];
@@ -780,7 +783,7 @@ pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const
             *v = div.apply(*v);
         }
         add_bias(&hw.fc1, ac);
-        history_into(&hw.fc1, c, hist, ac);
+        history_into(&hw.fc1, c, hist, hist_t.as_ref(), ac);
         r1.relu_out(kernel, af, ac, h1.get_mut(..h).unwrap_or(&mut []));
         tap::<O, T, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
         affine(kernel, &hw.fc2, &[h1.get(..h).unwrap_or(&[])], ac);
@@ -815,11 +818,48 @@ fn dequantized<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, x: &[T], out: &
     }
 }
 
+/// The history columns of `fc1`'s int8 weight (`c .. c + HISTORY_INPUTS`) transposed, `[j][o]`, one word per
+/// weight (its i8 value, read back signed), laid over free activation words: [`history_into`] reads eight outputs'
+/// weights of column `j` as one contiguous run instead of gathering them from eight rows for every agent.
+struct HistoryT<'s, T> {
+    words: &'s [T],
+    /// Outputs (`fc1`'s rows).
+    h: usize,
+}
+
+impl<'s, T: ActWord> HistoryT<'s, T> {
+    /// Transposes the history columns of `l` (`h` rows) into `scratch`; `None` without `head_history`, where
+    /// `scratch` is too short (the per-agent gather then runs) or the matrix is not that shape.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    fn of(l: &Layer<'_>, c: usize, h: usize, history: bool, scratch: &'s mut [T]) -> Option<Self> {
+        if !history || l.weight.cols() != c + HISTORY_INPUTS || l.weight.rows() < h {
+            return None;
+        }
+        let words = scratch.get_mut(..HISTORY_INPUTS.checked_mul(h)?)?;
+        for o in 0..h {
+            let row = l.weight.row_i8(o).get(c..).unwrap_or(&[]);
+            for (j, &w) in row.iter().enumerate().take(HISTORY_INPUTS) {
+                if let Some(d) = words.get_mut(j * h + o) {
+                    *d = T::of(w as i8 as i32);
+                }
+            }
+        }
+        Some(HistoryT { words, h })
+    }
+
+    /// The weights of outputs `o0 .. o0 + n` in column `j`.
+    #[inline(always)]
+    fn column(&self, j: usize, o0: usize, n: usize) -> &[T] {
+        let at = j * self.h + o0;
+        self.words.get(at..at + n).unwrap_or(&[])
+    }
+}
+
 /// Adds the history input's part of `fc1` (columns `c..c + x_h.len()` of its int8 weight) to the accumulators:
 /// per output `o`, `t = sum_j w[o][c + j] * x_h[j]` (f32, `j` ascending), then `acc[o] += round(t / s_in)` (ties
 /// away from zero, saturated), `s_in` the pooled input's scale. Nothing without `head_history` (`x_h` empty).
 #[cfg_attr(target_arch = "x86_64", inline(always))]
-fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
+fn history_into<T: ActWord>(l: &Layer<'_>, c: usize, x_h: &[f32], ht: Option<&HistoryT<'_, T>>, acc: &mut [i32]) {
     if x_h.is_empty() {
         return;
     }
@@ -840,7 +880,24 @@ fn history_into(l: &Layer<'_>, c: usize, x_h: &[f32], acc: &mut [i32]) {
             }
         });
         let mut t = [0.0f32; LANES];
-        if x_h.len() <= HISTORY_INPUTS {
+        if let (Some(ht), true) = (ht, x_h.len() <= HISTORY_INPUTS) {
+            // the transposed columns: the group's weights of column j are contiguous (a whole group as one array)
+            for (j, &x) in x_h.iter().enumerate() {
+                let col = ht.column(j, g * LANES, accs.len());
+                match col.first_chunk::<LANES>() {
+                    Some(col) => {
+                        for (t, &w) in t.iter_mut().zip(col) {
+                            *t += w.widen(true) as f32 * x;
+                        }
+                    }
+                    None => {
+                        for (t, &w) in t.iter_mut().zip(col) {
+                            *t += w.widen(true) as f32 * x;
+                        }
+                    }
+                }
+            }
+        } else if x_h.len() <= HISTORY_INPUTS {
             wt.iter_mut().for_each(|wj| *wj = [0.0; LANES]);
             for (lane, w) in ws.iter().enumerate() {
                 for (wj, &wq) in wt.iter_mut().zip(w.iter()) {
