@@ -688,13 +688,7 @@ mod dot {
         }
         if c < real.min(len) {
             // the last real weights (fewer than 16) zero-padded
-            let mut wt = [[0u8; CHUNK]; R];
-            for (d, &o) in wt.iter_mut().zip(&off) {
-                let src = wb.get(o + c..o + real).unwrap_or(&[]);
-                if let Some(d) = d.get_mut(..src.len()) {
-                    d.copy_from_slice(src);
-                }
-            }
+            let wt = last_chunk::<R>(wb, &off, c, real);
             let ws: [*const i8; R] = core::array::from_fn(|r| wt.as_ptr().wrapping_add(r).cast::<i8>());
             // SAFETY: each `ws[r]` points at the 16 bytes of `wt[r]`; each plane's row `p` has its first `len >= c
             // + 16` bytes written (`c < len`, both multiples of 16; this function's contract).
@@ -764,6 +758,19 @@ mod dot {
         }
     }
 
+    /// The weights `c .. real` (fewer than [`CHUNK`]) of each row `wb[off[r]..]`, zero-padded to a chunk.
+    #[inline(always)]
+    fn last_chunk<const R: usize>(wb: &[u8], off: &[usize; R], c: usize, real: usize) -> [[u8; CHUNK]; R] {
+        let mut wt = [[0u8; CHUNK]; R];
+        for (d, &o) in wt.iter_mut().zip(off) {
+            let src = wb.get(o + c..o + real).unwrap_or(&[]);
+            if let Some(d) = d.get_mut(..src.len()) {
+                d.copy_from_slice(src);
+            }
+        }
+        wt
+    }
+
     /// One pass of [`tile_dot`]: weight columns `k0 .. k0 + len` (`len` a multiple of 16), `real` of them inside
     /// the matrix, inputs narrowed (minus 128 where `shift`).
     struct Pass {
@@ -809,13 +816,7 @@ mod dot {
         }
         if c < real.min(len) {
             // the last real weights (fewer than 16) zero-padded
-            let mut wt = [[0u8; CHUNK]; R];
-            for (d, &o) in wt.iter_mut().zip(&off) {
-                let src = wb.get(o + c..o + real).unwrap_or(&[]);
-                if let Some(d) = d.get_mut(..src.len()) {
-                    d.copy_from_slice(src);
-                }
-            }
+            let wt = last_chunk::<R>(wb, &off, c, real);
             let ws: [*const i8; R] = core::array::from_fn(|r| wt.as_ptr().wrapping_add(r).cast::<i8>());
             // SAFETY: each `ws[r]` points at the 16 bytes of `wt[r]`; each row of `xb` has its first `len` bytes
             // written, `len >= c + 16` (`c < len`, both multiples of 16; this function's contract).

@@ -231,10 +231,7 @@ mod simd {
         acc: &mut [i32],
     ) -> usize {
         let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
-        let groups = rows / G;
-        if groups == 0 || kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
-            return 0;
-        }
+        let groups = groups::<N>(spec, rows, x);
         let mut tail = [[0i16; 16]; G];
         let mut kb = 0;
         while kb < kp {
@@ -305,10 +302,7 @@ mod simd {
         acc: &mut [i32],
     ) -> usize {
         let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
-        let groups = rows / G;
-        if groups == 0 || kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
-            return 0;
-        }
+        let groups = groups::<N>(spec, rows, x);
         let mut wb = [[0i16; KB]; G];
         let mut kb = 0;
         while kb < kp {
@@ -353,6 +347,17 @@ mod simd {
             kb += len;
         }
         groups * G
+    }
+
+    /// The groups of [`G`] output rows that [`grouped`] and [`grouped_wide`] take: `rows / G`, or 0 unless `kp` is a
+    /// multiple of 16 and every one of the `N` input rows holds `kp` columns.
+    #[inline(always)]
+    fn groups<const N: usize>(spec: &super::TileSpec<'_, '_>, rows: usize, x: &[i16]) -> usize {
+        let super::TileSpec { kp, xstride, .. } = *spec;
+        if kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
+            return 0;
+        }
+        rows / G
     }
 
     /// The weights of one group of [`G`] output rows for one pass: `rows[j]` the int8 row (at least `full`
