@@ -219,17 +219,66 @@ pub(crate) fn each_agent(
     cfg: &Config,
     mut mlp: impl FnMut(usize, &Instance, &[f32], &mut Modes),
 ) -> Result<usize, Error> {
+    each_agent_batch::<1>(ag, cfg, |slots, modes| {
+        for (sl, m) in slots.iter().zip(modes.iter_mut()) {
+            mlp(sl.a, sl.ins, sl.hist, m);
+        }
+    })
+}
+
+/// One forecast agent of a batch ([`each_agent_batch`]).
+pub(crate) struct Slot<'a> {
+    /// Its index among the forecast agents.
+    pub a: usize,
+    /// Its instance.
+    pub ins: &'a Instance,
+    /// Its history input `x_h` (empty without `head_history`).
+    pub hist: &'a [f32],
+}
+
+/// An agent of [`each_agent_batch`]'s batch: its index, (surviving instance index, instance) and forecast slot.
+type Pending<'i, 'o> = (usize, (usize, &'i Instance), &'o mut AgentForecast);
+
+/// [`each_agent`] for up to `B` agents at a time, in the same order: `mlp(slots, modes)` fills the raw outputs
+/// `modes[i]` of the agents `slots[i]` (1 to `B` of them), then each is ranked and anchored into its slot.
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+pub(crate) fn each_agent_batch<const B: usize>(
+    ag: Agents<'_, '_>,
+    cfg: &Config,
+    mut mlp: impl FnMut(&[Slot<'_>], &mut [Modes]),
+) -> Result<usize, Error> {
     let count = ag.count()?;
     let Agents { pos, kt, inst, frame, out } = ag;
     let view = View { pos, frame, scores: cfg.mode_scores };
-    for (a, ((q, ins), fc)) in agents(inst).zip(out.iter_mut()).enumerate() {
-        let af = cfg.head_history.then(|| {
-            let r = ins.range();
-            AgentFrame::of(pos.get(r.clone()).unwrap_or(&[]), kt.get(r).unwrap_or(&[]))
-        });
-        let mut m = Modes::new(cfg.modes);
-        mlp(a, ins, af.as_ref().map_or(&[][..], |f| &f.hist[..]), &mut m);
-        finish(fc, q, ins, &m, af.as_ref(), &view);
+    let mut todo = agents(inst).zip(out.iter_mut()).enumerate().peekable();
+    while todo.peek().is_some() {
+        let mut batch: [Option<Pending<'_, '_>>; B] = core::array::from_fn(|_| None);
+        let mut frames: [Option<AgentFrame>; B] = [None; B];
+        let mut n = 0;
+        for (d, f) in batch.iter_mut().zip(frames.iter_mut()) {
+            let Some((a, ((q, ins), fc))) = todo.next() else { break };
+            *f = cfg.head_history.then(|| {
+                let r = ins.range();
+                AgentFrame::of(pos.get(r.clone()).unwrap_or(&[]), kt.get(r).unwrap_or(&[]))
+            });
+            *d = Some((a, (q, ins), fc));
+            n += 1;
+        }
+        let mut modes: [Modes; B] = core::array::from_fn(|_| Modes::new(cfg.modes));
+        {
+            let list: [Slot<'_>; B] = core::array::from_fn(|i| match (batch.get(i), frames.get(i)) {
+                (Some(Some((a, (_, ins), _))), Some(f)) => {
+                    Slot { a: *a, ins, hist: f.as_ref().map_or(&[][..], |f| &f.hist[..]) }
+                }
+                _ => Slot { a: 0, ins: &Instance::EMPTY, hist: &[] },
+            });
+            mlp(list.get(..n).unwrap_or(&[]), modes.get_mut(..n).unwrap_or(&mut []));
+        }
+        for ((d, f), m) in batch.iter_mut().zip(&frames).zip(&modes).take(n) {
+            if let Some((_, (q, ins), fc)) = d {
+                finish(fc, *q, ins, m, f.as_ref(), &view);
+            }
+        }
     }
     Ok(count)
 }

@@ -20,7 +20,7 @@ use crate::blob::Model;
 use crate::config::{HISTORY_INPUTS, HORIZON, IN_FEATURES};
 use crate::error::Error;
 use crate::geometry::Block;
-use crate::head::{each_agent, traj_mode, Agents};
+use crate::head::{each_agent_batch, traj_mode, Agents};
 use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
 use crate::observer::{Observer, Tap};
 use crate::quant::input_feature_scale;
@@ -37,18 +37,8 @@ fn head<T: ActWord, const W: usize>(r: &[T; W], n: usize) -> &[T] {
     r.get(..n).unwrap_or(&[])
 }
 
-/// Widest input [`affine`] widens on the stack (the head's layers: `C`, `H`).
+/// Widest input piece [`product`] widens on the stack (fc1's pooled input, `C`).
 const AFFINE_MAX: usize = 512;
-
-/// `acc = W x + b` (int32, saturating bias add) for the first `acc.len()` outputs, `x` the concatenation of
-/// `parts` (unsigned ReLU outputs); geometry terms added by the caller. The input goes through the tile kernel
-/// (one row) in pieces of up to [`AFFINE_MAX`] columns widened on the stack.
-#[cfg_attr(target_arch = "x86_64", inline(always))]
-#[cfg_attr(not(target_arch = "x86_64"), inline)]
-fn affine<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, parts: &[&[T]], acc: &mut [i32]) {
-    product(kernel, l, parts.iter().flat_map(|p| p.iter().map(|&v| v.widen(false))), acc);
-    add_bias(l, acc);
-}
 
 /// `acc = W x` (int32, no bias) for the first `acc.len()` outputs and the first columns of `W`, `x` given as
 /// i16 values (through the tile kernel, one row, pieces of up to [`AFFINE_MAX`] columns).
@@ -755,66 +745,142 @@ pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const
     let hist_t = HistoryT::of(&hw.fc1, c, h, cfg.head_history, scratch);
     let mut sum = [0i32; W];
     let mut gm = [T::ZERO; W];
-    let mut acc = [0i32; H];
-    let mut h1 = [T::ZERO; H];
-    let mut h2 = [T::ZERO; H];
+    let mut hr = [T::ZERO; H];
+    // the batch's hidden rows widened (h1, then h2) and fc2's accumulators, one row per agent
+    let mut xt = [[0i16; H]; HEAD_BATCH];
+    let mut at = [[0i32; H]; HEAD_BATCH];
+    let kp = padded(h).min(H);
     let (r1, r2) = (Requant::<H>::of(&hw.fc1), Requant::<H>::of(&hw.fc2));
-    each_agent(ag, cfg, |a, ins, hist, modes| {
-        let rows = feat.get(ins.range()).unwrap_or(&[]);
-        let s = sum.get_mut(..c).unwrap_or(&mut []);
-        s.fill(0);
-        for row in rows {
-            for (d, &x) in s.iter_mut().zip(row.iter()) {
-                *d += x.widen(false) as i32;
+    each_agent_batch::<HEAD_BATCH>(ag, cfg, |slots, modes| {
+        let n = slots.len();
+        for ((sl, x), a1) in slots.iter().zip(xt.iter_mut()).zip(at.iter_mut()) {
+            let (a, ins, hist) = (sl.a, sl.ins, sl.hist);
+            let rows = feat.get(ins.range()).unwrap_or(&[]);
+            let s = sum.get_mut(..c).unwrap_or(&mut []);
+            s.fill(0);
+            for row in rows {
+                for (d, &x) in s.iter_mut().zip(row.iter()) {
+                    *d += x.widen(false) as i32;
+                }
             }
+            let div = RoundDiv::new(rows.len() as u32);
+            for (d, &x) in gm.iter_mut().zip(s.iter()) {
+                *d = T::of(af.relu(div.apply(x)));
+            }
+            tap::<O, T, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
+            if !hist.is_empty() {
+                obs.row(Tap::HeadHistory, a, hist);
+            }
+            // (fc1's accumulators in the agent's row of `at`, free until fc2)
+            let ac = a1.get_mut(..h).unwrap_or(&mut []);
+            // W g = (W sum) / n, rounded once: the mean's own rounding (gm, the tap) stays out of the product
+            pooled_product::<K, H>(kernel, &hw.fc1, s, rows.len() as i64 * af.relu_max() as i64, ac);
+            for v in ac.iter_mut() {
+                *v = div.apply(*v);
+            }
+            add_bias(&hw.fc1, ac);
+            history_into(&hw.fc1, c, hist, hist_t.as_ref(), ac);
+            r1.relu_out(kernel, af, ac, hr.get_mut(..h).unwrap_or(&mut []));
+            tap::<O, T, H>(obs, Tap::HeadHidden1, a, hr.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
+            widen_row(hr.get(..h).unwrap_or(&[]), kp, x);
         }
-        let div = RoundDiv::new(rows.len() as u32);
-        for (d, &x) in gm.iter_mut().zip(s.iter()) {
-            *d = T::of(af.relu(div.apply(x)));
+        // fc2 on the batch's h1 rows, one tile product
+        batch_product(kernel, &hw.fc2, kp, n, &xt, &mut at);
+        for ((sl, x), a2) in slots.iter().zip(xt.iter_mut()).zip(at.iter_mut()) {
+            let ac = a2.get_mut(..h).unwrap_or(&mut []);
+            add_bias(&hw.fc2, ac);
+            r2.relu_out(kernel, af, ac, hr.get_mut(..h).unwrap_or(&mut []));
+            tap::<O, T, H>(obs, Tap::HeadHidden2, sl.a, hr.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
+            widen_row(hr.get(..h).unwrap_or(&[]), kp, x);
         }
-        tap::<O, T, W>(obs, Tap::HeadMean, a, head(&gm, c), hw.fc1.q.s_in());
-        if !hist.is_empty() {
-            obs.row(Tap::HeadHistory, a, hist);
-        }
-        let ac = acc.get_mut(..h).unwrap_or(&mut []);
-        // W g = (W sum) / n, rounded once: the mean's own rounding (gm, the tap) stays out of the product
-        pooled_product::<K, H>(kernel, &hw.fc1, s, rows.len() as i64 * af.relu_max() as i64, ac);
-        for v in ac.iter_mut() {
-            *v = div.apply(*v);
-        }
-        add_bias(&hw.fc1, ac);
-        history_into(&hw.fc1, c, hist, hist_t.as_ref(), ac);
-        r1.relu_out(kernel, af, ac, h1.get_mut(..h).unwrap_or(&mut []));
-        tap::<O, T, H>(obs, Tap::HeadHidden1, a, h1.get(..h).unwrap_or(&[]), hw.fc1.q.s_out());
-        affine(kernel, &hw.fc2, &[h1.get(..h).unwrap_or(&[])], ac);
-        r2.relu_out(kernel, af, ac, h2.get_mut(..h).unwrap_or(&mut []));
-        tap::<O, T, H>(obs, Tap::HeadHidden2, a, h2.get(..h).unwrap_or(&[]), hw.fc2.q.s_out());
-        let x = h2.get(..h).unwrap_or(&[]);
-        let k = modes.k;
-        dequantized(kernel, &hw.disp, x, modes.disp.get_mut(..k).unwrap_or(&mut []));
-        obs.row(Tap::HeadDisp, a, modes.disp.get(..k).unwrap_or(&[]));
+        // the output layers on the batch's h2 rows
+        let k = modes.first().map_or(0, |m| m.k);
+        // (fc2's accumulators `at` are free again: the output layers' go there)
+        let out_layer = |l: &Layer<'_>, ot: &mut [[i32; H]; HEAD_BATCH], put: &mut dyn FnMut(usize, &[f32])| {
+            batch_product(kernel, l, kp, n, &xt, ot);
+            let s_in = l.q.s_in();
+            for (b, a) in ot.iter_mut().enumerate().take(n) {
+                let mut v = [0f32; HORIZON * 2];
+                let a = a.get_mut(..l.out().min(HORIZON * 2)).unwrap_or(&mut []);
+                add_bias(l, a);
+                for (o, (d, &x)) in v.iter_mut().zip(a.iter()).enumerate() {
+                    *d = x as f32 * (l.q.w_scale(o) * s_in);
+                }
+                put(b, v.get(..a.len()).unwrap_or(&[]));
+            }
+        };
+        out_layer(&hw.disp, &mut at, &mut |b, v| {
+            if let (Some(m), Some(sl)) = (modes.get_mut(b), slots.get(b)) {
+                let d = m.disp.get_mut(..k).unwrap_or(&mut []);
+                d.iter_mut().zip(v).for_each(|(d, &x)| *d = x);
+                obs.row(Tap::HeadDisp, sl.a, d);
+            }
+        });
         if cfg.mode_scores {
-            dequantized(kernel, &hw.score, x, modes.score.get_mut(..k).unwrap_or(&mut []));
-            obs.row(Tap::HeadScore, a, modes.score.get(..k).unwrap_or(&[]));
+            out_layer(&hw.score, &mut at, &mut |b, v| {
+                if let (Some(m), Some(sl)) = (modes.get_mut(b), slots.get(b)) {
+                    let d = m.score.get_mut(..k).unwrap_or(&mut []);
+                    d.iter_mut().zip(v).for_each(|(d, &x)| *d = x);
+                    obs.row(Tap::HeadScore, sl.a, d);
+                }
+            });
         }
-        for (m, r) in modes.raw.iter_mut().enumerate().take(k) {
-            let flat = r.as_flattened_mut();
-            dequantized(kernel, &traj_mode(&hw.traj, m), x, flat);
-            obs.row(Tap::HeadTraj, a * k + m, flat);
+        for mo in 0..k {
+            out_layer(&traj_mode(&hw.traj, mo), &mut at, &mut |b, v| {
+                if let (Some(m), Some(sl)) = (modes.get_mut(b), slots.get(b)) {
+                    if let Some(r) = m.raw.get_mut(mo) {
+                        let flat = r.as_flattened_mut();
+                        flat.iter_mut().zip(v).for_each(|(d, &x)| *d = x);
+                        obs.row(Tap::HeadTraj, sl.a * k + mo, flat);
+                    }
+                }
+            });
         }
     })
 }
 
-/// `out = W x + b` of an output layer (`out.len()` <= 2T rows) on the `u8` row `x`, dequantized to f32: the int32
-/// accumulator times the row's weight scale times the input scale.
+/// Agents whose head layers after `fc1` run as one tile product: 4 on x86-64 and aarch64 (each weight row read
+/// once for four agents), 1 on the 32-bit microcontroller targets (whose stack budget the batch's rows would
+/// strain: docs/EMBEDDED.md). The results do not depend on it.
+const HEAD_BATCH: usize = if cfg!(any(target_arch = "x86_64", target_arch = "aarch64")) { 4 } else { 1 };
+
+/// `x[..kp]` = the ReLU outputs `r` widened, zero past them.
+#[inline(always)]
+fn widen_row<T: ActWord, const H: usize>(r: &[T], kp: usize, x: &mut [i16; H]) {
+    let x = x.get_mut(..kp).unwrap_or(&mut []);
+    x.fill(0);
+    for (d, &v) in x.iter_mut().zip(r) {
+        *d = v.widen(false);
+    }
+}
+
+/// `acc[b][..rows] = W[.., ..kp] x[b]` (no bias) for the first `n` rows of the batch, the `rows` of `l` at most
+/// `H`: one tile product of [`HEAD_BATCH`] rows where the batch is full, else row by row.
 #[cfg_attr(target_arch = "x86_64", inline(always))]
-fn dequantized<K: Kernel, T: ActWord>(kernel: &K, l: &Layer<'_>, x: &[T], out: &mut [f32]) {
-    let mut a = [0i32; HORIZON * 2];
-    let a = a.get_mut(..out.len()).unwrap_or(&mut []);
-    affine(kernel, l, &[x], a);
-    let s_in = l.q.s_in();
-    for (o, (d, &v)) in out.iter_mut().zip(a.iter()).enumerate() {
-        *d = v as f32 * (l.q.w_scale(o) * s_in);
+fn batch_product<K: Kernel, const H: usize>(
+    kernel: &K,
+    l: &Layer<'_>,
+    kp: usize,
+    n: usize,
+    x: &[[i16; H]; HEAD_BATCH],
+    acc: &mut [[i32; H]; HEAD_BATCH],
+) {
+    let rows = l.out().min(H);
+    for a in acc.iter_mut() {
+        if let Some(a) = a.get_mut(..rows) {
+            a.fill(0);
+        }
+    }
+    let spec = TileSpec { w: &l.weight, k0: 0, kp, rows, xstride: H, astride: H };
+    let (xs, ac) = (x.as_flattened(), acc.as_flattened_mut());
+    if n == HEAD_BATCH {
+        kernel.tile_i8::<HEAD_BATCH>(&spec, xs, ac);
+    } else {
+        for p in 0..n {
+            let xp = xs.get(p * H..).unwrap_or(&[]);
+            let ap = ac.get_mut(p * H..).unwrap_or(&mut []);
+            kernel.tile_i8::<1>(&spec, xp, ap);
+        }
     }
 }
 
