@@ -810,31 +810,33 @@ pub(crate) fn head_run<K: Kernel, O: Observer, T: ActWord, const W: usize, const
             }
         };
         out_layer(&hw.disp, &mut at, &mut |b, v| {
-            if let (Some(m), Some(sl)) = (modes.get_mut(b), slots.get(b)) {
-                let d = m.disp.get_mut(..k).unwrap_or(&mut []);
-                d.iter_mut().zip(v).for_each(|(d, &x)| *d = x);
-                obs.row(Tap::HeadDisp, sl.a, d);
+            if let Some(m) = modes.get_mut(b) {
+                m.disp.iter_mut().take(k).zip(v).for_each(|(d, &x)| *d = x);
             }
         });
         if cfg.mode_scores {
             out_layer(&hw.score, &mut at, &mut |b, v| {
-                if let (Some(m), Some(sl)) = (modes.get_mut(b), slots.get(b)) {
-                    let d = m.score.get_mut(..k).unwrap_or(&mut []);
-                    d.iter_mut().zip(v).for_each(|(d, &x)| *d = x);
-                    obs.row(Tap::HeadScore, sl.a, d);
+                if let Some(m) = modes.get_mut(b) {
+                    m.score.iter_mut().take(k).zip(v).for_each(|(d, &x)| *d = x);
                 }
             });
         }
         for mo in 0..k {
             out_layer(&traj_mode(&hw.traj, mo), &mut at, &mut |b, v| {
-                if let (Some(m), Some(sl)) = (modes.get_mut(b), slots.get(b)) {
-                    if let Some(r) = m.raw.get_mut(mo) {
-                        let flat = r.as_flattened_mut();
-                        flat.iter_mut().zip(v).for_each(|(d, &x)| *d = x);
-                        obs.row(Tap::HeadTraj, sl.a * k + mo, flat);
-                    }
+                if let Some(r) = modes.get_mut(b).and_then(|m| m.raw.get_mut(mo)) {
+                    r.as_flattened_mut().iter_mut().zip(v).for_each(|(d, &x)| *d = x);
                 }
             });
+        }
+        // the outputs' taps agent by agent (each tap's rows in index order, as the f32 head reports them)
+        for (sl, m) in slots.iter().zip(modes.iter()) {
+            obs.row(Tap::HeadDisp, sl.a, m.disp.get(..k).unwrap_or(&[]));
+            if cfg.mode_scores {
+                obs.row(Tap::HeadScore, sl.a, m.score.get(..k).unwrap_or(&[]));
+            }
+            for (mo, r) in m.raw.iter().enumerate().take(k) {
+                obs.row(Tap::HeadTraj, sl.a * k + mo, r.as_flattened());
+            }
         }
     })
 }
