@@ -225,15 +225,7 @@ impl<const W: usize> Tile<W> {
         let (xs, acc) = (self.x.as_flattened(), self.acc.as_flattened_mut());
         let rows = rows.min(W);
         let spec = TileSpec { w, k0, kp, rows, xstride: 2 * W, astride: W };
-        if m == TILE {
-            kernel.tile_i8::<TILE>(&spec, xs, acc);
-        } else {
-            for p in 0..m {
-                let x = xs.get(p * 2 * W..).unwrap_or(&[]);
-                let a = acc.get_mut(p * W..).unwrap_or(&mut []);
-                kernel.tile_i8::<1>(&spec, x, a);
-            }
-        }
+        rows_product::<K, TILE>(kernel, &spec, xs, acc, m);
     }
 
     /// `acc[p][..rows] = W[.., k0 .. k0 + kp] x[p] + b` (saturating bias add) for rows `p < m`.
@@ -874,14 +866,20 @@ fn batch_product<K: Kernel, const H: usize>(
         }
     }
     let spec = TileSpec { w: &l.weight, k0: 0, kp, rows, xstride: H, astride: H };
-    let (xs, ac) = (x.as_flattened(), acc.as_flattened_mut());
-    if n == HEAD_BATCH {
-        kernel.tile_i8::<HEAD_BATCH>(&spec, xs, ac);
+    rows_product::<K, HEAD_BATCH>(kernel, &spec, x.as_flattened(), acc.as_flattened_mut(), n);
+}
+
+/// The tile product of `spec` for the first `m` of `N` input rows: one product of `N` rows where all are wanted,
+/// else row by row (each row at `p * xstride` of `x`, its accumulators at `p * astride` of `acc`).
+#[inline(always)]
+fn rows_product<K: Kernel, const N: usize>(kernel: &K, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32], m: usize) {
+    if m == N {
+        kernel.tile_i8::<N>(spec, x, acc);
     } else {
-        for p in 0..n {
-            let xp = xs.get(p * H..).unwrap_or(&[]);
-            let ap = ac.get_mut(p * H..).unwrap_or(&mut []);
-            kernel.tile_i8::<1>(&spec, xp, ap);
+        for p in 0..m.min(N) {
+            let xp = x.get(p * spec.xstride..).unwrap_or(&[]);
+            let ap = acc.get_mut(p * spec.astride..).unwrap_or(&mut []);
+            kernel.tile_i8::<1>(spec, xp, ap);
         }
     }
 }
