@@ -607,7 +607,7 @@ mod tests {
             // cover both kernels, one row and several, an offset column start and a tail
             &[(1, 8, 0), (5, 40, 3)]
         } else {
-            &[(1, 8, 0), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0)]
+            &[(1, 8, 0), (64, 64, 0), (64, 66, 2), (33, 128, 0), (7, 300, 5), (60, 128, 0), (12, 300, 5), (9, 40, 0)]
         };
         for &(rows, cols, k0) in shapes {
             let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| next() as u8).collect();
@@ -632,27 +632,33 @@ mod tests {
                     (0..k).map(|j| (w[o * cols + k0 + j] as i8 as i64) * x[p * stride + j] as i64).sum()
                 };
                 let spec = TileSpec { w: &m, k0, kp, rows, xstride: stride, astride: rows };
-                // every kernel of this build, a whole tile and row by row
-                // a whole tile, row by row, and in pairs of rows (the AVX2 kernel widens the weights in registers for
-                // one or two rows and into a buffer for more)
-                type One<'a> = &'a dyn Fn(usize, &mut [i32]);
-                let check = |name: &str, tile: &dyn Fn(&mut [i32]), one: One<'_>, two: One<'_>| {
+                // every kernel of this build: a whole tile, row by row, in pairs and in fours of rows (the AVX2
+                // kernel widens the weights in registers for one or two rows, and for more transposes them into a
+                // buffer with the output channels in the lanes: groups of eight output rows, then four, then one)
+                type Part<'a> = &'a dyn Fn(usize, &mut [i32]);
+                let check = |name: &str, tile: &dyn Fn(&mut [i32]), parts: [(usize, Part<'_>); 3]| {
                     let mut a = std::vec![7i32; TILE * rows];
                     tile(&mut a);
-                    let mut c1 = std::vec![7i32; TILE * rows];
-                    let mut c2 = std::vec![7i32; TILE * rows];
-                    for p in 0..TILE {
-                        one(p, &mut c1[p * rows..]);
-                    }
-                    for p in (0..TILE).step_by(2) {
-                        two(p, &mut c2[p * rows..]);
-                    }
                     for p in 0..TILE {
                         for o in 0..rows {
                             let want = 7 + naive(p, o);
                             assert_eq!(a[p * rows + o] as i64, want, "{name} rows {rows} cols {cols} kp {kp}");
-                            assert_eq!(c1[p * rows + o] as i64, want, "{name} N=1 rows {rows} cols {cols} kp {kp}");
-                            assert_eq!(c2[p * rows + o] as i64, want, "{name} N=2 rows {rows} cols {cols} kp {kp}");
+                        }
+                    }
+                    for (n, part) in parts {
+                        let mut c = std::vec![7i32; TILE * rows];
+                        for p in (0..TILE).step_by(n) {
+                            part(p, &mut c[p * rows..]);
+                        }
+                        for p in 0..TILE {
+                            for o in 0..rows {
+                                let want = 7 + naive(p, o);
+                                assert_eq!(
+                                    c[p * rows + o] as i64,
+                                    want,
+                                    "{name} N={n} rows {rows} cols {cols} kp {kp}"
+                                );
+                            }
                         }
                     }
                 };
@@ -661,8 +667,11 @@ mod tests {
                         check(
                             stringify!($k),
                             &|a| $k.tile_i8::<TILE>(&spec, &x, a),
-                            &|p, a| $k.tile_i8::<1>(&spec, &x[p * stride..], a),
-                            &|p, a| $k.tile_i8::<2>(&spec, &x[p * stride..], a),
+                            [
+                                (1, &|p, a| $k.tile_i8::<1>(&spec, &x[p * stride..], a)),
+                                (2, &|p, a| $k.tile_i8::<2>(&spec, &x[p * stride..], a)),
+                                (4, &|p, a| $k.tile_i8::<4>(&spec, &x[p * stride..], a)),
+                            ],
                         );
                     )*};
                 }

@@ -149,8 +149,9 @@ mod detect {
 /// SIMD dot products of one widened weight row with `N` input rows (`None`: not for these lengths; the caller
 /// then takes the portable loop).
 mod simd {
-    /// The tile product ([`super::tile_core`]) compiled for AVX2: the weight widening in 256-bit registers and
-    /// the dot products of [`dots_avx2`] (SSE2 [`dots_sse2`] for a length that is a multiple of 8 but not 16).
+    /// The tile product compiled for AVX2: [`lanes`] for whole tiles, [`grouped_wide`] / [`grouped`] for groups of
+    /// four output rows, and for the rows left [`super::tile_core`] with the dot products of [`dots_avx2`] (SSE2
+    /// [`dots_sse2`] for a length that is a multiple of 8 but not 16).
     ///
     /// # Safety
     /// The CPU must run AVX2 (`super::avx2_available()`).
@@ -159,15 +160,27 @@ mod simd {
     #[inline]
     pub(super) unsafe fn tile_avx2<const N: usize>(spec: &super::TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         let rows = spec.rows.min(spec.w.rows());
-        // SAFETY: the CPU runs AVX2 (this function's contract), all `grouped` requires.
-        let done = unsafe {
-            if N > 2 {
-                grouped_wide::<N>(spec, rows, x, acc)
-            } else {
-                grouped::<N>(spec, rows, x, acc)
+        // a whole tile (N >= 8 input rows): groups of eight output rows with the outputs in the lanes (`lanes`), the
+        // rest in groups of four (`grouped_wide`); 3 to 7 input rows (the head's batches): groups of four with the
+        // weights widened into a buffer; one or two: groups of four widened in registers (`grouped`). Measured in
+        // docs/PERFORMANCE.md ("Output channels in the lanes").
+        let mut done = 0;
+        if N >= L {
+            // SAFETY: the CPU runs AVX2 (this function's contract), all `lanes` requires.
+            done = unsafe { lanes::<N>(spec, rows, x, acc) };
+        }
+        if N > 2 && done < rows {
+            let w = spec.w.row_block(done, rows - done);
+            let rest = super::TileSpec { w: &w, rows: rows - done, ..*spec };
+            if let Some(acc) = acc.get_mut(done..) {
+                // SAFETY: as above, all `grouped_wide` requires.
+                done += unsafe { grouped_wide::<N>(&rest, rows - done, x, acc) };
             }
-        };
-        // the output rows `grouped` left (fewer than a group, or all of them for lengths it does not take), one
+        } else if N <= 2 {
+            // SAFETY: as above, all `grouped` requires.
+            done = unsafe { grouped::<N>(spec, rows, x, acc) };
+        }
+        // the output rows the groups left (fewer than a group, or all of them for lengths they do not take), one
         // weight row at a time
         if done < rows {
             let w = spec.w.row_block(done, rows - done);
@@ -347,6 +360,188 @@ mod simd {
             kb += len;
         }
         groups * G
+    }
+
+    /// Output rows per group of [`lanes`]: eight, one per i32 lane of a 256-bit register.
+    const L: usize = 8;
+
+    /// The tile product for the output rows `0 .. rows / L * L` in groups of [`L`] with the output channels in the
+    /// vector lanes: per pass of up to [`KB`] columns and per group of eight weight rows, the rows' columns are
+    /// widened and transposed once into `buf` (for each pair of columns one 256-bit register holding the eight
+    /// rows' pairs of weights: [`pack8x16`]), then for each of the `N` input rows one accumulator register of the
+    /// eight outputs gathers `vpmaddwd(weights of the pair, the input pair broadcast)` pair by pair: no horizontal
+    /// reduction, one 256-bit add into `acc` per input row and group. Chunks past the matrix's columns have zero
+    /// weights and are skipped; a last chunk of fewer than 16 columns goes through a zero-padded copy. Returns the
+    /// output rows done: 0 (nothing added) unless `kp` is a multiple of 16 and every input row holds `kp` columns.
+    /// The same exact sums as the portable loop (integer additions in another order).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn lanes<const N: usize>(spec: &super::TileSpec<'_, '_>, rows: usize, x: &[i16], acc: &mut [i32]) -> usize {
+        use core::arch::x86_64::{
+            __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_si256,
+        };
+        let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
+        if kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
+            return 0;
+        }
+        let groups = rows / L;
+        // per pair of columns `j` of the pass, `buf[16 j .. 16 j + 16]`: the eight rows' weights of the pair. Not
+        // initialised (zeroing 4 KiB per tile product measured slower): every value read below was written first
+        // for the same group (the first `8 used` of them: the whole chunks, then the tail chunk).
+        let mut buf = core::mem::MaybeUninit::<[i16; KB * L]>::uninit();
+        let bp = buf.as_mut_ptr().cast::<i16>();
+        let mut tail = [[0u8; 16]; L];
+        let mut kb = 0;
+        while kb < kp {
+            let len = (kp - kb).min(KB);
+            // every row is long enough (checked above), so no input row is empty
+            let xr: [&[i16]; N] =
+                core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+            // the weight columns of this pass inside the matrix: `full` of them in whole chunks of 16, the rest (if
+            // any) in one chunk through `tail`; `used` columns multiplied (the chunks past the matrix are zero)
+            let real = w.cols().saturating_sub(k0 + kb).min(len);
+            let full = real / 16 * 16;
+            let used = real.div_ceil(16) * 16;
+            for g in 0..groups {
+                let o = g * L;
+                let mut wr: [&[u8]; L] = [&[]; L];
+                for (j, r) in wr.iter_mut().enumerate() {
+                    *r = w.row_i8(o + j).get(k0 + kb..k0 + kb + real).unwrap_or(&[]);
+                }
+                if wr.iter().any(|r| r.len() < real) {
+                    // not an int8 matrix of these rows (the caller checked): nothing to add
+                    continue;
+                }
+                let mut c = 0;
+                while c < full {
+                    // SAFETY: AVX2 (this function's contract); `c + 16 <= full <= real <= r.len()` for every row,
+                    // and `buf` holds `8 (c + 16) <= 8 KB` values.
+                    unsafe { pack8x16(&wr, c, bp.add(8 * c)) };
+                    c += 16;
+                }
+                if full < real {
+                    for (t, r) in tail.iter_mut().zip(&wr) {
+                        t.fill(0);
+                        for (d, &v) in t.iter_mut().zip(r.get(full..).unwrap_or(&[])) {
+                            *d = v;
+                        }
+                    }
+                    let mut tr: [&[u8]; L] = [&[]; L];
+                    for (r, t) in tr.iter_mut().zip(&tail) {
+                        *r = t;
+                    }
+                    // SAFETY: AVX2; each `tail` row holds 16 bytes, and `buf` holds `8 (full + 16) = 8 used <= 8 KB`
+                    // values.
+                    unsafe { pack8x16(&tr, 0, bp.add(8 * full)) };
+                }
+                // SAFETY: AVX2 (this function's contract). Each weight load reads 16 i16 of `buf` at `16 j` with
+                // `j < used / 2`, so `16 j + 16 <= 8 used <= 8 KB`, written above for this group; each input load 2
+                // i16 at `2 j + 2 <= used <= len`, inside each input row (`len` long).
+                let sums: [__m256i; N] = unsafe {
+                    let mut a = [_mm256_setzero_si256(); N];
+                    for j in 0..used / 2 {
+                        let wv = _mm256_loadu_si256(bp.add(16 * j).cast::<__m256i>());
+                        for (a, xp) in a.iter_mut().zip(&xr) {
+                            let pair = xp.as_ptr().add(2 * j).cast::<i32>().read_unaligned();
+                            *a = _mm256_add_epi32(*a, _mm256_madd_epi16(wv, _mm256_set1_epi32(pair)));
+                        }
+                    }
+                    a
+                };
+                for (p, s) in sums.iter().enumerate() {
+                    // SAFETY: AVX2 (this function's contract).
+                    unsafe { add8(acc, p * astride + o, *s) };
+                }
+            }
+            kb += len;
+        }
+        groups * L
+    }
+
+    /// Columns `c .. c + 16` of the eight weight rows `wr`, widened to i16 and transposed into the 128 values at
+    /// `d`: for each pair `j < 8` of those columns, `d[16 j ..][2 r ..= 2 r + 1]` = row `r`'s two weights (an
+    /// 8 x 8 transpose of 32-bit pairs: `vpunpck{l,h}dq`, `vpunpck{l,h}qdq`, `vperm2i128`).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; `c + 16 <= wr[r].len()` for every row; `d` valid for 128 i16 writes.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn pack8x16(wr: &[&[u8]; L], c: usize, d: *mut i16) {
+        use core::arch::x86_64::{
+            __m128i, __m256i, _mm256_cvtepi8_epi16, _mm256_permute2x128_si256, _mm256_storeu_si256,
+            _mm256_unpackhi_epi32, _mm256_unpackhi_epi64, _mm256_unpacklo_epi32, _mm256_unpacklo_epi64,
+            _mm_loadu_si128,
+        };
+        // SAFETY: AVX2 (this function's contract); each load reads 16 bytes of a row at `c` (`c + 16` inside it),
+        // each store 16 i16 at `d + 16 j`, `j < 8` (128 values valid at `d`).
+        unsafe {
+            // r[i]: row i's eight pairs p0..p7 (32-bit elements)
+            let r: [__m256i; L] = core::array::from_fn(|i| {
+                _mm256_cvtepi8_epi16(_mm_loadu_si128(wr[i].as_ptr().add(c).cast::<__m128i>()))
+            });
+            // [r0p0 r1p0 r0p1 r1p1 | r0p4 r1p4 r0p5 r1p5] and the like
+            let t0 = _mm256_unpacklo_epi32(r[0], r[1]);
+            let t1 = _mm256_unpackhi_epi32(r[0], r[1]);
+            let t2 = _mm256_unpacklo_epi32(r[2], r[3]);
+            let t3 = _mm256_unpackhi_epi32(r[2], r[3]);
+            let t4 = _mm256_unpacklo_epi32(r[4], r[5]);
+            let t5 = _mm256_unpackhi_epi32(r[4], r[5]);
+            let t6 = _mm256_unpacklo_epi32(r[6], r[7]);
+            let t7 = _mm256_unpackhi_epi32(r[6], r[7]);
+            // [r0..r3 of p0 | r0..r3 of p4], p1 | p5, p2 | p6, p3 | p7; then the same of rows 4..7
+            let u = [
+                _mm256_unpacklo_epi64(t0, t2),
+                _mm256_unpackhi_epi64(t0, t2),
+                _mm256_unpacklo_epi64(t1, t3),
+                _mm256_unpackhi_epi64(t1, t3),
+            ];
+            let v = [
+                _mm256_unpacklo_epi64(t4, t6),
+                _mm256_unpackhi_epi64(t4, t6),
+                _mm256_unpacklo_epi64(t5, t7),
+                _mm256_unpackhi_epi64(t5, t7),
+            ];
+            for j in 0..4 {
+                _mm256_storeu_si256(d.add(16 * j).cast::<__m256i>(), _mm256_permute2x128_si256::<0x20>(u[j], v[j]));
+                _mm256_storeu_si256(
+                    d.add(16 * (j + 4)).cast::<__m256i>(),
+                    _mm256_permute2x128_si256::<0x31>(u[j], v[j]),
+                );
+            }
+        }
+    }
+
+    /// `acc[i .. i + 8] += s` (the elements inside `acc`).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn add8(acc: &mut [i32], i: usize, s: core::arch::x86_64::__m256i) {
+        use core::arch::x86_64::{__m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_storeu_si256};
+        match acc.get_mut(i..i + 8) {
+            // SAFETY: `d` is 8 i32 (32 bytes): the unaligned load and store stay inside it.
+            Some(d) => unsafe {
+                let v = _mm256_loadu_si256(d.as_ptr().cast::<__m256i>());
+                _mm256_storeu_si256(d.as_mut_ptr().cast::<__m256i>(), _mm256_add_epi32(v, s));
+            },
+            None => {
+                let mut t = [0i32; 8];
+                // SAFETY: `t` is 8 i32 (32 bytes).
+                unsafe { _mm256_storeu_si256(t.as_mut_ptr().cast::<__m256i>(), s) };
+                for (k, v) in t.iter().enumerate() {
+                    if let Some(a) = acc.get_mut(i + k) {
+                        *a += v;
+                    }
+                }
+            }
+        }
     }
 
     /// The groups of [`G`] output rows that [`grouped`] and [`grouped_wide`] take: `rows / G`, or 0 unless `kp` is a
