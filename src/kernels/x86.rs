@@ -473,17 +473,18 @@ mod simd {
     #[inline]
     unsafe fn pack8x16(wr: &[&[u8]; L], c: usize, d: *mut i16) {
         use core::arch::x86_64::{
-            __m128i, __m256i, _mm256_cvtepi8_epi16, _mm256_permute2x128_si256, _mm256_storeu_si256,
-            _mm256_unpackhi_epi32, _mm256_unpackhi_epi64, _mm256_unpacklo_epi32, _mm256_unpacklo_epi64,
-            _mm_loadu_si128,
+            __m128i, __m256i, _mm256_cvtepi8_epi16, _mm256_permute2x128_si256, _mm256_setzero_si256,
+            _mm256_storeu_si256, _mm256_unpackhi_epi32, _mm256_unpackhi_epi64, _mm256_unpacklo_epi32,
+            _mm256_unpacklo_epi64, _mm_loadu_si128,
         };
         // SAFETY: AVX2 (this function's contract); each load reads 16 bytes of a row at `c` (`c + 16` inside it),
         // each store 16 i16 at `d + 16 j`, `j < 8` (128 values valid at `d`).
         unsafe {
             // r[i]: row i's eight pairs p0..p7 (32-bit elements)
-            let r: [__m256i; L] = core::array::from_fn(|i| {
-                _mm256_cvtepi8_epi16(_mm_loadu_si128(wr[i].as_ptr().add(c).cast::<__m128i>()))
-            });
+            let mut r = [_mm256_setzero_si256(); L];
+            for (v, row) in r.iter_mut().zip(wr) {
+                *v = _mm256_cvtepi8_epi16(_mm_loadu_si128(row.as_ptr().add(c).cast::<__m128i>()));
+            }
             // [r0p0 r1p0 r0p1 r1p1 | r0p4 r1p4 r0p5 r1p5] and the like
             let t0 = _mm256_unpacklo_epi32(r[0], r[1]);
             let t1 = _mm256_unpackhi_epi32(r[0], r[1]);
@@ -506,12 +507,9 @@ mod simd {
                 _mm256_unpacklo_epi64(t5, t7),
                 _mm256_unpackhi_epi64(t5, t7),
             ];
-            for j in 0..4 {
-                _mm256_storeu_si256(d.add(16 * j).cast::<__m256i>(), _mm256_permute2x128_si256::<0x20>(u[j], v[j]));
-                _mm256_storeu_si256(
-                    d.add(16 * (j + 4)).cast::<__m256i>(),
-                    _mm256_permute2x128_si256::<0x31>(u[j], v[j]),
-                );
+            for (j, (&u, &v)) in u.iter().zip(&v).enumerate() {
+                _mm256_storeu_si256(d.add(16 * j).cast::<__m256i>(), _mm256_permute2x128_si256::<0x20>(u, v));
+                _mm256_storeu_si256(d.add(16 * (j + 4)).cast::<__m256i>(), _mm256_permute2x128_si256::<0x31>(u, v));
             }
         }
     }
