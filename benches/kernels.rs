@@ -18,6 +18,9 @@
 //! - `attainable_i8_tile`: the ceiling of that kernel form, i.e. its inner loop alone: weights already widened
 //!   to i16 (outside the timing), `TILE` input rows, 16 i32 lanes of i16 products (`pmaddwd` after LLVM's
 //!   reduction rewrite), 64 x 64.
+//! - `o8i4_prepacked_i8_tile/RxC` (x86-64 with AVX2, rows a multiple of 8): the tile product on weights packed
+//!   beforehand in blocks of 8 output rows x 4 columns (module `o8i4`; checked against `Native` before timing): the
+//!   kernel a converter-packed blob would allow (docs/PERFORMANCE.md, "Output channels in the lanes").
 
 use criterion::{black_box, BenchmarkId, Criterion, Throughput};
 use tpcn::kernels::{padded, DType, Kernel, Matrix, Native, Portable, TileSpec, TILE};
@@ -38,6 +41,61 @@ fn tile_bench<K: Kernel>(
             acc[0]
         })
     });
+}
+
+/// The layout proposed for int8 weights in the blob (docs/PERFORMANCE.md, "Output channels in the lanes"): blocks
+/// of 8 output rows x 4 columns, 32 bytes each (`W[o, k]` at `((o / 8) * ceil(cols / 4) + k / 4) * 32 + (o % 8) * 4 +
+/// k % 4`, zero-padded), and an AVX2 tile product that reads it as it is: the input quad broadcast (`vpbroadcastq`),
+/// two `vpmaddwd` per quad and 4 input rows into 2 x 4 accumulators of the 8 outputs (two lanes per output, added
+/// once at the end). Bench-only: the core's blob keeps row-major int8 weights.
+#[cfg(target_arch = "x86_64")]
+mod o8i4 {
+    use std::arch::x86_64::*;
+
+    /// `w` row-major `[rows, cols]` in the o8i4 layout.
+    pub fn pack(w: &[u8], rows: usize, cols: usize) -> Vec<u8> {
+        let kq = cols.div_ceil(4);
+        let mut p = vec![0u8; rows.div_ceil(8) * kq * 32];
+        for o in 0..rows {
+            for k in 0..cols {
+                p[((o / 8) * kq + k / 4) * 32 + (o % 8) * 4 + k % 4] = w[o * cols + k];
+            }
+        }
+        p
+    }
+
+    /// `acc[r * astride + o] += sum_k W[o, k] x[r * xs + k]` for 8 input rows (`cols` a multiple of 4, `rows` of 8).
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; `p` from [`pack`] of `[rows, cols]`, `x` holds `8 xs` values, `acc` `8 astride`.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn tile8(p: &[u8], rows: usize, cols: usize, x: &[i16], xs: usize, acc: &mut [i32], astride: usize) {
+        let kq = cols / 4;
+        assert!(cols % 4 == 0 && rows % 8 == 0 && p.len() >= rows / 8 * kq * 32);
+        assert!(x.len() >= 7 * xs + cols && acc.len() >= 7 * astride + rows);
+        for ob in 0..rows / 8 {
+            let wp = p.as_ptr().add(ob * kq * 32);
+            for rg in 0..2 {
+                let mut a = [[_mm256_setzero_si256(); 2]; 4];
+                let xp = x.as_ptr().add(rg * 4 * xs);
+                for q in 0..kq {
+                    let lo = _mm256_cvtepi8_epi16(_mm_loadu_si128(wp.add(q * 32).cast()));
+                    let hi = _mm256_cvtepi8_epi16(_mm_loadu_si128(wp.add(q * 32 + 16).cast()));
+                    for (r, a) in a.iter_mut().enumerate() {
+                        let b = _mm256_set1_epi64x(xp.add(r * xs + 4 * q).cast::<i64>().read_unaligned());
+                        a[0] = _mm256_add_epi32(a[0], _mm256_madd_epi16(lo, b));
+                        a[1] = _mm256_add_epi32(a[1], _mm256_madd_epi16(hi, b));
+                    }
+                }
+                for (r, a) in a.iter().enumerate() {
+                    // [o0 o1 o4 o5 | o2 o3 o6 o7] -> [o0 .. o7]
+                    let h = _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_hadd_epi32(a[0], a[1]));
+                    let d = acc.as_mut_ptr().add((rg * 4 + r) * astride + ob * 8);
+                    _mm256_storeu_si256(d.cast(), _mm256_add_epi32(_mm256_loadu_si256(d.cast()), h));
+                }
+            }
+        }
+    }
 }
 
 /// The exact-int8 peak of x86-64 SIMD: `n` rounds of twelve independent `acc = acc + madd(acc, m)` chains
@@ -156,6 +214,24 @@ fn main() {
         #[cfg(target_arch = "x86_64")]
         tile_bench(&mut g, "sse2_i8_tile", &tpcn::kernels::Sse2, &shape, &spec, &x, &mut acc);
         tile_bench(&mut g, "portable_i8_tile", &Portable, &shape, &spec, &x, &mut acc);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && rows % 8 == 0 {
+            let p = o8i4::pack(&w, rows, cols);
+            // the same sums as the core's kernel (checked once, before timing)
+            let mut want = vec![0i32; TILE * rows];
+            Native.tile_i8::<TILE>(&spec, &x, &mut want);
+            let mut got = vec![0i32; TILE * rows];
+            // SAFETY: AVX2 detected above; `p` packed from `[rows, cols]`, `x` and `acc` hold 8 rows.
+            unsafe { o8i4::tile8(&p, rows, cols, &x, kp, &mut got, rows) };
+            assert_eq!(got, want, "o8i4 tile product {shape}");
+            g.bench_function(BenchmarkId::new("o8i4_prepacked_i8_tile", &shape), |b| {
+                // SAFETY: as above.
+                b.iter(|| unsafe {
+                    o8i4::tile8(black_box(&p), rows, cols, black_box(&x), kp, &mut acc, rows);
+                    acc[0]
+                })
+            });
+        }
     }
     #[cfg(target_arch = "x86_64")]
     {
