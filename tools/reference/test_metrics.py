@@ -113,6 +113,35 @@ def test_rejects_bad_input():
         raise AssertionError("mismatched horizons must be rejected")
 
 
+def test_ensemble_combinations():
+    import ensemble
+
+    # three straight modes ending at x = 0, 1 and 10 m; probabilities 0.5, 0.3, 0.2
+    t = np.stack([straight(e / 30.0, 0.0) for e in (0.0, 1.0, 10.0)])
+    p = np.array([0.5, 0.3, 0.2])
+    # r = 2: mode 1 lies within 2 m of mode 0, so the picks are 0 and 2; with r = 0.5 they are 0 and 1
+    assert ensemble.nms(t, p, 2, 2.0) == [0, 2]
+    assert ensemble.nms(t, p, 2, 0.5) == [0, 1]
+    # nms filled up past the radius: all three within 20 m of each other, k = 2 -> the two most probable
+    assert ensemble.nms(t, p, 2, 20.0) == [0, 1]
+    # cluster without iterations: centres 0 and 2, mode 1 nearest to centre 0 -> masses 0.8 and 0.2
+    c, w = ensemble.cluster(t, p, 2, 2.0, 0)
+    close(float(w[0]), 0.8)
+    close(float(w[1]), 0.2)
+    close(float(c[0, -1, 0]), 0.0)
+    # one k-means round: centre 0 moves to the weighted mean of its modes' endpoints (0.5 * 0 + 0.3 * 1) / 0.8
+    c, w = ensemble.cluster(t, p, 2, 2.0, 1)
+    close(float(c[0, -1, 0]), 0.375)
+    close(float(c[1, -1, 0]), 10.0)
+    # match: the second member's modes are the first's in reverse order, shifted 1 m in y: matched back to the
+    # first's order, the average is 0.5 m off in y and the probabilities are averaged pairwise
+    t2 = t[::-1] + np.array([0.0, 1.0])
+    p2 = np.array([0.1, 0.6, 0.3])
+    m, q = ensemble.match([(t, p), (t2, p2)])
+    assert np.allclose(m, t + np.array([0.0, 0.5]))
+    assert np.allclose(q, [(0.5 + 0.3) / 2, (0.3 + 0.6) / 2, (0.2 + 0.1) / 2])
+
+
 if __name__ == "__main__":
     tests = [v for k, v in sorted(globals().items()) if k.startswith("test_") and callable(v)]
     for t in tests:
