@@ -243,18 +243,14 @@ mod simd {
         x: &[i16],
         acc: &mut [i32],
     ) -> usize {
-        let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
-        let groups = groups::<N>(spec, rows, x);
+        let super::TileSpec { w, k0, kp, astride, .. } = *spec;
+        let groups = groups::<N, G>(spec, rows, x);
         let mut tail = [[0i16; 16]; G];
         let mut kb = 0;
         while kb < kp {
-            let len = (kp - kb).min(KB);
-            // every row is long enough (checked above), so no input row is empty
-            let xr: [&[i16]; N] =
-                core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+            let (xr, len, real) = pass::<N>(spec, x, kb);
             // the weight columns of this pass inside the matrix: `full` of them in whole chunks of 16, the rest (if
             // any) in one chunk through `tail`
-            let real = w.cols().saturating_sub(k0 + kb).min(len);
             let full = real / 16 * 16;
             for g in 0..groups {
                 let o = g * G;
@@ -314,17 +310,13 @@ mod simd {
         x: &[i16],
         acc: &mut [i32],
     ) -> usize {
-        let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
-        let groups = groups::<N>(spec, rows, x);
+        let super::TileSpec { w, k0, kp, astride, .. } = *spec;
+        let groups = groups::<N, G>(spec, rows, x);
         let mut wb = [[0i16; KB]; G];
         let mut kb = 0;
         while kb < kp {
-            let len = (kp - kb).min(KB);
-            // every row is long enough (checked above), so no input row is empty
-            let xr: [&[i16]; N] =
-                core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
-            // the weight columns of this pass inside the matrix; the columns past it are zero, set once per pass
-            let real = w.cols().saturating_sub(k0 + kb).min(len);
+            let (xr, len, real) = pass::<N>(spec, x, kb);
+            // the columns past the matrix are zero, set once per pass
             for r in wb.iter_mut() {
                 if let Some(pad) = r.get_mut(real..len) {
                     pad.fill(0);
@@ -384,11 +376,8 @@ mod simd {
         use core::arch::x86_64::{
             __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_si256,
         };
-        let super::TileSpec { w, k0, kp, xstride, astride, .. } = *spec;
-        if kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
-            return 0;
-        }
-        let groups = rows / L;
+        let super::TileSpec { w, k0, kp, astride, .. } = *spec;
+        let groups = groups::<N, L>(spec, rows, x);
         // per pair of columns `j` of the pass, `buf[16 j .. 16 j + 16]`: the eight rows' weights of the pair. Not
         // initialised (zeroing 4 KiB per tile product measured slower): every value read below was written first
         // for the same group (the first `8 used` of them: the whole chunks, then the tail chunk).
@@ -397,13 +386,9 @@ mod simd {
         let mut tail = [[0u8; 16]; L];
         let mut kb = 0;
         while kb < kp {
-            let len = (kp - kb).min(KB);
-            // every row is long enough (checked above), so no input row is empty
-            let xr: [&[i16]; N] =
-                core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+            let (xr, len, real) = pass::<N>(spec, x, kb);
             // the weight columns of this pass inside the matrix: `full` of them in whole chunks of 16, the rest (if
             // any) in one chunk through `tail`; `used` columns multiplied (the chunks past the matrix are zero)
-            let real = w.cols().saturating_sub(k0 + kb).min(len);
             let full = real / 16 * 16;
             let used = real.div_ceil(16) * 16;
             for g in 0..groups {
@@ -514,7 +499,7 @@ mod simd {
         }
     }
 
-    /// `acc[i .. i + 8] += s` (the elements inside `acc`).
+    /// `acc[i .. i + 8] += s` (the elements inside `acc`): [`add4`] of its two halves.
     ///
     /// # Safety
     /// The CPU must run AVX2.
@@ -522,35 +507,37 @@ mod simd {
     #[target_feature(enable = "avx2")]
     #[inline]
     unsafe fn add8(acc: &mut [i32], i: usize, s: core::arch::x86_64::__m256i) {
-        use core::arch::x86_64::{__m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_storeu_si256};
-        match acc.get_mut(i..i + 8) {
-            // SAFETY: `d` is 8 i32 (32 bytes): the unaligned load and store stay inside it.
-            Some(d) => unsafe {
-                let v = _mm256_loadu_si256(d.as_ptr().cast::<__m256i>());
-                _mm256_storeu_si256(d.as_mut_ptr().cast::<__m256i>(), _mm256_add_epi32(v, s));
-            },
-            None => {
-                let mut t = [0i32; 8];
-                // SAFETY: `t` is 8 i32 (32 bytes).
-                unsafe { _mm256_storeu_si256(t.as_mut_ptr().cast::<__m256i>(), s) };
-                for (k, v) in t.iter().enumerate() {
-                    if let Some(a) = acc.get_mut(i + k) {
-                        *a += v;
-                    }
-                }
-            }
+        use core::arch::x86_64::{_mm256_castsi256_si128, _mm256_extracti128_si256};
+        // SAFETY: AVX2 (this function's contract), all `add4` requires.
+        unsafe {
+            add4(acc, i, _mm256_castsi256_si128(s));
+            add4(acc, i + 4, _mm256_extracti128_si256::<1>(s));
         }
     }
 
-    /// The groups of [`G`] output rows that [`grouped`] and [`grouped_wide`] take: `rows / G`, or 0 unless `kp` is a
-    /// multiple of 16 and every one of the `N` input rows holds `kp` columns.
+    /// The groups of `S` output rows that [`lanes`] (`S` = [`L`]), [`grouped`] and [`grouped_wide`] (`S` = [`G`])
+    /// take: `rows / S`, or 0 unless `kp` is a multiple of 16 and every one of the `N` input rows holds `kp` columns.
     #[inline(always)]
-    fn groups<const N: usize>(spec: &super::TileSpec<'_, '_>, rows: usize, x: &[i16]) -> usize {
+    fn groups<const N: usize, const S: usize>(spec: &super::TileSpec<'_, '_>, rows: usize, x: &[i16]) -> usize {
         let super::TileSpec { kp, xstride, .. } = *spec;
         if kp % 16 != 0 || (0..N).any(|p| x.len() < p * xstride + kp) {
             return 0;
         }
-        rows / G
+        rows / S
+    }
+
+    /// The pass of up to [`KB`] columns from column `kb` of the tile product: the `N` input rows' pieces, the
+    /// pass's length and how many of its columns lie inside the weight matrix.
+    #[inline(always)]
+    fn pass<'x, const N: usize>(
+        spec: &super::TileSpec<'_, '_>,
+        x: &'x [i16],
+        kb: usize,
+    ) -> ([&'x [i16]; N], usize, usize) {
+        let super::TileSpec { w, k0, kp, xstride, .. } = *spec;
+        let len = kp.saturating_sub(kb).min(KB);
+        let xr = core::array::from_fn(|p| x.get(p * xstride + kb..p * xstride + kb + len).unwrap_or(&[]));
+        (xr, len, w.cols().saturating_sub(k0 + kb).min(len))
     }
 
     /// The weights of one group of [`G`] output rows for one pass: `rows[j]` the int8 row (at least `full`

@@ -14,7 +14,9 @@ Reported: mean and p99 of the two distances, and the fraction of draws whose top
 Where the noise comes from (ACCURACY.md, "Stability"): ``--fake-quant head|body|all`` rounds that part's weights and
 activations as the int8 core does (``qat.py``: per-channel int8 weights, per-tensor uint8 activations with ranges
 observed on 256 training scenes, ``--calib``), ``--quantize-inputs 2,3:0.083`` rounds those input feature columns
-to that step (int8, clamped to +-127 steps) before the network.
+to that step (int8, clamped to +-127 steps) before the network; ``--freeze frames,geometry`` replays the
+unperturbed forecast's discrete decisions (headings, ball-query lists, voxels: class ``Frozen``), so that what is
+left is the network's own amplification of the noise.
 
     python tools/reference/stability.py models/av1-agents.safetensors $DATA/av1_val.tpcnd --scenes 200 \\
         --draws 8 --mm 1
@@ -106,31 +108,156 @@ def quantize_inputs(spec: str) -> None:
     M.preprocess = rounded
 
 
+class Frozen:
+    """``--freeze``: the discrete decisions of the unperturbed forecast replayed in the perturbed ones, each
+    recomputed from the perturbed coordinates where it is continuous, so that what is left is how much the network
+    itself amplifies the noise. ``frames``: the scene frame's and every forecast agent's heading point (the first
+    earlier point at least 0.5 m from the anchor: MODEL.md section 2) kept by index, the heading then taken from the
+    perturbed points; ``geometry``: every block's ball-query neighbour lists and voxel of each point kept, the
+    offsets (neighbour offsets, in-voxel embedding ``2 (q - floor) - 1``) from the perturbed positions. Scenes are
+    forecast one at a time; a perturbed scene whose points differ in number (a point crossing the crop edge) runs
+    unfrozen, is counted (``unfrozen``) and left out of the figures."""
+
+    def __init__(self, what: set):
+        self.what = what
+        self.record = True
+        self.log: list = []  # per preprocess call: (scene frame index, [agent heading indices])
+        self.at = 0
+        self.geo = None  # the unperturbed scene's (geometry, floors per block)
+        self.unfrozen = 0
+        self.miss = False  # the current draw could not be frozen
+        plain_rot, plain_frames, plain_geo = M.rotation_of, M.agent_frames, M.TPCN.geometry
+        me = self
+
+        def rotation_of(xy, frames):
+            k = heading_index(xy, frames)
+            if "frames" in me.what:
+                if me.record:
+                    me.log.append([k, None])
+                else:
+                    k = me.log[me.at][0]
+            o = np.asarray(xy[int(np.nonzero(frames == M.NOW)[0][0])], dtype=np.float64)
+            if k is None:
+                return o, np.array([1.0, 0.0])
+            h = o - xy[k]
+            n = np.sqrt(h[0] * h[0] + h[1] * h[1])
+            out = o, np.array([h[0] / n, h[1] / n], dtype=np.float64)
+            if me.record:
+                ref = plain_rot(xy, frames)
+                assert np.array_equal(out[1], ref[1]), "the frozen scene frame must reproduce rotation_of"
+            return out
+
+        def agent_frames(points, frames, history=20):
+            if "frames" not in me.what:
+                return plain_frames(points, frames, history)
+            if me.record:
+                rot, hist = plain_frames(points, frames, history)
+                me.log[-1][1] = [agent_heading_index(p) for p in points]
+                return rot, hist
+            ks = me.log[me.at][1]
+            me.at += 1
+            rot, hist = plain_frames(points, frames, history)
+            if len(ks) != len(points):
+                me.miss = True
+                return rot, hist
+            for a, (p, k) in enumerate(zip(points, ks)):
+                p = p.astype(np.float32)
+                c, s_ = np.float32(1.0), np.float32(0.0)
+                if k is not None and k < len(p):
+                    h = p[-1] - p[k]
+                    n = np.sqrt(h[0] * h[0] + h[1] * h[1], dtype=np.float32)
+                    c, s_ = h[0] / n, h[1] / n
+                rot[a] = (c, s_)
+                d = p - p[-1][None, :]
+                fr = frames[a]
+                ok = (fr >= 0) & (fr < history)
+                hist[a, fr[ok], 0] = ((c * d[:, 0] + s_ * d[:, 1]) / np.float32(M.HIST_SCALE))[ok]
+                hist[a, fr[ok], 1] = ((-s_ * d[:, 0] + c * d[:, 1]) / np.float32(M.HIST_SCALE))[ok]
+            return rot, hist
+
+        def geometry(model, x):
+            geo = plain_geo(model, x)
+            if "geometry" not in me.what:
+                return geo
+            floors = [torch.floor(M._div(x["positions"], blk.voxel_size)) for blk in model.blocks]
+            if me.record:
+                me.geo = (geo, floors)
+                return geo
+            (g0, f0) = me.geo
+            if x["positions"].shape != f0[0].shape:
+                me.miss = True
+                return geo
+            out = []
+            for blk, (nbr, inv, keys, _), fl in zip(model.blocks, g0, f0):
+                q = M._div(x["positions"], blk.voxel_size)
+                out.append((nbr, inv, keys, 2.0 * (q - fl) - 1.0))
+            return out
+
+        M.rotation_of, M.agent_frames, M.TPCN.geometry = rotation_of, agent_frames, geometry
+
+
+def heading_index(xy: np.ndarray, frames: np.ndarray):
+    """Index of the scene frame's heading point (``model.rotation_of``'s rule), or None."""
+    o = xy[int(np.nonzero(frames == M.NOW)[0][0])]
+    for k in sorted((k for k in range(len(frames)) if frames[k] < M.NOW), key=lambda k: -int(frames[k])):
+        d = o - xy[k]
+        if np.sqrt(d[0] * d[0] + d[1] * d[1]) >= 0.5:
+            return k
+    return None
+
+
+def agent_heading_index(p: np.ndarray):
+    """Index of an agent's heading point (``model.agent_frames``'s rule, f32), or None."""
+    p = p.astype(np.float32)
+    for k in range(len(p) - 2, -1, -1):
+        h = p[-1] - p[k]
+        if np.sqrt(h[0] * h[0] + h[1] * h[1], dtype=np.float32) >= np.float32(0.5):
+            return k
+    return None
+
+
 def run(weights: str, dataset: str, scenes: int, draws: int, mm: float, seed: int = 0, rank: str = "disp",
-        fake_quant: str = "", calib: str = "", act_bits: int = 8) -> dict:
+        fake_quant: str = "", calib: str = "", act_bits: int = 8, freeze: str = "") -> dict:
     model = M.load_weights(weights)
     if fake_quant:
         model = fake_quantized(model, fake_quant, calib, bits=act_bits)
     ds = D.Dataset(dataset)
     base = [ds.scene(i) for i in range(min(scenes, len(ds)))]
     base = [s for s in base if D.make_sample(s, model.cfg["crop"]).mask[0]]
-    old = endpoints(model, base, rank)
     rng = np.random.default_rng(seed)
     tops, sets, changes = [], [], []
-    for _ in range(draws):
-        moved = [replace(s, xy=s.xy + rng.uniform(-mm * 1e-3, mm * 1e-3, size=s.xy.shape)) for s in base]
-        new = endpoints(model, moved, rank)
-        for k in range(len(base)):
-            t, h, c = compare(old[k], new[k])
-            tops.append(t)
-            sets.append(h)
-            changes.append(c)
+    moved = [[replace(s, xy=s.xy + rng.uniform(-mm * 1e-3, mm * 1e-3, size=s.xy.shape)) for s in base]
+             for _ in range(draws)]
+    fz = Frozen(set(freeze.split(","))) if freeze else None
+    if fz is None:
+        old = endpoints(model, base, rank)
+        new = [endpoints(model, m, rank) for m in moved]
+        pairs = [(old[k], new[d][k]) for d in range(draws) for k in range(len(base))]
+    else:  # one scene at a time: its decisions recorded, then replayed in each of its draws
+        pairs = []
+        for k, sc in enumerate(base):
+            fz.record, fz.log, fz.at = True, [], 0
+            old = endpoints(model, [sc], rank)[0]
+            fz.record = False
+            for d in range(draws):
+                fz.at, fz.miss = 0, False
+                new = endpoints(model, [moved[d][k]], rank)[0]
+                if fz.miss:
+                    fz.unfrozen += 1
+                else:
+                    pairs.append((old, new))
+    for o, n in pairs:
+        t, h, c = compare(o, n)
+        tops.append(t)
+        sets.append(h)
+        changes.append(c)
     return {
         "weights": weights, "dataset": dataset, "scenes": len(base), "draws": draws, "mm": mm, "rank": rank,
         "fake_quant": fake_quant, "act_bits": act_bits if fake_quant else None,
         "top_move_mean": float(np.mean(tops)), "top_move_p99": float(np.quantile(tops, 0.99)),
         "set_move_mean": float(np.mean(sets)), "set_move_p99": float(np.quantile(sets, 0.99)),
         "top_change": float(np.mean(changes)),
+        "freeze": freeze or None, "unfrozen": fz.unfrozen if fz else None,
     }
 
 
@@ -149,6 +276,8 @@ def main(argv=None):
     p.add_argument("--act-bits", type=int, choices=[8, 12], default=8,
                    help="--fake-quant: activation bits (the converter's --act-bits; the shipped model has 12)")
     p.add_argument("--quantize-inputs", help="COLS:STEP, e.g. 2,3:0.083: round those input features to that step")
+    p.add_argument("--freeze", help="frames, geometry or frames,geometry: replay the unperturbed forecast's "
+                   "discrete decisions (class Frozen), to measure what the network itself amplifies")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
@@ -157,7 +286,7 @@ def main(argv=None):
     if a.quantize_inputs:
         quantize_inputs(a.quantize_inputs)
     out = run(a.weights, a.dataset, a.scenes, a.draws, a.mm, a.seed, a.rank, a.fake_quant or "", a.calib or "",
-              a.act_bits)
+              a.act_bits, a.freeze or "")
     print(json.dumps(dict(out, quantize_inputs=a.quantize_inputs or "")))
 
 
