@@ -47,6 +47,12 @@ pub enum Tap {
 }
 
 /// Receives activations; row `index` of activation `tap` has the values `values`.
+///
+/// Order: an observer should key rows by `(tap, index)`. The rows of a tap arrive in the order the engine computes
+/// them, which for per-point taps follows its traversal (the ball query sweeps the points by grid row), not
+/// ascending `index`. The head's taps (`Head*`) arrive in ascending `index` in every engine, the int8 one included
+/// (its batches of agents report their rows agent by agent after each batch): `tools/tests/quant_equalize.rs`
+/// pairs the f32 and int8 trajectory rows by arrival and checks their indices.
 pub trait Observer {
     /// One row of an activation.
     fn row(&mut self, tap: Tap, index: usize, values: &[f32]);
