@@ -114,7 +114,9 @@ class Frozen:
     itself amplifies the noise. ``frames``: the scene frame's and every forecast agent's heading point (the first
     earlier point at least 0.5 m from the anchor: MODEL.md section 2) kept by index, the heading then taken from the
     perturbed points; ``geometry``: every block's ball-query neighbour lists and voxel of each point kept, the
-    offsets (neighbour offsets, in-voxel embedding ``2 (q - floor) - 1``) from the perturbed positions. Scenes are
+    offsets (neighbour offsets, in-voxel embedding ``2 (q - floor) - 1``) from the perturbed positions; ``body``:
+    the head's pooled input ``g`` (the four blocks' output) kept, so that only the head's own inputs (the history)
+    move. Scenes are
     forecast one at a time; a perturbed scene whose points differ in number (a point crossing the crop edge) runs
     unfrozen, is counted (``unfrozen``) and left out of the figures."""
 
@@ -194,6 +196,21 @@ class Frozen:
             return out
 
         M.rotation_of, M.agent_frames, M.TPCN.geometry = rotation_of, agent_frames, geometry
+        plain_head = M.Head.forward
+        self.g = None
+
+        def head_forward(head, g, hist=None, slots=None):
+            if "body" in me.what:
+                if me.record:
+                    me.g = g
+                elif me.g is not None and me.g.shape == g.shape:
+                    g = me.g
+                else:
+                    me.miss = True
+            return plain_head(head, g, hist, slots)
+
+        if "body" in self.what:
+            M.Head.forward = head_forward
 
 
 def heading_index(xy: np.ndarray, frames: np.ndarray):
@@ -276,7 +293,7 @@ def main(argv=None):
     p.add_argument("--act-bits", type=int, choices=[8, 12], default=8,
                    help="--fake-quant: activation bits (the converter's --act-bits; the shipped model has 12)")
     p.add_argument("--quantize-inputs", help="COLS:STEP, e.g. 2,3:0.083: round those input features to that step")
-    p.add_argument("--freeze", help="frames, geometry or frames,geometry: replay the unperturbed forecast's "
+    p.add_argument("--freeze", help="frames, geometry, body or a comma list: replay the unperturbed forecast's "
                    "discrete decisions (class Frozen), to measure what the network itself amplifies")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
