@@ -4,7 +4,7 @@
 //! f32 test `d2 <= r*r` decides. No quadratic search.
 #![deny(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing)]
 
-use crate::voxel_hash::{CellTable, TableFull};
+use crate::voxel_hash::{floor, CellTable, TableFull};
 
 /// Grid cells are `r * CELL_MARGIN` wide, so that f32 rounding never puts a pair within `r` two cells apart.
 pub const CELL_MARGIN: f32 = 1.01;
@@ -111,7 +111,7 @@ impl<const P: usize> Default for Grid<P> {
 
 #[inline]
 fn cell(p: [f32; 2], inv: f32) -> [i32; 2] {
-    [libm::floorf(p[0] * inv) as i32, libm::floorf(p[1] * inv) as i32]
+    [floor(p[0] * inv) as i32, floor(p[1] * inv) as i32]
 }
 
 impl<const P: usize> Grid<P> {

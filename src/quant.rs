@@ -126,12 +126,14 @@ pub(crate) struct Requant<const N: usize> {
     /// `-shift` where `right`.
     e: [u32; N],
     right: bool,
+    /// The largest `|bias|` of the `N` channels.
+    bias_max: u32,
 }
 
 impl<const N: usize> Requant<N> {
     /// Decodes `l`'s record and bias.
     pub(crate) fn of(l: &Layer<'_>) -> Self {
-        let mut p = Requant { bias: [0; N], mult: [0; N], shift: [0; N], e: [0; N], right: true };
+        let mut p = Requant { bias: [0; N], mult: [0; N], shift: [0; N], e: [0; N], right: true, bias_max: 0 };
         for (o, (((b, m), s), e)) in
             p.bias.iter_mut().zip(p.mult.iter_mut()).zip(p.shift.iter_mut()).zip(p.e.iter_mut()).enumerate()
         {
@@ -139,8 +141,19 @@ impl<const N: usize> Requant<N> {
             (*b, *m, *s) = (l.bias.get_i32(o), ch.mult, ch.shift.clamp(-31, 31));
             *e = (*s).min(0).unsigned_abs();
             p.right &= *m >= 0 && *s <= 0;
+            p.bias_max = p.bias_max.max(b.unsigned_abs());
         }
         p
+    }
+
+    /// Whether the accumulators may start at the bias instead of zero, for a product over `fan_in` weights per
+    /// output: `|bias| + fan_in * 2^22 <= i32::MAX` (each product `|w x| <= 2^7 * 2^15`), so that no sum with
+    /// the bias can leave i32, and the kernel's exact (wrapping, never wrapping here) additions give what the
+    /// saturating bias add after the product gives. True for every layer of a trained model (biases are far
+    /// below `2^30`); where it is false the bias is added after the product, saturating.
+    #[inline]
+    pub(crate) fn bias_first(&self, fan_in: usize) -> bool {
+        (self.bias_max as u64).saturating_add((fan_in as u64).saturating_mul(1 << 22)) <= i32::MAX as u64
     }
 
     /// Requantizes `acc` channel by channel into `out` (as [`requantize`]).

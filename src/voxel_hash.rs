@@ -11,8 +11,28 @@ use core::fmt;
 #[inline]
 pub fn voxel_of(p: [f32; 2], s: f32) -> ([i32; 2], [f32; 2]) {
     let q = [p[0] / s, p[1] / s];
-    let fl = [libm::floorf(q[0]), libm::floorf(q[1])];
+    let fl = [floor(q[0]), floor(q[1])];
     ([fl[0] as i32, fl[1] as i32], [2.0 * (q[0] - fl[0]) - 1.0, 2.0 * (q[1] - fl[1]) - 1.0])
+}
+
+/// `floor(x)`, bit for bit `libm::floorf(x)` (signed zeros, infinities and NaN included), without its
+/// software path: the truncating conversion to `i32` and back where `|x| < 2^31` (where every float is an
+/// integer from `2^23` on, and `t - 1` is exact below it), `x` itself elsewhere (integers, infinities, NaN).
+/// Every point's voxel and ball-query cell goes through it (a few instructions instead of `floorf`'s
+/// exponent-dependent masking, which was 3.5 % of the int8 forecast's time on x86-64).
+#[inline(always)]
+pub fn floor(x: f32) -> f32 {
+    if libm::fabsf(x) < 2_147_483_648.0 {
+        let t = x as i32 as f32;
+        if t > x {
+            t - 1.0
+        } else {
+            // `t` is `x` (an integer) or the integer part of a positive `x`: `x`'s sign is `t`'s, except for `-0.0`
+            libm::copysignf(t, x)
+        }
+    } else {
+        x
+    }
 }
 
 /// Offsets `o_k = (dx, dy)` of the submanifold conv, `k = (dy + 1) * 3 + (dx + 1)`.
@@ -163,6 +183,50 @@ impl<const N: usize> CellTable<N> {
 #[allow(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing, clippy::panic)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_is_libm_floorf_bit_for_bit() {
+        let special = [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            1e-30,
+            -1e-30,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            8_388_607.5,
+            -8_388_607.5,
+            8_388_608.0,
+            16_777_217.0,
+            -16_777_217.0,
+            2_147_483_520.0,
+            -2_147_483_520.0,
+            2_147_483_648.0,
+            -2_147_483_648.0,
+            4e9,
+            -4e9,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ];
+        // and a sweep over the bit patterns (every exponent, both signs, a prime stride through the mantissas;
+        // a longer stride under Miri, which interprets each one)
+        let stride: u32 = if cfg!(miri) { 4_194_301 } else { 4093 };
+        let sweep = (0..=u32::MAX / stride).map(|k| f32::from_bits(k.wrapping_mul(stride)));
+        for x in special.into_iter().chain(sweep) {
+            let (a, b) = (floor(x), libm::floorf(x));
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "floor({x:e}) = {a:e}, floorf {b:e}");
+        }
+    }
 
     #[test]
     fn voxel_floor_for_negatives() {

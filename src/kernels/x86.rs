@@ -201,6 +201,7 @@ mod simd {
     /// The CPU must run AVX2 (`super::avx2_available()`).
     #[allow(unsafe_code)]
     #[target_feature(enable = "avx2")]
+    #[inline]
     pub(super) unsafe fn requant_avx2(acc: &[i32], mult: &[i32], e: &[u32], out: &mut [i32]) {
         super::super::requant_right_loop(acc, mult, e, out);
     }

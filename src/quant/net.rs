@@ -26,6 +26,7 @@ use crate::observer::{Observer, Tap};
 use crate::quant::input_feature_scale;
 use crate::quant::{quantize_geo, ActFormat, ActWord, Multiplier, Requant, RoundDiv};
 use crate::scatter::for_each_run;
+use crate::voxel_hash::CONV_OFFSETS;
 
 #[inline]
 fn sat32(x: i64) -> i32 {
@@ -229,13 +230,34 @@ impl<const W: usize> Tile<W> {
     }
 
     /// `acc[p][..rows] = W[.., k0 .. k0 + kp] x[p] + b` (saturating bias add) for rows `p < m`.
-    #[inline]
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
     fn dense<K: Kernel>(&mut self, kernel: &K, l: &Layer<'_>, pre: &Requant<W>, kp: usize, m: usize, rows: usize) {
-        for a in self.acc.iter_mut().take(m) {
-            a.fill(0);
-        }
+        let first = self.start(pre, l.inp(), m, rows);
         self.mul(kernel, &l.weight, 0, kp, m, rows);
-        self.bias(pre, m, rows);
+        if !first {
+            self.bias(pre, m, rows);
+        }
+    }
+
+    /// Sets the first `m` accumulator rows to the bias (the first `rows` values, zero past them) where
+    /// [`Requant::bias_first`] allows it for `fan_in`, and returns true; else to zero, and returns false (the
+    /// caller then adds the bias after the product, [`Tile::bias`]). One pass instead of a zero fill and a bias
+    /// pass, with the same values.
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
+    fn start(&mut self, pre: &Requant<W>, fan_in: usize, m: usize, rows: usize) -> bool {
+        let first = pre.bias_first(fan_in);
+        for a in self.acc.iter_mut().take(m) {
+            if first {
+                for (o, (d, &b)) in a.iter_mut().zip(pre.bias.iter()).enumerate() {
+                    *d = if o < rows { b } else { 0 };
+                }
+            } else {
+                a.fill(0);
+            }
+        }
+        first
     }
 
     /// Adds the bias to the first `m` accumulator rows (saturating).
@@ -376,11 +398,9 @@ pub(crate) fn spatial<
     for v0 in (0..nv).step_by(TILE) {
         let m = (nv - v0).min(TILE);
         let mut kp = 0;
+        let first = t.start(&pconv, CONV_OFFSETS.len() * conv.inp(), m, cb);
         for p in 0..m {
             let v = v0 + p;
-            if let Some(a) = t.acc.get_mut(p) {
-                a.fill(0);
-            }
             for (k, nbv) in geo.conv_neighbours(v) {
                 let Some(u) = g.get(nbv) else { continue };
                 let kq = t.put(p, &[head(u, cb)]);
@@ -391,7 +411,9 @@ pub(crate) fn spatial<
                 kernel.tile_i8::<1>(&spec, xs, a);
             }
         }
-        t.bias(&pconv, m, cb);
+        if !first {
+            t.bias(&pconv, m, cb);
+        }
         for p in 0..m {
             pconv.relu_out(kernel, af, t.acc(p, cb), r0.get_mut(..cb).unwrap_or(&mut []));
             tap::<O, T, W>(obs, Tap::VoxelConv(bt), v0 + p, head(&r0, cb), conv.q.s_out());
@@ -451,11 +473,17 @@ pub(crate) fn spatial<
             let j = order.get(q0 + p).map_or(usize::MAX, |&j| j as usize);
             t.put_as(p, &[f.get(j).map_or(&[][..], |r| head(r, cin))], fmt);
         }
-        for a in t.acc.iter_mut().take(m) {
-            a.fill(0);
-        }
+        // the bias only in the fast case (the parts hold it there)
+        let first = if fast {
+            t.start(&ppl, pl.inp(), m, c)
+        } else {
+            for a in t.acc.iter_mut().take(m) {
+                a.fill(0);
+            }
+            false
+        };
         t.mul(kernel, &pl.weight, 2, kp_pl, m, c);
-        if fast {
+        if fast && !first {
             t.bias(&ppl, m, c);
         }
         for p in 0..m {
@@ -664,6 +692,8 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
     let mut pool = [T::ZERO; W];
     let out = &w.out;
     let pout = Requant::<W>::of(out);
+    // the bias goes into each instance's pool term (so into every point's accumulators) where it may start them
+    let pool_bias = pout.bias_first(out.inp());
     // `out`'s product with the pooled half of its input, `W[:, :2 Cm] pool`, once per instance (row 0 of `tp`);
     // each point's own half goes into the tile `t` (which may span instances: each row keeps its pool term)
     let mut tp: Tile<W> = Tile::new();
@@ -677,7 +707,9 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
             a.copy_from_slice(pt);
         }
         t.mul(kernel, &out.weight, k0, kp, pending.len(), c);
-        t.bias(&pout, pending.len(), c);
+        if !pool_bias {
+            t.bias(&pout, pending.len(), c);
+        }
         for (p, &i) in pending.iter().enumerate() {
             let Some(d) = s.get_mut(i) else { continue };
             pout.relu_out(kernel, af, t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
@@ -696,9 +728,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
         tap::<O, T, W>(obs, Tap::Pool(bt), q, pl, s_last);
         // the pool's columns (the padding past 2 Cm is zero in the input, so the point's columns add nothing)
         let kq = tp.put(0, &[head(&pool, 2 * cm)]);
-        if let Some(a) = tp.acc.get_mut(0) {
-            a.fill(0);
-        }
+        tp.start(&pout, out.inp(), 1, c);
         tp.mul(kernel, &out.weight, 0, kq, 1, c);
         for (k, row) in rows.iter().enumerate() {
             kp = t.put(m, &[head(row, 2 * cm)]);
@@ -1023,5 +1053,88 @@ mod tests {
         let mut m = [i32::MIN];
         neighbour_max(&mut m, &[i32::MAX], &[[i32::MAX, 0]], &[i32::MAX], [127, 0]);
         assert_eq!(m, [i32::MAX]);
+    }
+
+    /// `Tile::dense` against `sat32(b + sum w x)` in i64, with the bias first (small biases) and after the product
+    /// (biases too large for `Requant::bias_first`, some sums saturating), for every kernel this CPU runs.
+    #[test]
+    fn dense_starts_at_the_bias_only_where_it_cannot_overflow() {
+        use crate::kernels::{DType, Native, Portable, Vector};
+        const W: usize = 32;
+        let (rows, cols, m) = (W, 2 * W, TILE);
+        let mut r = Rng(5);
+        let w: std::vec::Vec<u8> = (0..rows * cols).map(|_| r.next() as u8).collect();
+        let mut t: Tile<W> = Tile::new();
+        for p in 0..m {
+            for k in 0..cols {
+                // input row p at stride 2 W (`Tile::put`)
+                t.x.as_flattened_mut()[p * 2 * W + k] = (r.next() % 65_536) as i32 as i16;
+            }
+        }
+        let fan_in = cols as i64 * (1 << 22);
+        for (big, expect_first) in [(false, true), (true, false)] {
+            let bias: std::vec::Vec<i32> = (0..rows)
+                .map(|o| match (big, o % 2) {
+                    (false, _) => (r.next() % (1 << 20)) as i32 - (1 << 19),
+                    (true, 0) => i32::MAX - (r.next() % (1 << 24)) as i32,
+                    (true, _) => i32::MIN + (r.next() % (1 << 24)) as i32,
+                })
+                .collect();
+            let bb: std::vec::Vec<u8> = bias.iter().flat_map(|b| b.to_le_bytes()).collect();
+            let layer = Layer {
+                weight: Matrix::new(DType::I8, rows, cols, &w).unwrap(),
+                bias: Vector::new(DType::I32, rows, &bb).unwrap(),
+                q: crate::quant::Quant::EMPTY,
+            };
+            let pre = Requant::<W>::of(&layer);
+            assert_eq!(pre.bias_first(cols), expect_first);
+            // the bound itself: the largest |bias| that may start the sums, and one more
+            let edge = i32::MAX as i64 - fan_in;
+            assert!(big || (bias.iter().all(|b| (b.unsigned_abs() as i64) <= edge)));
+            let want: std::vec::Vec<std::vec::Vec<i32>> = (0..m)
+                .map(|p| {
+                    (0..rows)
+                        .map(|o| {
+                            let s: i64 = (0..cols)
+                                .map(|k| (w[o * cols + k] as i8 as i64) * t.x.as_flattened()[p * 2 * W + k] as i64)
+                                .sum();
+                            sat32(bias[o] as i64 + s)
+                        })
+                        .collect()
+                })
+                .collect();
+            let check = |t: &Tile<W>, name: &str| {
+                for (p, want) in want.iter().enumerate() {
+                    assert_eq!(t.acc(p, rows), &want[..], "{name}, big {big}, row {p}");
+                }
+            };
+            t.dense(&Portable, &layer, &pre, cols, m, rows);
+            check(&t, "Portable");
+            t.dense(&Native, &layer, &pre, cols, m, rows);
+            check(&t, "Native");
+        }
+    }
+
+    #[test]
+    fn bias_first_bound() {
+        use crate::kernels::{DType, Vector};
+        let one = [0u8; 1];
+        for (b, fan_in, first) in [
+            (i32::MAX - 64 * (1 << 22), 64, true),
+            (i32::MAX - 64 * (1 << 22) + 1, 64, false),
+            (i32::MIN + 64 * (1 << 22) + 1, 64, true),
+            (i32::MIN + 64 * (1 << 22), 64, false),
+            (0, 511, true),
+            (0, 512, false),
+            (0, usize::MAX, false),
+        ] {
+            let bb = b.to_le_bytes();
+            let layer = Layer {
+                weight: Matrix::new(DType::I8, 1, 1, &one).unwrap(),
+                bias: Vector::new(DType::I32, 1, &bb).unwrap(),
+                q: crate::quant::Quant::EMPTY,
+            };
+            assert_eq!(Requant::<4>::of(&layer).bias_first(fan_in), first, "bias {b} fan-in {fan_in}");
+        }
     }
 }
