@@ -240,6 +240,25 @@ impl<const W: usize> Tile<W> {
         }
     }
 
+    /// `acc[p][..rows] = terms[p] + W[.., k0 .. k0 + kp] x[p]` for the rows `p < terms.len()` (exact; the bias,
+    /// where the terms do not hold it, is the caller's).
+    #[cfg_attr(target_arch = "x86_64", inline(always))]
+    #[cfg_attr(not(target_arch = "x86_64"), inline)]
+    fn with_terms<K: Kernel>(
+        &mut self,
+        kernel: &K,
+        w: &Matrix<'_>,
+        terms: &[[i32; W]],
+        k0: usize,
+        kp: usize,
+        rows: usize,
+    ) {
+        for (a, pt) in self.acc.iter_mut().zip(terms) {
+            a.copy_from_slice(pt);
+        }
+        self.mul(kernel, w, k0, kp, terms.len().min(TILE), rows);
+    }
+
     /// Sets the first `m` accumulator rows to the bias (the first `rows` values, zero past them) where
     /// [`Requant::bias_first`] allows it for `fan_in`, and returns true; else to zero, and returns false (the
     /// caller then adds the bias after the product, [`Tile::bias`]). One pass instead of a zero fill and a bias
@@ -573,14 +592,7 @@ pub(crate) fn spatial<
     let mut pending = [0usize; TILE];
     let mut m_f = 0;
     let mut kp_f = 0;
-    let flush = |tf: &mut Tile<W>, pending: &[usize], kp: usize, pts: &mut [[T; W]], obs: &mut O| {
-        tf.dense(kernel, fu, &pfu, kp, pending.len(), c);
-        for (p, &i) in pending.iter().enumerate() {
-            let Some(s) = pts.get_mut(i) else { continue };
-            pfu.relu_out(kernel, af, tf.acc(p, c), s.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, T, W>(obs, Tap::Spatial(bt), i, head(s, c), fu.q.s_out());
-        }
-    };
+    let to_pts = Store { pre: &pfu, af, c, tap: Tap::Spatial(bt), s_out: fu.q.s_out() };
     let mut tgeo = [[0i64; 2]; W];
     for (o, gw) in tgeo.iter_mut().enumerate().take(c) {
         let ch = tp.q.channel(o);
@@ -610,14 +622,16 @@ pub(crate) fn spatial<
                 }
                 m_f += 1;
                 if m_f == TILE {
-                    flush(&mut tf, &pending, kp_f, pts, obs);
+                    tf.dense(kernel, fu, &pfu, kp_f, TILE, c);
+                    store_rows(kernel, &to_pts, &tf, &pending, pts, obs);
                     m_f = 0;
                 }
             }
         }
     }
     if m_f > 0 {
-        flush(&mut tf, pending.get(..m_f).unwrap_or(&[]), kp_f, pts, obs);
+        tf.dense(kernel, fu, &pfu, kp_f, m_f, c);
+        store_rows(kernel, &to_pts, &tf, pending.get(..m_f).unwrap_or(&[]), pts, obs);
     }
     kept
 }
@@ -702,20 +716,7 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
     let mut m = 0;
     let mut kp = 0;
     let k0 = 2 * cm;
-    let flush = |t: &mut Tile<W>, pterm: &[[i32; W]], pending: &[usize], kp: usize, s: &mut [[T; W]], obs: &mut O| {
-        for (a, pt) in t.acc.iter_mut().zip(pterm).take(pending.len()) {
-            a.copy_from_slice(pt);
-        }
-        t.mul(kernel, &out.weight, k0, kp, pending.len(), c);
-        if !pool_bias {
-            t.bias(&pout, pending.len(), c);
-        }
-        for (p, &i) in pending.iter().enumerate() {
-            let Some(d) = s.get_mut(i) else { continue };
-            pout.relu_out(kernel, af, t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
-            tap::<O, T, W>(obs, Tap::Temporal(bt), i, head(d, c), out.q.s_out());
-        }
-    };
+    let to_s = Store { pre: &pout, af, c, tap: Tap::Temporal(bt), s_out: out.q.s_out() };
     for (q, ins) in inst.iter().enumerate() {
         let rows = o.get(ins.range()).unwrap_or(&[]);
         let pl = pool.get_mut(..2 * cm).unwrap_or(&mut []);
@@ -738,13 +739,53 @@ pub(crate) fn temporal<K: Kernel, O: Observer, T: ActWord, const P: usize, const
             }
             m += 1;
             if m == TILE {
-                flush(&mut t, &pterm, &pending, kp, s, obs);
+                t.with_terms(kernel, &out.weight, &pterm, k0, kp, c);
+                if !pool_bias {
+                    t.bias(&pout, TILE, c);
+                }
+                store_rows(kernel, &to_s, &t, &pending, s, obs);
                 m = 0;
             }
         }
     }
     if m > 0 {
-        flush(&mut t, &pterm, pending.get(..m).unwrap_or(&[]), kp, s, obs);
+        t.with_terms(kernel, &out.weight, pterm.get(..m).unwrap_or(&[]), k0, kp, c);
+        if !pool_bias {
+            t.bias(&pout, m, c);
+        }
+        store_rows(kernel, &to_s, &t, pending.get(..m).unwrap_or(&[]), s, obs);
+    }
+}
+
+/// Where a flushed tile's rows go: requantized by `pre` with ReLU in format `af` (the first `c` channels),
+/// observed as `tap` at scale `s_out`.
+struct Store<'a, const W: usize> {
+    pre: &'a Requant<W>,
+    af: ActFormat,
+    c: usize,
+    tap: Tap,
+    s_out: f32,
+}
+
+/// The first `pending.len()` accumulator rows of `t` into the rows `pending` of `dst` ([`Store`]). A function,
+/// not a closure, so that it is inlined into the job and compiled for its kernel's instruction set
+/// ([`Kernel::compiled`]; a closure called from two places was kept out of line, with the build's baseline
+/// instructions).
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline)]
+fn store_rows<K: Kernel, O: Observer, T: ActWord, const W: usize>(
+    kernel: &K,
+    to: &Store<'_, W>,
+    t: &Tile<W>,
+    pending: &[usize],
+    dst: &mut [[T; W]],
+    obs: &mut O,
+) {
+    let c = to.c;
+    for (p, &i) in pending.iter().enumerate() {
+        let Some(d) = dst.get_mut(i) else { continue };
+        to.pre.relu_out(kernel, to.af, t.acc(p, c), d.get_mut(..c).unwrap_or(&mut []));
+        tap::<O, T, W>(obs, to.tap, i, head(d, c), to.s_out);
     }
 }
 
