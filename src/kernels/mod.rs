@@ -101,6 +101,20 @@ impl<'a> Matrix<'a> {
         self.bytes.get(r * self.cols..(r + 1) * self.cols).unwrap_or(&[])
     }
 
+    /// Rows `o .. o + R` of an int8 matrix, columns `c .. c + n` of each (the tile kernels' group of weight rows):
+    /// one range check for the group instead of one per row; `None` unless int8 with all of them in range.
+    #[inline(always)]
+    fn rows_i8<const R: usize>(&self, o: usize, c: usize, n: usize) -> Option<[&'a [u8]; R]> {
+        let cols = self.cols;
+        if self.dtype != DType::I8 || R == 0 || c.checked_add(n)? > cols {
+            return None;
+        }
+        let start = o.checked_mul(cols)?.checked_add(c)?;
+        let span = (R - 1).checked_mul(cols)?.checked_add(n)?;
+        let block = self.bytes.get(start..start.checked_add(span)?)?;
+        Some(core::array::from_fn(|j| block.get(j * cols..j * cols + n).unwrap_or(&[])))
+    }
+
     /// Iterator over the rows as byte slices.
     fn row_bytes(&self) -> core::slice::ChunksExact<'a, u8> {
         let rb = (self.cols * self.dtype.size()).max(1);

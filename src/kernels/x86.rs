@@ -255,14 +255,8 @@ mod simd {
             let full = real / 16 * 16;
             for g in 0..groups {
                 let o = g * G;
-                let mut wr: [&[u8]; G] = [&[]; G];
-                for (j, r) in wr.iter_mut().enumerate() {
-                    *r = w.row_i8(o + j).get(k0 + kb..k0 + kb + real).unwrap_or(&[]);
-                }
-                if wr.iter().any(|r| r.len() < real) {
-                    // not an int8 matrix of these rows (the caller checked): nothing to add
-                    continue;
-                }
+                // not an int8 matrix of these rows (the caller checked): nothing to add
+                let Some(wr) = w.rows_i8::<G>(o, k0 + kb, real) else { continue };
                 if full < real {
                     for (t, r) in tail.iter_mut().zip(&wr) {
                         t.fill(0);
@@ -325,14 +319,11 @@ mod simd {
             }
             for g in 0..groups {
                 let o = g * G;
-                for (j, wr) in wb.iter_mut().enumerate() {
-                    match w.row_i8(o + j).get(k0 + kb..k0 + kb + real) {
-                        Some(row) => {
-                            for (d, &s) in wr.iter_mut().zip(row) {
-                                *d = s as i8 as i16;
-                            }
-                        }
-                        None => wr.fill(0),
+                // not an int8 matrix of these rows (the caller checked): nothing to add
+                let Some(rs) = w.rows_i8::<G>(o, k0 + kb, real) else { continue };
+                for (wr, row) in wb.iter_mut().zip(rs) {
+                    for (d, &s) in wr.iter_mut().zip(row) {
+                        *d = s as i8 as i16;
                     }
                 }
                 // the input rows two at a time (8 accumulators), the last one alone where N is odd
@@ -394,14 +385,8 @@ mod simd {
             let used = real.div_ceil(16) * 16;
             for g in 0..groups {
                 let o = g * L;
-                let mut wr: [&[u8]; L] = [&[]; L];
-                for (j, r) in wr.iter_mut().enumerate() {
-                    *r = w.row_i8(o + j).get(k0 + kb..k0 + kb + real).unwrap_or(&[]);
-                }
-                if wr.iter().any(|r| r.len() < real) {
-                    // not an int8 matrix of these rows (the caller checked): nothing to add
-                    continue;
-                }
+                // not an int8 matrix of these rows (the caller checked): nothing to add
+                let Some(wr) = w.rows_i8::<L>(o, k0 + kb, real) else { continue };
                 let mut c = 0;
                 while c < full {
                     // SAFETY: AVX2 (this function's contract); `c + 16 <= full <= real <= r.len()` for every row,
