@@ -269,15 +269,17 @@ impl RoundDiv {
     }
 }
 
-/// A geometry value in `[-1, 1]` as an integer at scale `1 / GEO_ONE` (ties away from zero, saturated).
+/// A geometry value in `[-1, 1]` as an integer at scale `1 / GEO_ONE` (ties away from zero, saturated; NaN is 0):
+/// `libm::roundf(v * GEO_ONE)` clamped, without `roundf`'s software path and without branches (tested bit for bit
+/// against it). After the clamp `|x| <= GEO_ONE`, so `x as i32` truncates exactly (NaN gives 0) and the fraction
+/// `x - trunc(x)` is exact (the integer part and `x` are within a factor two of each other, or the integer part is
+/// zero); NaN's fraction is NaN, which adds nothing.
 #[inline]
 pub fn quantize_geo(v: f32) -> i32 {
-    let r = libm::roundf(v * GEO_ONE as f32);
-    if r.is_nan() {
-        0
-    } else {
-        r.clamp(-GEO_ONE as f32, GEO_ONE as f32) as i32
-    }
+    let x = (v * GEO_ONE as f32).clamp(-GEO_ONE as f32, GEO_ONE as f32);
+    let i = x as i32;
+    let f = x - i as f32;
+    i + (f >= 0.5) as i32 - (f <= -0.5) as i32
 }
 
 #[cfg(test)]
@@ -556,5 +558,37 @@ pub(crate) mod tests {
         assert_eq!(quantize_geo(0.5), 64); // 63.5 -> 64
         assert_eq!(quantize_geo(-0.5), -64);
         assert_eq!(quantize_geo(f32::NAN), 0);
+    }
+
+    #[test]
+    fn quantize_geo_is_clamped_roundf() {
+        // the definition, with libm's `roundf` (a second implementation), over the values around every tie and
+        // every clamp edge, the specials, and a sweep over the bit patterns (a longer stride under Miri)
+        let reference = |v: f32| {
+            let r = libm::roundf(v * GEO_ONE as f32);
+            if r.is_nan() {
+                0
+            } else {
+                r.clamp(-GEO_ONE as f32, GEO_ONE as f32) as i32
+            }
+        };
+        let mut values = std::vec![0.0f32, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, f32::MAX, f32::MIN];
+        for k in -260i32..=260 {
+            // x = k / 2 (the ties and the integers) and its neighbours, divided back by GEO_ONE
+            let t = k as f32 / 2.0 / GEO_ONE as f32;
+            let mut up = t;
+            let mut down = t;
+            for _ in 0..4 {
+                up = f32::from_bits(if up >= 0.0 { up.to_bits() + 1 } else { up.to_bits() - 1 });
+                down = f32::from_bits(if down > 0.0 { down.to_bits() - 1 } else { down.to_bits() + 1 });
+                values.extend([up, down]);
+            }
+            values.push(t);
+        }
+        let stride: u32 = if cfg!(miri) { 4_194_301 } else { 4093 };
+        values.extend((0..=u32::MAX / stride).map(|k| f32::from_bits(k.wrapping_mul(stride))));
+        for v in values {
+            assert_eq!(quantize_geo(v), reference(v), "quantize_geo({v:e})");
+        }
     }
 }
