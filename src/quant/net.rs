@@ -414,20 +414,25 @@ pub(crate) fn spatial<
     }
     // ---- submanifold conv and residual, per voxel ----
     let aux = Multiplier::new(up.q.aux());
+    let mut conv_acc = ConvAcc::<W>::new();
     for v0 in (0..nv).step_by(TILE) {
         let m = (nv - v0).min(TILE);
         let mut kp = 0;
         let first = t.start(&pconv, CONV_OFFSETS.len() * conv.inp(), m, cb);
-        for p in 0..m {
-            let v = v0 + p;
-            for (k, nbv) in geo.conv_neighbours(v) {
-                let Some(u) = g.get(nbv) else { continue };
-                let kq = t.put(p, &[head(u, cb)]);
-                let xs = t.x.as_flattened().get(p * 2 * W..).unwrap_or(&[]);
-                let a = t.acc.as_flattened_mut().get_mut(p * W..).unwrap_or(&mut []);
-                let wk = conv.weight.row_block(k * cb, cb);
-                let spec = TileSpec { w: &wk, k0: 0, kp: kq, rows: cb, xstride: 2 * W, astride: W };
-                kernel.tile_i8::<1>(&spec, xs, a);
+        if CONV_GATHER {
+            conv_gathered(kernel, geo, conv, g, v0, m, cb, &mut t, &mut conv_acc);
+        } else {
+            for p in 0..m {
+                let v = v0 + p;
+                for (k, nbv) in geo.conv_neighbours(v) {
+                    let Some(u) = g.get(nbv) else { continue };
+                    let kq = t.put(p, &[head(u, cb)]);
+                    let xs = t.x.as_flattened().get(p * 2 * W..).unwrap_or(&[]);
+                    let a = t.acc.as_flattened_mut().get_mut(p * W..).unwrap_or(&mut []);
+                    let wk = conv.weight.row_block(k * cb, cb);
+                    let spec = TileSpec { w: &wk, k0: 0, kp: kq, rows: cb, xstride: 2 * W, astride: W };
+                    kernel.tile_i8::<1>(&spec, xs, a);
+                }
             }
         }
         if !first {
@@ -938,6 +943,88 @@ fn batch_product<K: Kernel, const H: usize>(
     }
     let spec = TileSpec { w: &l.weight, k0: 0, kp, rows, xstride: H, astride: H };
     rows_product::<K, HEAD_BATCH>(kernel, &spec, x.as_flattened(), acc.as_flattened_mut(), n);
+}
+
+/// Whether the submanifold conv gathers, per kernel offset, the neighbour rows of a tile's voxels into one tile
+/// product ([`conv_gathered`]; x86-64 and aarch64) or runs one product per voxel and offset (elsewhere: no extra
+/// stack for the gathered accumulators on the microcontrollers, whose kernels gain little from whole tiles).
+const CONV_GATHER: bool = cfg!(any(target_arch = "x86_64", target_arch = "aarch64"));
+
+/// A gathered offset's products, whole tiles from this many rows on (the rows past the gathered ones compute
+/// products nobody reads, cheaper than one-row products from here).
+const CONV_WHOLE: usize = 4;
+
+/// The accumulators of one gathered conv offset ([`conv_gathered`]), one row per gathered voxel.
+struct ConvAcc<const W: usize> {
+    acc: [[i32; W]; TILE],
+}
+
+impl<const W: usize> ConvAcc<W> {
+    fn new() -> Self {
+        ConvAcc { acc: [[0; W]; TILE] }
+    }
+}
+
+/// The submanifold conv's products for the voxels `v0 .. v0 + m` added to their accumulators `t.acc`: for each
+/// kernel offset `k`, the voxels that have an active neighbour there get that neighbour's row gathered into the
+/// tile's inputs, one tile product with the offset's weights (`cb` rows of the conv weight from `k cb`) into
+/// `ca`, and each product row added to its voxel's accumulators. The same sums as one product per voxel and
+/// offset (integer additions, wrapping as the kernels' vector additions do, in another order).
+#[allow(clippy::too_many_arguments)]
+#[cfg_attr(target_arch = "x86_64", inline(always))]
+#[cfg_attr(not(target_arch = "x86_64"), inline)]
+fn conv_gathered<K: Kernel, T: ActWord, const P: usize, const V: usize, const W: usize>(
+    kernel: &K,
+    geo: &Block<'_, P, V>,
+    conv: &Layer<'_>,
+    g: &[[T; W]],
+    v0: usize,
+    m: usize,
+    cb: usize,
+    t: &mut Tile<W>,
+    ca: &mut ConvAcc<W>,
+) {
+    const NK: usize = CONV_OFFSETS.len();
+    // each voxel's neighbour slot per offset (usize::MAX: none)
+    let mut nb = [[usize::MAX; NK]; TILE];
+    for (p, row) in nb.iter_mut().enumerate().take(m) {
+        for (k, nbv) in geo.conv_neighbours(v0 + p) {
+            if let Some(d) = row.get_mut(k) {
+                *d = nbv;
+            }
+        }
+    }
+    let rows = cb.min(W);
+    for k in 0..NK {
+        let mut of = [0usize; TILE];
+        let (mut q, mut kq) = (0, 0);
+        for (p, row) in nb.iter().enumerate().take(m) {
+            let Some(u) = row.get(k).and_then(|&nbv| g.get(nbv)) else { continue };
+            kq = t.put(q, &[head(u, cb)]);
+            if let Some(d) = of.get_mut(q) {
+                *d = p;
+            }
+            q += 1;
+        }
+        if q == 0 {
+            continue;
+        }
+        let n = if q >= CONV_WHOLE { TILE } else { q };
+        for a in ca.acc.iter_mut().take(n) {
+            if let Some(a) = a.get_mut(..rows) {
+                a.fill(0);
+            }
+        }
+        let wk = conv.weight.row_block(k * cb, cb);
+        let spec = TileSpec { w: &wk, k0: 0, kp: kq, rows, xstride: 2 * W, astride: W };
+        rows_product::<K, TILE>(kernel, &spec, t.x.as_flattened(), ca.acc.as_flattened_mut(), n);
+        for (j, &p) in of.iter().enumerate().take(q) {
+            let (Some(d), Some(s)) = (t.acc.get_mut(p), ca.acc.get(j)) else { continue };
+            for (d, &s) in d.iter_mut().zip(s.iter()).take(rows) {
+                *d = d.wrapping_add(s);
+            }
+        }
+    }
 }
 
 /// The tile product of `spec` for the first `m` of `N` input rows: one product of `N` rows where all are wanted,
