@@ -103,6 +103,7 @@ impl<'a> Matrix<'a> {
 
     /// Rows `o .. o + R` of an int8 matrix, columns `c .. c + n` of each (the tile kernels' group of weight rows):
     /// one range check for the group instead of one per row; `None` unless int8 with all of them in range.
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn rows_i8<const R: usize>(&self, o: usize, c: usize, n: usize) -> Option<[&'a [u8]; R]> {
         let cols = self.cols;
