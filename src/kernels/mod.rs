@@ -212,6 +212,86 @@ pub struct TileSpec<'a, 'w> {
     pub astride: usize,
 }
 
+/// Capacity of a [`Packed`] in i16 weights: on x86-64 a layer of up to 64 output rows x 128 input columns (16 KiB;
+/// the AVX2 kernel packs), none elsewhere (no other kernel packs, and the buffer takes no room).
+pub const PACK_CAP: usize = if PACKS { 64 * 128 } else { 0 };
+
+/// Whether a kernel of this build packs weights ([`Kernel::pack`]; x86-64, where the AVX2 kernel does): elsewhere
+/// a caller need not try.
+pub const PACKS: bool = cfg!(target_arch = "x86_64");
+
+/// One layer's int8 weights widened and laid out once in a kernel's own layout ([`Kernel::pack`]), for the whole
+/// tiles of a loop over many tiles ([`Kernel::tile_i8_packed`]): each tile product then skips the widening and
+/// the transpose of the weights it would otherwise do per tile. A caller-provided buffer (no allocation; the blob's
+/// weights stay row-major, the same blob for every target); it holds the weights of one [`TileSpec`]'s matrix,
+/// first column and column count, checked on every use. The buffer is not initialised: only the values a pack
+/// wrote are read, and only after it has recorded what it wrote.
+pub struct Packed {
+    // read by the x86-64 kernels only (elsewhere `PACK_CAP` is 0 and no kernel packs)
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    buf: core::mem::MaybeUninit<[i16; PACK_CAP]>,
+    key: Option<PackKey>,
+}
+
+/// What a [`Packed`] holds: the matrix bytes (address and length), the first column and the columns of the tile
+/// products it is for, and the `i16` values written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct PackKey {
+    at: usize,
+    len: usize,
+    cols: usize,
+    k0: usize,
+    kp: usize,
+    written: usize,
+}
+
+impl PackKey {
+    /// The key of `spec`'s weights (`written` left 0: [`Packed::holds`] compares the rest).
+    fn of(spec: &TileSpec<'_, '_>) -> Self {
+        let w = spec.w;
+        PackKey {
+            at: w.bytes.as_ptr() as usize,
+            len: w.bytes.len(),
+            cols: w.cols,
+            k0: spec.k0,
+            kp: spec.kp,
+            written: 0,
+        }
+    }
+}
+
+impl Packed {
+    /// An empty buffer (holds nothing).
+    #[inline]
+    pub const fn new() -> Self {
+        Packed { buf: core::mem::MaybeUninit::uninit(), key: None }
+    }
+
+    /// Whether this buffer holds the weights of `spec` (its matrix, first column and columns).
+    #[inline]
+    pub fn holds(&self, spec: &TileSpec<'_, '_>) -> bool {
+        self.key.is_some_and(|k| PackKey { written: 0, ..k } == PackKey::of(spec))
+    }
+
+    /// Holds nothing from now on.
+    #[inline]
+    pub fn clear(&mut self) {
+        self.key = None;
+    }
+}
+
+impl Default for Packed {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl core::fmt::Debug for Packed {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Packed").field("key", &self.key).finish_non_exhaustive()
+    }
+}
+
 /// The products every layer of the network goes through: the f32 matrix-vector product of the float path
 /// (portable, shared by every implementation) and the int8 tile product of the int8 path, which each
 /// implementation computes with its instruction set ([`Portable`], [`Sse2`], `Avx2`, [`Native`]: the best
@@ -235,6 +315,27 @@ pub trait Kernel {
     fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32])
     where
         Self: Sized;
+
+    /// Packs the weights of `spec` into `p` for [`Kernel::tile_i8_packed`] where this kernel has a packed form and
+    /// `p` has room for them ([`PACK_CAP`]); otherwise `p` is left holding nothing ([`Packed::holds`] false). Worth
+    /// it for a layer multiplied over many whole tiles ([`TILE`] input rows) with the same columns. The default:
+    /// no packed form.
+    #[inline]
+    fn pack(&self, spec: &TileSpec<'_, '_>, p: &mut Packed) {
+        let _ = spec;
+        p.clear();
+    }
+
+    /// [`Kernel::tile_i8`], with the weights read from `p` where it holds those of `spec` (packed by this kernel's
+    /// [`Kernel::pack`]); the same sums either way. The default ignores `p`.
+    #[inline]
+    fn tile_i8_packed<const N: usize>(&self, spec: &TileSpec<'_, '_>, p: &Packed, x: &[i16], acc: &mut [i32])
+    where
+        Self: Sized,
+    {
+        let _ = p;
+        self.tile_i8::<N>(spec, x, acc);
+    }
 
     /// The int8 layers' requantization of one row: `out[o] = requantize_right(acc[o], mult[o], e[o])`
     /// ([`crate::quant::requantize_right`]) over the common length. Integer arithmetic: every implementation gives
@@ -374,6 +475,32 @@ impl Native {
 }
 
 impl Kernel for Native {
+    #[inline]
+    fn pack(&self, spec: &TileSpec<'_, '_>, p: &mut Packed) {
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::new() {
+            Some(k) => k.pack(spec, p),
+            None => p.clear(),
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = spec;
+            p.clear();
+        }
+    }
+    #[inline]
+    fn tile_i8_packed<const N: usize>(&self, spec: &TileSpec<'_, '_>, p: &Packed, x: &[i16], acc: &mut [i32]) {
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::new() {
+            Some(k) => k.tile_i8_packed::<N>(spec, p, x, acc),
+            None => Sse2.tile_i8::<N>(spec, x, acc),
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = p;
+            self.tile_i8::<N>(spec, x, acc);
+        }
+    }
     #[inline]
     fn tile_i8<const N: usize>(&self, spec: &TileSpec<'_, '_>, x: &[i16], acc: &mut [i32]) {
         #[cfg(target_arch = "x86_64")]
@@ -677,6 +804,56 @@ mod tests {
                         }
                     }
                 };
+                // the packed form (`Kernel::pack`, `tile_i8_packed`): a whole tile on the weights packed for this
+                // spec; the same buffer then given a spec of other weights (a copy of the matrix with one weight
+                // changed), which it does not hold: the product must be that matrix's, not the packed one's
+                let mut w2 = w.clone();
+                w2[cols - 1] = w2[cols - 1].wrapping_add(1);
+                let m2 = Matrix::new(DType::I8, rows, cols, &w2).unwrap();
+                let spec2 = TileSpec { w: &m2, ..spec };
+                let packed = |name: &str,
+                              packs: bool,
+                              tile: &dyn Fn(&Packed, &TileSpec<'_, '_>, &mut [i32]),
+                              pack: &dyn Fn(&mut Packed)| {
+                    let mut pk = Packed::new();
+                    pack(&mut pk);
+                    // the AVX2 kernel packs every shape of 8 rows or more, columns a multiple of 16, one pass and room
+                    let want_pack =
+                        packs && rows >= 8 && kp % 16 == 0 && kp <= 256 && (rows / 8) * 8 * padded(k) <= PACK_CAP;
+                    assert_eq!(pk.holds(&spec), want_pack, "{name} packs rows {rows} cols {cols} kp {kp}");
+                    for (sp, wm) in [(&spec, &w), (&spec2, &w2)] {
+                        let mut a = std::vec![7i32; TILE * rows];
+                        tile(&pk, sp, &mut a);
+                        for p in 0..TILE {
+                            for o in 0..rows {
+                                let want = 7
+                                    + (0..k)
+                                        .map(|j| (wm[o * cols + k0 + j] as i8 as i64) * x[p * stride + j] as i64)
+                                        .sum::<i64>();
+                                assert_eq!(
+                                    a[p * rows + o] as i64,
+                                    want,
+                                    "{name} packed rows {rows} cols {cols} kp {kp}"
+                                );
+                            }
+                        }
+                    }
+                };
+                packed("Portable", false, &|pk, sp, a| Portable.tile_i8_packed::<TILE>(sp, pk, &x, a), &|pk| {
+                    Portable.pack(&spec, pk)
+                });
+                packed(
+                    "Native",
+                    cfg!(target_arch = "x86_64") && Native::isa() == Isa::Avx2,
+                    &|pk, sp, a| Native.tile_i8_packed::<TILE>(sp, pk, &x, a),
+                    &|pk| Native.pack(&spec, pk),
+                );
+                #[cfg(target_arch = "x86_64")]
+                if let Some(avx2) = Avx2::new() {
+                    packed("Avx2", true, &|pk, sp, a| avx2.tile_i8_packed::<TILE>(sp, pk, &x, a), &|pk| {
+                        avx2.pack(&spec, pk)
+                    });
+                }
                 macro_rules! each_kernel {
                     ($($k:expr),*) => {$(
                         check(

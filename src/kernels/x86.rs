@@ -1,7 +1,7 @@
 //! x86-64 int8 kernels: SSE2 (`pmaddwd`, every x86-64 CPU) and AVX2 (`vpmaddwd`, chosen at compile time with
 //! `-C target-feature=+avx2` or detected at run time with `cpuid`, no std needed).
 
-use super::{tile_core, Compiled, Kernel, TileSpec};
+use super::{tile_core, Compiled, Kernel, Packed, TileSpec};
 
 /// x86-64 SSE2 (`pmaddwd`, in every x86-64 CPU): the weight chunk kept in a register across the `N` rows.
 #[derive(Clone, Copy, Debug, Default)]
@@ -38,6 +38,24 @@ impl Kernel for Avx2 {
         #[allow(unsafe_code)]
         unsafe {
             simd::tile_avx2::<N>(spec, x, acc)
+        }
+    }
+
+    #[inline]
+    fn pack(&self, spec: &TileSpec<'_, '_>, p: &mut super::Packed) {
+        // SAFETY: `self` exists, so the CPU runs AVX2 (as for `tile_i8`), all `pack_avx2` requires.
+        #[allow(unsafe_code)]
+        unsafe {
+            simd::pack_avx2(spec, p)
+        }
+    }
+
+    #[inline]
+    fn tile_i8_packed<const N: usize>(&self, spec: &TileSpec<'_, '_>, p: &Packed, x: &[i16], acc: &mut [i32]) {
+        // SAFETY: `self` exists, so the CPU runs AVX2 (as for `tile_i8`), all `tile_avx2_packed` requires.
+        #[allow(unsafe_code)]
+        unsafe {
+            simd::tile_avx2_packed::<N>(spec, p, x, acc)
         }
     }
 
@@ -365,63 +383,29 @@ mod simd {
     #[target_feature(enable = "avx2")]
     #[inline]
     unsafe fn lanes<const N: usize>(spec: &super::TileSpec<'_, '_>, rows: usize, x: &[i16], acc: &mut [i32]) -> usize {
-        use core::arch::x86_64::{
-            __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_si256,
-        };
         let super::TileSpec { w, k0, kp, astride, .. } = *spec;
         let groups = groups::<N, L>(spec, rows, x);
         // per pair of columns `j` of the pass, `buf[16 j .. 16 j + 16]`: the eight rows' weights of the pair. Not
         // initialised (zeroing 4 KiB per tile product measured slower): every value read below was written first
-        // for the same group (the first `8 used` of them: the whole chunks, then the tail chunk).
+        // for the same group (the first `8 used` of them: `pack_group`).
         let mut buf = core::mem::MaybeUninit::<[i16; KB * L]>::uninit();
         let bp = buf.as_mut_ptr().cast::<i16>();
-        let mut tail = [[0u8; 16]; L];
         let mut kb = 0;
         while kb < kp {
             let (xr, len, real) = pass::<N>(spec, x, kb);
-            // the weight columns of this pass inside the matrix: `full` of them in whole chunks of 16, the rest (if
-            // any) in one chunk through `tail`; `used` columns multiplied (the chunks past the matrix are zero)
-            let full = real / 16 * 16;
+            // `used` columns multiplied: the pass's columns inside the matrix, to a whole chunk of 16 (the chunks
+            // past the matrix are zero)
             let used = real.div_ceil(16) * 16;
             for g in 0..groups {
                 let o = g * L;
                 // not an int8 matrix of these rows (the caller checked): nothing to add
                 let Some(wr) = w.rows_i8::<L>(o, k0 + kb, real) else { continue };
-                let mut c = 0;
-                while c < full {
-                    // SAFETY: AVX2 (this function's contract); `c + 16 <= full <= real <= r.len()` for every row,
-                    // and `buf` holds `8 (c + 16) <= 8 KB` values.
-                    unsafe { pack8x16(&wr, c, bp.add(8 * c)) };
-                    c += 16;
-                }
-                if full < real {
-                    for (t, r) in tail.iter_mut().zip(&wr) {
-                        t.fill(0);
-                        for (d, &v) in t.iter_mut().zip(r.get(full..).unwrap_or(&[])) {
-                            *d = v;
-                        }
-                    }
-                    let mut tr: [&[u8]; L] = [&[]; L];
-                    for (r, t) in tr.iter_mut().zip(&tail) {
-                        *r = t;
-                    }
-                    // SAFETY: AVX2; each `tail` row holds 16 bytes, and `buf` holds `8 (full + 16) = 8 used <= 8 KB`
-                    // values.
-                    unsafe { pack8x16(&tr, 0, bp.add(8 * full)) };
-                }
-                // SAFETY: AVX2 (this function's contract). Each weight load reads 16 i16 of `buf` at `16 j` with
-                // `j < used / 2`, so `16 j + 16 <= 8 used <= 8 KB`, written above for this group; each input load 2
-                // i16 at `2 j + 2 <= used <= len`, inside each input row (`len` long).
-                let sums: [__m256i; N] = unsafe {
-                    let mut a = [_mm256_setzero_si256(); N];
-                    for j in 0..used / 2 {
-                        let wv = _mm256_loadu_si256(bp.add(16 * j).cast::<__m256i>());
-                        for (a, xp) in a.iter_mut().zip(&xr) {
-                            let pair = xp.as_ptr().add(2 * j).cast::<i32>().read_unaligned();
-                            *a = _mm256_add_epi32(*a, _mm256_madd_epi16(wv, _mm256_set1_epi32(pair)));
-                        }
-                    }
-                    a
+                // SAFETY: AVX2 (this function's contract); every row holds `real` bytes, `buf` `8 KB >= 8 used`
+                // values. Then each weight load of `madd_group` reads the `8 used` values just written, each input
+                // load 2 i16 at `2 j + 2 <= used <= len`, inside each input row (`len` long).
+                let sums: [_; N] = unsafe {
+                    pack_group(&wr, real, bp);
+                    madd_group::<N>(bp, used, &xr)
                 };
                 for (p, s) in sums.iter().enumerate() {
                     // SAFETY: AVX2 (this function's contract).
@@ -431,6 +415,150 @@ mod simd {
             kb += len;
         }
         groups * L
+    }
+
+    /// The eight weight rows `wr` (`real` columns each) widened and transposed into the `8 used` values at `d`
+    /// (`used` = `real` to a whole chunk of 16): for each pair `j` of columns, `d[16 j .. 16 j + 16]` the eight rows'
+    /// two weights ([`pack8x16`]); a last chunk of fewer than 16 columns through a zero-padded copy.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; every row of `wr` holds at least `real` bytes; `d` is valid for `8 used` i16 writes.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn pack_group(wr: &[&[u8]; L], real: usize, d: *mut i16) {
+        // `full` columns in whole chunks of 16, the rest (if any) in one chunk through `tail`
+        let full = real / 16 * 16;
+        let mut c = 0;
+        while c < full {
+            // SAFETY: AVX2 (this function's contract); `c + 16 <= full <= real`, inside every row, and
+            // `8 (c + 16) <= 8 used` values at `d`.
+            unsafe { pack8x16(wr, c, d.add(8 * c)) };
+            c += 16;
+        }
+        if full < real {
+            let mut tail = [[0u8; 16]; L];
+            for (t, r) in tail.iter_mut().zip(wr) {
+                for (d, &v) in t.iter_mut().zip(r.get(full..real).unwrap_or(&[])) {
+                    *d = v;
+                }
+            }
+            let mut tr: [&[u8]; L] = [&[]; L];
+            for (r, t) in tr.iter_mut().zip(&tail) {
+                *r = t;
+            }
+            // SAFETY: AVX2; each `tail` row holds 16 bytes, and `8 (full + 16) = 8 used` values at `d`.
+            unsafe { pack8x16(&tr, 0, d.add(8 * full)) };
+        }
+    }
+
+    /// The eight outputs of one group for each of the `N` input rows `xr`: `used / 2` pairs of columns, the
+    /// weights of pair `j` at `bp[16 j ..]` ([`pack_group`]), `vpmaddwd` with the input pair broadcast.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2; `bp` valid for `8 used` i16 reads (written); every row of `xr` holds `used` values.
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn madd_group<const N: usize>(
+        bp: *const i16,
+        used: usize,
+        xr: &[&[i16]; N],
+    ) -> [core::arch::x86_64::__m256i; N] {
+        use core::arch::x86_64::{
+            __m256i, _mm256_add_epi32, _mm256_loadu_si256, _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_si256,
+        };
+        // SAFETY: AVX2 (this function's contract); weight loads 16 i16 at `16 j + 16 <= 8 used`, input loads 2 i16
+        // at `2 j + 2 <= used`.
+        unsafe {
+            let mut a = [_mm256_setzero_si256(); N];
+            for j in 0..used / 2 {
+                let wv = _mm256_loadu_si256(bp.add(16 * j).cast::<__m256i>());
+                for (a, xp) in a.iter_mut().zip(xr) {
+                    let pair = xp.as_ptr().add(2 * j).cast::<i32>().read_unaligned();
+                    *a = _mm256_add_epi32(*a, _mm256_madd_epi16(wv, _mm256_set1_epi32(pair)));
+                }
+            }
+            a
+        }
+    }
+
+    /// [`super::Kernel::pack`] for AVX2: where `kp` is a multiple of 16 and one pass ([`KB`]) and every group of
+    /// [`L`] output rows fits [`super::super::PACK_CAP`], the groups packed one after the other as [`lanes`] packs each
+    /// per tile ([`pack_group`]: group `g` at `g L used`), and `p` records what it holds; else `p` holds nothing.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) unsafe fn pack_avx2(spec: &super::TileSpec<'_, '_>, p: &mut super::Packed) {
+        p.clear();
+        let super::TileSpec { w, k0, kp, .. } = *spec;
+        let groups = spec.rows.min(w.rows()) / L;
+        let real = w.cols().saturating_sub(k0).min(kp);
+        let used = real.div_ceil(16) * 16;
+        let written = groups * L * used;
+        if kp % 16 != 0 || kp > KB || groups == 0 || written > super::super::PACK_CAP {
+            return;
+        }
+        let bp = p.buf.as_mut_ptr().cast::<i16>();
+        for g in 0..groups {
+            // not an int8 matrix of these rows: holds nothing
+            let Some(wr) = w.rows_i8::<L>(g * L, k0, real) else { return };
+            // SAFETY: AVX2 (this function's contract); every row holds `real` bytes; `g L used + L used <=
+            // written <= PACK_CAP` values of the buffer.
+            unsafe { pack_group(&wr, real, bp.add(g * L * used)) };
+        }
+        p.key = Some(super::super::PackKey { written, ..super::super::PackKey::of(spec) });
+    }
+
+    /// [`super::Kernel::tile_i8_packed`] for AVX2: a whole tile (N >= 8) whose weights `p` holds runs [`lanes`]'
+    /// products on them (no widening, no transpose), the output rows past the groups as [`tile_avx2`] does; any
+    /// other product is [`tile_avx2`]'s.
+    ///
+    /// # Safety
+    /// The CPU must run AVX2 (`super::avx2_available()`).
+    #[allow(unsafe_code)]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) unsafe fn tile_avx2_packed<const N: usize>(
+        spec: &super::TileSpec<'_, '_>,
+        p: &super::Packed,
+        x: &[i16],
+        acc: &mut [i32],
+    ) {
+        let rows = spec.rows.min(spec.w.rows());
+        let (Some(key), true) = (p.key, N >= L && p.holds(spec)) else {
+            // SAFETY: AVX2 (this function's contract), all `tile_avx2` requires.
+            return unsafe { tile_avx2::<N>(spec, x, acc) };
+        };
+        let groups = groups::<N, L>(spec, rows, x);
+        // one pass: `pack_avx2` packed only `kp <= KB`
+        let (xr, _, real) = pass::<N>(spec, x, 0);
+        let used = real.div_ceil(16) * 16;
+        let mut done = 0;
+        if groups * L * used <= key.written {
+            let bp = p.buf.as_ptr().cast::<i16>();
+            for g in 0..groups {
+                // SAFETY: AVX2 (this function's contract); group `g`'s `L used` values at `g L used`, inside the
+                // `written` values the pack wrote for these weights and columns (the key); each input row holds
+                // `kp >= used` values (`groups`).
+                let sums: [_; N] = unsafe { madd_group::<N>(bp.add(g * L * used), used, &xr) };
+                for (p, s) in sums.iter().enumerate() {
+                    // SAFETY: AVX2 (this function's contract).
+                    unsafe { add8(acc, p * spec.astride + g * L, *s) };
+                }
+            }
+            done = groups * L;
+        }
+        if done < rows {
+            let w = spec.w.row_block(done, rows - done);
+            let rest = super::TileSpec { w: &w, rows: rows - done, ..*spec };
+            let Some(acc) = acc.get_mut(done..) else { return };
+            // SAFETY: AVX2 (this function's contract), all `tile_avx2` requires.
+            unsafe { tile_avx2::<N>(&rest, x, acc) };
+        }
     }
 
     /// Columns `c .. c + 16` of the eight weight rows `wr`, widened to i16 and transposed into the 128 values at

@@ -21,7 +21,7 @@ use crate::config::{HISTORY_INPUTS, HORIZON, IN_FEATURES};
 use crate::error::Error;
 use crate::geometry::Block;
 use crate::head::{each_agent_batch, traj_mode, Agents};
-use crate::kernels::{padded, Kernel, Layer, Matrix, TileSpec, TILE};
+use crate::kernels::{padded, Kernel, Layer, Matrix, Packed, TileSpec, PACKS, TILE};
 use crate::observer::{Observer, Tap};
 use crate::quant::input_feature_scale;
 use crate::quant::{quantize_geo, ActFormat, ActWord, Multiplier, Requant, RoundDiv};
@@ -188,11 +188,16 @@ pub(crate) struct Rows<'a, T, const P: usize, const V: usize, const W: usize> {
 struct Tile<const W: usize> {
     x: [[i16; W]; 2 * TILE],
     acc: [[i32; W]; TILE],
+    /// The weights of the last two layers multiplied over whole tiles, packed by the kernel where it packs
+    /// ([`Kernel::pack`]: AVX2; no room elsewhere, [`crate::kernels::PACK_CAP`]): a loop's tiles go through one or two layers.
+    packs: [Packed; 2],
+    /// The slot the next pack overwrites.
+    next: usize,
 }
 
 impl<const W: usize> Tile<W> {
     fn new() -> Self {
-        Tile { x: [[0; W]; 2 * TILE], acc: [[0; W]; TILE] }
+        Tile { x: [[0; W]; 2 * TILE], acc: [[0; W]; TILE], packs: [Packed::new(), Packed::new()], next: 0 }
     }
 
     /// Widens the concatenation of `parts` into input row `p` and returns the columns to multiply: the inputs,
@@ -226,6 +231,24 @@ impl<const W: usize> Tile<W> {
         let (xs, acc) = (self.x.as_flattened(), self.acc.as_flattened_mut());
         let rows = rows.min(W);
         let spec = TileSpec { w, k0, kp, rows, xstride: 2 * W, astride: W };
+        if PACKS && m == TILE {
+            // a whole tile: the weights packed once for the loop's tiles (the same sums)
+            let i = match self.packs.iter().position(|p| p.holds(&spec)) {
+                Some(i) => i,
+                None => {
+                    let i = self.next;
+                    self.next = 1 - i;
+                    if let Some(p) = self.packs.get_mut(i) {
+                        kernel.pack(&spec, p);
+                    }
+                    i
+                }
+            };
+            if let Some(p) = self.packs.get(i) {
+                kernel.tile_i8_packed::<TILE>(&spec, p, xs, acc);
+                return;
+            }
+        }
         rows_product::<K, TILE>(kernel, &spec, xs, acc, m);
     }
 
