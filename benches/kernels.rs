@@ -21,9 +21,12 @@
 //! - `o8i4_prepacked_i8_tile/RxC` (x86-64 with AVX2, rows a multiple of 8): the tile product on weights packed
 //!   beforehand in blocks of 8 output rows x 4 columns (module `o8i4`; checked against `Native` before timing): the
 //!   kernel a converter-packed blob would allow (docs/PERFORMANCE.md, "Output channels in the lanes").
+//! - `packed_i8_tile/RxC`: `Native`'s tile product on weights packed once beforehand by `Kernel::pack`
+//!   (what the network's loops over whole tiles run; only the shapes the kernel packs: AVX2, up to 64 x 128),
+//!   checked against the unpacked product before timing.
 
 use criterion::{black_box, BenchmarkId, Criterion, Throughput};
-use tpcn::kernels::{padded, DType, Kernel, Matrix, Native, Portable, TileSpec, TILE};
+use tpcn::kernels::{padded, DType, Kernel, Matrix, Native, Packed, Portable, TileSpec, TILE};
 
 /// One tile-product benchmark per kernel of this build and CPU.
 fn tile_bench<K: Kernel>(
@@ -214,6 +217,22 @@ fn main() {
         #[cfg(target_arch = "x86_64")]
         tile_bench(&mut g, "sse2_i8_tile", &tpcn::kernels::Sse2, &shape, &spec, &x, &mut acc);
         tile_bench(&mut g, "portable_i8_tile", &Portable, &shape, &spec, &x, &mut acc);
+        // the core's tile product on weights packed once (`Kernel::pack`, as the network's loops do) where the
+        // kernel packs this shape: the same sums as without (checked once, before timing)
+        let mut pk = Box::new(Packed::new());
+        Native.pack(&spec, &mut pk);
+        if pk.holds(&spec) {
+            let (mut want, mut got) = (vec![0i32; TILE * rows], vec![0i32; TILE * rows]);
+            Native.tile_i8::<TILE>(&spec, &x, &mut want);
+            Native.tile_i8_packed::<TILE>(&spec, &pk, &x, &mut got);
+            assert_eq!(got, want, "packed tile product {shape}");
+            g.bench_function(BenchmarkId::new("packed_i8_tile", &shape), |b| {
+                b.iter(|| {
+                    Native.tile_i8_packed::<TILE>(&spec, &pk, black_box(&x), &mut acc);
+                    acc[0]
+                })
+            });
+        }
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") && rows % 8 == 0 {
             let p = o8i4::pack(&w, rows, cols);
