@@ -61,6 +61,8 @@ def check_exportable(cfg: dict) -> None:
     M.check_config(cfg)
     if M.head_option(cfg, "head_frames"):
         raise ValueError(f"{HEAD_FRAMES_REFUSED} (config head_frames {cfg['head_frames']})")
+    if cfg.get("soft_voxels", 0):
+        raise ValueError("soft_voxels is a reference-only experiment; the core does not run it (config soft_voxels 1)")
 
 
 def config_json(cfg: dict) -> str:

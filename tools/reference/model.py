@@ -59,6 +59,13 @@ CONFIG_KEYS = list(DEFAULT_CONFIG)
 # ``head_frames`` Cf > 0: the head also reads the agent's block-4 features frame by frame: ``ReLU(head.frame(F_4[i]))``
 # (width Cf) of the agent's point at each observed frame, in one slot per frame (zeros where it has none).
 HEAD_OPTIONS = {"head_history": 0, "mode_scores": 0, "head_frames": 0}
+# ``soft_voxels`` 1 (reference-only experiment, issue 19's stability; the core does not run it, export refuses it):
+# every point is splatted onto the four voxels whose centres surround it with bilinear weights (a weighted
+# scatter-mean, divided by max(weight sum, 1)), a voxel's bottleneck input is faded by its occupancy min(weight
+# sum, 1), voxel -> point reads the bilinear interpolation of the four voxels' outputs, and the in-voxel embedding
+# is the triangle wave 1 - 2 |2 u - 1| of the in-voxel position u (continuous where 2 u - 1 jumps from +1 to -1): the
+# voxel branch is a continuous function of the positions (:func:`voxelize_soft`). Same weights and shapes.
+REF_OPTIONS = {"soft_voxels": 0}
 V2_KEYS = ("head_history", "mode_scores")  # the config version 2 keys, in MODEL.md section 5 order (after ``crop``)
 HIST_SCALE = 10.0
 
@@ -74,6 +81,10 @@ def make_config(**overrides) -> dict:
         if k in HEAD_OPTIONS:
             heads[k] = int(v)
             continue
+        if k in REF_OPTIONS:
+            if int(v):
+                heads[k] = int(v)
+            continue
         if k not in cfg:
             raise KeyError(f"unknown config key {k!r}")
         cfg[k] = v
@@ -82,8 +93,9 @@ def make_config(**overrides) -> dict:
     for k in V2_KEYS:
         if cfg["version"] == 2 or heads.get(k, 0):  # on in a version-1 config: left for check_config to refuse
             cfg[k] = heads.get(k, 0)
-    if heads.get("head_frames", 0):
-        cfg["head_frames"] = heads["head_frames"]
+    for k in ("head_frames", *REF_OPTIONS):
+        if heads.get(k, 0):
+            cfg[k] = heads[k]
     check_config(cfg)
     return cfg
 
@@ -109,7 +121,7 @@ def check_config(cfg: dict) -> None:
     missing = [k for k in CONFIG_KEYS if k not in cfg]
     if missing:
         raise ValueError(f"config lacks keys {missing}")
-    extra = [k for k in cfg if k not in CONFIG_KEYS and k not in HEAD_OPTIONS]
+    extra = [k for k in cfg if k not in CONFIG_KEYS and k not in HEAD_OPTIONS and k not in REF_OPTIONS]
     if extra:
         raise ValueError(f"config has unknown keys {extra}")
     if cfg["version"] == 1:
@@ -139,6 +151,8 @@ def check_config(cfg: dict) -> None:
             raise ValueError(f"config {k} must be 0 or 1")
     if not isinstance(cfg.get("head_frames", 0), int) or cfg.get("head_frames", 0) < 0:
         raise ValueError("config head_frames must be a non-negative integer")
+    if cfg.get("soft_voxels", 0) not in (0, 1):
+        raise ValueError("config soft_voxels must be 0 or 1")
 
 
 def head_option(cfg: dict, key: str) -> int:
@@ -482,6 +496,29 @@ def voxelize(P: torch.Tensor, batch: torch.Tensor, s: float):
     return inv, keys, e
 
 
+def voxelize_soft(P: torch.Tensor, batch: torch.Tensor, s: float):
+    """The ``soft_voxels`` voxelisation (:data:`REF_OPTIONS`): each point on the four voxels whose centres
+    surround it, with bilinear weights.
+
+    Returns (slots [N, 4] of those voxels, weights [N, 4] summing to 1 per point, keys [V] sorted unique packed keys,
+    embedding e [N, 2] = 1 - 2 |2 u - 1| of the in-voxel position u = q - floor(q), q = P / s). A voxel whose
+    points all have weight 0 on it is still listed; its occupancy is 0."""
+    q = _div(P, s)
+    c = q - 0.5  # position in units of voxel centres
+    fl = torch.floor(c)
+    t = c - fl
+    cx, cy = fl[:, 0].long(), fl[:, 1].long()
+    corners = ((0, 0), (1, 0), (0, 1), (1, 1))
+    key = torch.stack([_cell_key(batch, cx + dx, cy + dy) for dx, dy in corners], 1)
+    wx = torch.stack([1.0 - t[:, 0], t[:, 0]], 1)
+    wy = torch.stack([1.0 - t[:, 1], t[:, 1]], 1)
+    w = torch.stack([wx[:, dx] * wy[:, dy] for dx, dy in corners], 1)
+    keys, inv = torch.unique(key.reshape(-1), sorted=True, return_inverse=True)
+    u = q - torch.floor(q)
+    e = 1.0 - 2.0 * torch.abs(2.0 * u - 1.0)
+    return inv.reshape(-1, 4), w, keys, e
+
+
 def conv_neighbours(keys: torch.Tensor) -> torch.Tensor:
     """``[V, 9]`` slot of the active voxel at ``v + o_k`` (k = (dy+1)*3 + (dx+1)), or V where it is not active."""
     dev = keys.device
@@ -553,14 +590,30 @@ class VoxelBranch(nn.Module):
         self.up = nn.Linear(cb, c)
         self.to_point = nn.Linear(c + 2, c)
 
-    def forward(self, f, inv, keys, e):
+    def forward(self, f, inv, keys, e, w=None):
         nv = keys.shape[0]
+        if w is not None:
+            return self.forward_soft(f, inv, w, keys, e)
         v0 = _mean(self, "v0", scatter_mean(f, inv, nv), f)
         v1 = _act(self, "v1", torch.relu(self.proj(v0)))
         u = _act(self, "u", torch.relu(self.down(v1)))
         w2 = _act(self, "w2", self.conv(u, conv_neighbours(keys)))
         v2 = _act(self, "v2", torch.relu(_like(self, "v2", v1) + _like(self, "v2", self.up(w2))))
         return torch.relu(self.to_point(torch.cat([v2[inv], e], 1)))
+
+    def forward_soft(self, f, inv, w, keys, e):
+        """``soft_voxels``: ``inv`` [N, 4] voxel slots, ``w`` [N, 4] bilinear weights (:func:`voxelize_soft`)."""
+        nv, c = keys.shape[0], f.shape[1]
+        flat = inv.reshape(-1)
+        wsum = w.new_zeros(nv).index_add(0, flat, w.reshape(-1))
+        fs = f.new_zeros(nv, c).index_add(0, flat, (w[..., None] * f[:, None, :]).reshape(-1, c))
+        v0 = fs / wsum.clamp(min=1.0)[:, None]
+        v1 = torch.relu(self.proj(v0))
+        u = torch.relu(self.down(v1)) * wsum.clamp(max=1.0)[:, None]
+        w2 = self.conv(u, conv_neighbours(keys))
+        v2 = torch.relu(v1 + self.up(w2))
+        vp = (w[..., None] * v2[inv]).sum(1)
+        return torch.relu(self.to_point(torch.cat([vp, e], 1)))
 
 
 ABLATIONS = ("no_point", "no_voxel", "no_mil", "no_pool")
@@ -624,9 +677,9 @@ class Block(nn.Module):
         return h.max(1).values
 
     def forward(self, f, x, geo):
-        nbr, inv, keys, e = geo
+        nbr, inv, keys, e = geo[:4]
         pt = self.point_branch(f, x["positions"], nbr)
-        vx = self.voxel(f, inv, keys, e)
+        vx = self.voxel(f, inv, keys, e, geo[4] if len(geo) > 4 else None)
         if self.no_point:
             pt = torch.zeros_like(pt)
         if self.no_voxel:
@@ -704,10 +757,15 @@ class TPCN(nn.Module):
     def geometry(self, x: dict):
         """Per-block neighbour lists and voxelisations (depend on positions only)."""
         geo = []
+        soft = self.cfg.get("soft_voxels", 0)
         for blk in self.blocks:
             nbr = ball_query(x["positions"], x["batch"], blk.radius, blk.nsample)
-            inv, keys, e = voxelize(x["positions"], x["batch"], blk.voxel_size)
-            geo.append((nbr, inv, keys, e))
+            if soft:
+                inv, w, keys, e = voxelize_soft(x["positions"], x["batch"], blk.voxel_size)
+                geo.append((nbr, inv, keys, e, w))
+            else:
+                inv, keys, e = voxelize(x["positions"], x["batch"], blk.voxel_size)
+                geo.append((nbr, inv, keys, e))
         return geo
 
     def forward(self, x: dict, return_blocks: bool = False):

@@ -114,7 +114,8 @@ class Frozen:
     itself amplifies the noise. ``frames``: the scene frame's and every forecast agent's heading point (the first
     earlier point at least 0.5 m from the anchor: MODEL.md section 2) kept by index, the heading then taken from the
     perturbed points; ``geometry``: every block's ball-query neighbour lists and voxel of each point kept, the
-    offsets (neighbour offsets, in-voxel embedding ``2 (q - floor) - 1``) from the perturbed positions; ``body``:
+    offsets (neighbour offsets, in-voxel embedding ``2 (q - floor) - 1``) from the perturbed positions (``balls``:
+    the neighbour lists only, ``voxels``: the voxels only); ``body``:
     the head's pooled input ``g`` (the four blocks' output) kept, so that only the head's own inputs (the history)
     move. Scenes are
     forecast one at a time; a perturbed scene whose points differ in number (a point crossing the crop edge) runs
@@ -179,8 +180,12 @@ class Frozen:
 
         def geometry(model, x):
             geo = plain_geo(model, x)
-            if "geometry" not in me.what:
+            keep_balls = bool(me.what & {"geometry", "balls"})
+            keep_voxels = bool(me.what & {"geometry", "voxels"})
+            if not (keep_balls or keep_voxels):
                 return geo
+            if model.cfg.get("soft_voxels", 0):
+                raise SystemExit("--freeze geometry, balls or voxels: not for a soft_voxels model")
             floors = [torch.floor(M._div(x["positions"], blk.voxel_size)) for blk in model.blocks]
             if me.record:
                 me.geo = (geo, floors)
@@ -190,9 +195,14 @@ class Frozen:
                 me.miss = True
                 return geo
             out = []
-            for blk, (nbr, inv, keys, _), fl in zip(model.blocks, g0, f0):
-                q = M._div(x["positions"], blk.voxel_size)
-                out.append((nbr, inv, keys, 2.0 * (q - fl) - 1.0))
+            for blk, (nbr, inv, keys, _), now, fl in zip(model.blocks, g0, geo, f0):
+                if not keep_balls:
+                    nbr = now[0]
+                if keep_voxels:
+                    q = M._div(x["positions"], blk.voxel_size)
+                    out.append((nbr, inv, keys, 2.0 * (q - fl) - 1.0))
+                else:
+                    out.append((nbr, *now[1:]))
             return out
 
         M.rotation_of, M.agent_frames, M.TPCN.geometry = rotation_of, agent_frames, geometry
@@ -293,8 +303,9 @@ def main(argv=None):
     p.add_argument("--act-bits", type=int, choices=[8, 12], default=8,
                    help="--fake-quant: activation bits (the converter's --act-bits; the shipped model has 12)")
     p.add_argument("--quantize-inputs", help="COLS:STEP, e.g. 2,3:0.083: round those input features to that step")
-    p.add_argument("--freeze", help="frames, geometry, body or a comma list: replay the unperturbed forecast's "
-                   "discrete decisions (class Frozen), to measure what the network itself amplifies")
+    p.add_argument("--freeze", help="frames, geometry (balls, voxels), body or a comma list: replay the "
+                   "unperturbed forecast's discrete decisions (class Frozen), to measure what the network itself "
+                   "amplifies")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)

@@ -996,6 +996,62 @@ def test_stability_fake_quant_parts_and_input_rounding():
     assert not np.array_equal(b.features[:, 2:4], a.features[:, 2:4])
 
 
+def branch(vb, f, P):
+    """``vb`` (a soft VoxelBranch) on features ``f`` at positions ``P`` (one scene, voxel size 0.5)."""
+    inv, w, keys, e = M.voxelize_soft(P, torch.zeros(len(P), dtype=torch.long), 0.5)
+    return vb(f, inv, keys, e, w)
+
+
+def test_soft_voxels_bilinear_weights_and_continuity():
+    # voxel size 0.5, centres at (i + 0.5) * 0.5: the point (0.3, 0.1) lies between the centres x 0.25 / 0.75 (t 0.1)
+    # and y -0.25 / 0.25 (t 0.7): weights (1 - 0.1)(1 - 0.7), 0.1 (1 - 0.7), 0.9 * 0.7, 0.1 * 0.7
+    P = torch.tensor([[0.3, 0.1], [0.9, 0.6]], dtype=torch.float32)
+    inv, w, keys, e = M.voxelize_soft(P, torch.zeros(2, dtype=torch.long), 0.5)
+    assert_close(w[0], [0.27, 0.03, 0.63, 0.07], 0, 1e-6)
+    assert_close(w.sum(1), [1.0, 1.0], 0, 1e-6)
+    # the corners of point 0 are voxels (0, -1), (1, -1), (0, 0), (1, 0); of point 1 (1, 0), (2, 0), (1, 1), (2, 1)
+    assert len(keys) == 7 and int(inv[0, 3]) == int(inv[1, 0])
+    # triangle embedding of u = q - floor(q): x 0.6 -> 1 - 2 |0.2| = 0.6, y 0.2 -> 1 - 2 |-0.6| = -0.2
+    assert_close(e[0], [0.6, -0.2], 0, 1e-6)
+    # the branch against a hand computation: occupancy of voxel (1, 0) is 0.07 + w[1, 0]
+    torch.manual_seed(0)
+    vb = M.VoxelBranch(3, 4, 2)
+    f = torch.rand(2, 3)
+    with torch.no_grad():
+        out = vb(f, inv, keys, e, w)
+    nv = len(keys)
+    ws = torch.zeros(nv)
+    fs = torch.zeros(nv, 3)
+    for p in range(2):
+        for c in range(4):
+            ws[inv[p, c]] += w[p, c]
+            fs[inv[p, c]] += w[p, c] * f[p]
+    with torch.no_grad():
+        v1 = torch.relu(vb.proj(fs / torch.clamp(ws, min=1)[:, None]))
+        u = torch.relu(vb.down(v1)) * torch.clamp(ws, max=1)[:, None]
+        v2 = torch.relu(v1 + vb.up(vb.conv(u, M.conv_neighbours(keys))))
+        want = torch.relu(vb.to_point(torch.cat([(w[:, :, None] * v2[inv]).sum(1), e], 1)))
+    assert_close(out, want, 1e-6, 1e-6)
+    # continuity: moving a point across a voxel centre line and a voxel edge by 2 um changes the branch by little,
+    # where the hard voxel branch jumps (its in-voxel embedding goes from +1 to -1 at the edge)
+    for x in (0.25, 0.5):
+        a = torch.tensor([[x - 1e-6, 0.1], [0.9, 0.6]])
+        b = torch.tensor([[x + 1e-6, 0.1], [0.9, 0.6]])
+        with torch.no_grad():
+            assert float((branch(vb, f, a) - branch(vb, f, b)).abs().max()) < 1e-4, x
+    hard = [M.voxelize(torch.tensor([[x, 0.1]]), torch.zeros(1, dtype=torch.long), 0.5)[2] for x in (0.5 - 1e-6,
+                                                                                                      0.5 + 1e-6)]
+    assert float(hard[0][0, 0] - hard[1][0, 0]) > 1.9
+    # the option is reference-only: the config accepts it, export refuses it
+    cfg = M.make_config(head_history=1, mode_scores=1, soft_voxels=1)
+    assert cfg["soft_voxels"] == 1 and "soft_voxels" not in M.make_config()
+    try:
+        E.check_exportable(cfg)
+        raise AssertionError("export must refuse soft_voxels")
+    except ValueError as err:
+        assert "soft_voxels" in str(err)
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]

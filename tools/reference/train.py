@@ -153,6 +153,8 @@ def parse_args(argv=None):
                    "its own frame (MODEL.md 3.4, config version 2)")
     p.add_argument("--mode-scores", type=int, default=0, help="1: a head.score layer, mode probabilities by softmax "
                    "(MODEL.md 3.4, config version 2)")
+    p.add_argument("--soft-voxels", action="store_true",
+                   help="the reference-only continuous voxel branch (model.REF_OPTIONS; also on an --init model)")
     p.add_argument("--score-weight", type=float, default=1.0, help="weight of the mode-score cross-entropy")
     p.add_argument("--qat", action="store_true",
                    help="quantization-aware training: int8 fake quantization of weights and activations (qat.py)")
@@ -282,6 +284,9 @@ def main(argv=None):
         torch.set_rng_state(ck["torch_rng"])
     else:
         cfg = init.cfg if init is not None else config_from_args(a)
+        if a.soft_voxels:
+            cfg = dict(cfg, soft_voxels=1)
+            M.check_config(cfg)
         state = {"step": 0, "epoch": 0, "order": None, "pos": 0, "wall_s": 0.0, "history": []}
         torch.manual_seed(a.seed)
     ablate = ck.get("ablate", []) if a.resume else [x for x in a.ablate.split(",") if x]
