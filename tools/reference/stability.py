@@ -184,8 +184,8 @@ class Frozen:
             keep_voxels = bool(me.what & {"geometry", "voxels"})
             if not (keep_balls or keep_voxels):
                 return geo
-            if model.cfg.get("soft_voxels", 0):
-                raise SystemExit("--freeze geometry, balls or voxels: not for a soft_voxels model")
+            if keep_voxels and model.cfg.get("soft_voxels", 0):
+                raise SystemExit("--freeze geometry or voxels: not for a soft_voxels model (balls is)")
             floors = [torch.floor(M._div(x["positions"], blk.voxel_size)) for blk in model.blocks]
             if me.record:
                 me.geo = (geo, floors)
@@ -195,12 +195,11 @@ class Frozen:
                 me.miss = True
                 return geo
             out = []
-            for blk, (nbr, inv, keys, _), now, fl in zip(model.blocks, g0, geo, f0):
-                if not keep_balls:
-                    nbr = now[0]
+            for blk, old, now, fl in zip(model.blocks, g0, geo, f0):
+                nbr = old[0] if keep_balls else now[0]
                 if keep_voxels:
                     q = M._div(x["positions"], blk.voxel_size)
-                    out.append((nbr, inv, keys, 2.0 * (q - fl) - 1.0))
+                    out.append((nbr, old[1], old[2], 2.0 * (q - fl) - 1.0))
                 else:
                     out.append((nbr, *now[1:]))
             return out
