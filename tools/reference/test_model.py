@@ -1052,6 +1052,41 @@ def test_soft_voxels_bilinear_weights_and_continuity():
         assert "soft_voxels" in str(err)
 
 
+def test_consistency_term():
+    """train.py --consistency: zero between a batch and itself; between the batch and a moved copy the smooth L1
+    (beta 0.1) mean change of traj, disp and scores over the scenes the noise leaves whole, computed here by hand."""
+    import train as T
+    from dataclasses import replace
+
+    with random_tpcnd(12, 20, 3) as (path, scenes):
+        ds = D.Dataset(path)
+        torch.manual_seed(0)
+        m = M.TPCN(M.make_config(width=8, bottleneck=4, temporal=4, head=16, head_history=1, mode_scores=1,
+                                 soft_voxels=1)).eval()
+        samples = [D.make_sample(ds.scene(i)) for i in range(3)]
+        x, *_ = T.batch_tensors(samples, "cpu")
+        with torch.no_grad():
+            out = m.run(x)
+            assert float(T.consistency_term(m, out, samples, samples, "cpu")) == 0.0
+            rng = np.random.default_rng(0)  # a translation would change nothing: the network is invariant to it
+            moved = [D.make_sample(replace(ds.scene(i), xy=ds.scene(i).xy + rng.uniform(-0.05, 0.05,
+                                                                                          ds.scene(i).xy.shape)))
+                     for i in range(3)]
+            got = float(T.consistency_term(m, out, samples, moved, "cpu"))
+            out2 = m.run(T.batch_tensors(moved, "cpu")[0])
+
+        def sl1(a, b):
+            e = np.abs(a.numpy().astype(np.float64) - b.numpy())
+            return np.where(e < 0.1, 0.5 * e * e / 0.1, e - 0.05).mean()
+
+        want = sum(sl1(out[k], out2[k]) for k in ("traj", "disp", "score"))
+        assert got > 0 and abs(got - want) < 1e-5 * max(1.0, want), (got, want)
+        # a scene that loses a point is left out: with every scene changed, the term is 0
+        cut = [replace(s, inp=replace(s.inp, features=s.inp.features[:-1])) for s in samples]
+        with torch.no_grad():
+            assert float(T.consistency_term(m, out, samples, cut, "cpu")) == 0.0
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     tests = [v for k, v in list(globals().items()) if k.startswith("test_") and callable(v)]

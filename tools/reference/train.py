@@ -24,6 +24,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -111,6 +112,28 @@ def batch_masks(samples: list[D.Sample], device):
     return fm, fu
 
 
+def consistency_term(model, out: dict, samples: list, moved: list, device) -> torch.Tensor:
+    """``--consistency``: mean change (smooth L1) of ``traj``, ``disp`` and the mode scores between the batch and its
+    moved copy, over the scenes whose points and agents the noise leaves as they are (a point that crosses the crop
+    edge changes them: that scene is left out)."""
+    keep = [k for k, (s, m) in enumerate(zip(samples, moved))
+            if len(s.inp.features) == len(m.inp.features) and len(s.gt) == len(m.gt)]
+    if not keep:
+        return out["traj"].new_zeros(())
+    x2, *_ = batch_tensors(moved, device)
+    out2 = model.run(x2)
+    sizes = [len(s.gt) for s in samples]
+    first = np.concatenate([[0], np.cumsum(sizes)])
+    rows = torch.from_numpy(np.concatenate([np.arange(first[k], first[k + 1]) for k in keep])).to(device)
+    def change(a, b):  # smooth L1 (beta 0.1): an agent whose heading point flips must not dominate
+        return Fn.smooth_l1_loss(a[rows], b[rows], beta=0.1)
+
+    term = change(out["traj"], out2["traj"]) + change(out["disp"], out2["disp"])
+    if out["score"] is not None:
+        term = term + change(out["score"], out2["score"])
+    return term
+
+
 @torch.no_grad()
 def quick_eval(model, ds, indices, device, batch, crop):
     """Target-only metrics (world frame) on the given scenes, no augmentation."""
@@ -155,6 +178,11 @@ def parse_args(argv=None):
                    "(MODEL.md 3.4, config version 2)")
     p.add_argument("--soft-voxels", action="store_true",
                    help="the reference-only continuous voxel branch (model.REF_OPTIONS; also on an --init model)")
+    p.add_argument("--consistency", type=float, default=0.0,
+                   help="also run each batch with every position moved by uniform noise of +-CONSISTENCY_MM and add "
+                        "this weight times the mean change (smooth L1) of the outputs (traj, disp, scores): issue 19's "
+                        "stability as a training term (0: off)")
+    p.add_argument("--consistency-mm", type=float, default=10.0, help="--consistency: half width of the noise, mm")
     p.add_argument("--score-weight", type=float, default=1.0, help="weight of the mode-score cross-entropy")
     p.add_argument("--qat", action="store_true",
                    help="quantization-aware training: int8 fake quantization of weights and activations (qat.py)")
@@ -338,7 +366,7 @@ def main(argv=None):
         # augmentation is seeded per (seed, epoch, scene): a resumed run continues exactly at state["pos"]
         while state["pos"] < n_scenes and progress() < 1.0:
             idx = order[state["pos"] : state["pos"] + a.batch]
-            samples = []
+            samples, moved = [], []
             for i in idx:
                 sc = ds.scene(int(i))
                 if a.retarget > 0:  # its own stream: --retarget 0 leaves the augmentation draws unchanged
@@ -347,6 +375,10 @@ def main(argv=None):
                 if not a.no_augment:
                     sc = D.augment(sc, np.random.default_rng([a.seed, ep, int(i)]), noise=a.aug_noise, mirror=a.mirror)
                 samples.append(D.make_sample(sc, cfg["crop"], partial=a.partial))
+                if a.consistency > 0:
+                    h = a.consistency_mm * 1e-3
+                    noise = np.random.default_rng([a.seed, ep, int(i), 2]).uniform(-h, h, size=sc.xy.shape)
+                    moved.append(D.make_sample(replace(sc, xy=sc.xy + noise), cfg["crop"], partial=a.partial))
             x, gt, mask, tgt = batch_tensors(samples, a.device)
             fm, fu = batch_masks(samples, a.device) if a.partial else (None, None)
             lr = a.lr * a.gamma ** sum(1 for m in miles if progress() >= m)
@@ -357,6 +389,8 @@ def main(argv=None):
                 out = model.run(x)
                 loss, lreg, ldisp = loss_fn(out["traj"], out["disp"], gt, mask, tgt, a.target_weight, fm, fu,
                                             a.top1_weight, a.rank, out["score"], a.score_weight)
+                if moved:
+                    loss = loss + a.consistency * consistency_term(model, out, samples, moved, a.device)
                 loss.backward()
             if a.clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), a.clip)
