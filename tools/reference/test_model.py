@@ -1081,6 +1081,19 @@ def test_consistency_term():
 
         want = sum(sl1(out[k], out2[k]) for k in ("traj", "disp", "score"))
         assert got > 0 and abs(got - want) < 1e-5 * max(1.0, want), (got, want)
+        # a scene whose agents differ is left out, and the later scenes' rows are matched in each batch
+        def track(x0, vx, vy):
+            return [(x0 + vx * t, vy * t, t) for t in range(20)], [(x0 + vx * t, vy * t, t) for t in range(20, 50)]
+
+        two = make_scene([(0, *track(0.0, 0.5, 0.1)), (1, *track(3.0, 0.0, 0.2))])
+        other = [D.make_sample(two)] + moved[1:]
+        a0, b0 = len(samples[0].gt), len(other[0].gt)
+        assert b0 == 2 and a0 != b0
+        with torch.no_grad():
+            got = float(T.consistency_term(m, out, samples, other, "cpu"))
+            out3 = m.run(T.batch_tensors(other, "cpu")[0])
+        want = sum(sl1(out[k][a0:], out3[k][b0:]) for k in ("traj", "disp", "score"))
+        assert got > 0 and abs(got - want) < 1e-5 * max(1.0, want), (got, want)
         # a scene that loses a point is left out: with every scene changed, the term is 0
         cut = [replace(s, inp=replace(s.inp, features=s.inp.features[:-1])) for s in samples]
         with torch.no_grad():

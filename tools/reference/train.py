@@ -122,11 +122,14 @@ def consistency_term(model, out: dict, samples: list, moved: list, device) -> to
         return out["traj"].new_zeros(())
     x2, *_ = batch_tensors(moved, device)
     out2 = model.run(x2)
-    sizes = [len(s.gt) for s in samples]
-    first = np.concatenate([[0], np.cumsum(sizes)])
-    rows = torch.from_numpy(np.concatenate([np.arange(first[k], first[k + 1]) for k in keep])).to(device)
+    def rows_of(batch):  # the output rows of the kept scenes' agents in ``batch``
+        first = np.concatenate([[0], np.cumsum([len(s.gt) for s in batch])])
+        return torch.from_numpy(np.concatenate([np.arange(first[k], first[k + 1]) for k in keep])).to(device)
+
+    rows, rows2 = rows_of(samples), rows_of(moved)
+
     def change(a, b):  # smooth L1 (beta 0.1): an agent whose heading point flips must not dominate
-        return Fn.smooth_l1_loss(a[rows], b[rows], beta=0.1)
+        return Fn.smooth_l1_loss(a[rows], b[rows2], beta=0.1)
 
     term = change(out["traj"], out2["traj"]) + change(out["disp"], out2["disp"])
     if out["score"] is not None:
