@@ -190,6 +190,16 @@ def literal_forward(sd, cfg, inp):
     return np.array(trajs), np.array(disps), blocks
 
 
+def assert_raises(fn, words: str, exc=ValueError):
+    """``fn()`` raises ``exc`` whose message contains ``words``."""
+    try:
+        fn()
+    except exc as err:
+        assert words in str(err), err
+        return
+    raise AssertionError(f"no {exc.__name__} naming {words!r}")
+
+
 def small_cfg():
     return M.make_config(width=16, bottleneck=8, temporal=8, head=32, nsample=5, radii=[0.6, 1.2, 2.4, 4.8],
                          voxel_sizes=[0.5, 1.0, 1.0, 2.0], intervals=[2, 4, 16], modes=3)
@@ -1045,11 +1055,7 @@ def test_soft_voxels_bilinear_weights_and_continuity():
     # the option is reference-only: the config accepts it, export refuses it
     cfg = M.make_config(head_history=1, mode_scores=1, soft_voxels=1)
     assert cfg["soft_voxels"] == 1 and "soft_voxels" not in M.make_config()
-    try:
-        E.check_exportable(cfg)
-        raise AssertionError("export must refuse soft_voxels")
-    except ValueError as err:
-        assert "soft_voxels" in str(err)
+    assert_raises(lambda: E.check_exportable(cfg), "soft_voxels")
 
 
 def test_consistency_term():
