@@ -122,6 +122,7 @@ def consistency_term(model, out: dict, samples: list, moved: list, device) -> to
         return out["traj"].new_zeros(())
     x2, *_ = batch_tensors(moved, device)
     out2 = model.run(x2)
+
     def rows_of(batch):  # the output rows of the kept scenes' agents in ``batch``
         first = np.concatenate([[0], np.cumsum([len(s.gt) for s in batch])])
         return torch.from_numpy(np.concatenate([np.arange(first[k], first[k + 1]) for k in keep])).to(device)
